@@ -1,0 +1,28 @@
+"""Sessions: `nox -s test`, `nox -s lint`, `nox -s bench` (and `nox -s demo` with the experiments)."""
+
+import nox
+
+nox.options.sessions = ["test", "lint"]
+nox.options.reuse_existing_virtualenvs = True
+
+
+@nox.session
+def test(session: nox.Session) -> None:
+    """The test suite: small configs, a few minutes on 2 CPU cores."""
+    session.install("-e", ".[test]")
+    session.run("pytest", *(session.posargs or ["-q"]), env={"JAX_PLATFORMS": "cpu"})
+
+
+@nox.session
+def lint(session: nox.Session) -> None:
+    """ruff check and format check."""
+    session.install("ruff>=0.6")
+    session.run("ruff", "check", ".")
+    session.run("ruff", "format", "--check", ".")
+
+
+@nox.session
+def bench(session: nox.Session) -> None:
+    """Every Performance figure of DESIGN.md, each as a ratio to a same-run baseline."""
+    session.install("-e", ".")
+    session.run("python", "-m", "otlpp_jax.experiments.bench", *(session.posargs or ["--out", "bench.json"]))
