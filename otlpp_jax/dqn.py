@@ -88,19 +88,23 @@ class TrainState:
 
 
 def init_params(key, config):
-    """Weights and biases uniform in +-1/sqrt(fan_in) ("Deep Q-Network Parameters")."""
+    """Weights and biases uniform in +-1/sqrt(fan_in) ("Deep Q-Network Parameters").
+
+    One uniform draw for the whole network, sliced per layer (one PRNG kernel to compile).
+    """
     sizes = config.layer_sizes
-    keys = jax.random.split(key, 2 * (len(sizes) - 1))
-    params = []
-    for i, (fan_in, fan_out) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
-        kw, kb = keys[2 * i], keys[2 * i + 1]
+    shapes = [((a, b), (b,)) for a, b in zip(sizes[:-1], sizes[1:], strict=True)]
+    total = sum(math.prod(w) + math.prod(b) for w, b in shapes)
+    noise = jax.random.uniform(key, (total,), jnp.float32, -1.0, 1.0)
+    params, start = [], 0
+    for (w_shape, b_shape), fan_in in zip(shapes, sizes[:-1], strict=True):
         bound = 1.0 / math.sqrt(fan_in)
-        params.append(
-            {
-                "kernel": jax.random.uniform(kw, (fan_in, fan_out), jnp.float32, -bound, bound),
-                "bias": jax.random.uniform(kb, (fan_out,), jnp.float32, -bound, bound),
-            }
-        )
+        layer = {}
+        for name, shape in (("kernel", w_shape), ("bias", b_shape)):
+            size = math.prod(shape)
+            layer[name] = bound * noise[start : start + size].reshape(shape)
+            start += size
+        params.append(layer)
     return tuple(params)
 
 
