@@ -157,6 +157,37 @@ def act(key, params, obs, eps):
     return jnp.where(explore, random_action, jnp.argmax(q, axis=-1).astype(jnp.int32))
 
 
+@jax.custom_batching.custom_vmap
+def sync_target(sync, params, target_params):
+    """`params` if `sync` else `target_params` (the periodic target copy), as a lax.cond.
+
+    Under vmap a batched predicate would turn lax.cond into a select that rewrites every
+    target weight on every update; the batching rule below keeps one cond on "any seed syncs"
+    and selects per seed only inside it (once per target_network_frequency updates).
+    """
+    return jax.lax.cond(sync, lambda: params, lambda: target_params)
+
+
+@sync_target.def_vmap
+def _sync_target_vmap(axis_size, in_batched, sync, params, target_params):
+    def batched(x, is_batched):
+        return x if is_batched else jnp.broadcast_to(x, (axis_size, *jnp.shape(x)))
+
+    sync = batched(sync, in_batched[0])
+    params = jax.tree.map(batched, params, in_batched[1])
+    target_params = jax.tree.map(batched, target_params, in_batched[2])
+
+    def select():
+        return jax.tree.map(
+            lambda p, t: jnp.where(sync.reshape(-1, *([1] * (p.ndim - 1))), p, t),
+            params,
+            target_params,
+        )
+
+    out = jax.lax.cond(jnp.any(sync), select, lambda: target_params)
+    return out, jax.tree.map(lambda _: True, out)
+
+
 def td_loss(params, target_params, batch, gamma):
     """Mean squared TD error; terminal transitions do not bootstrap, truncated ones do."""
     next_q = jnp.max(q_values(target_params, batch.next_obs), axis=-1)
@@ -181,10 +212,8 @@ def update(train_state, batch: Transition, config):
     )
     params = optax.apply_updates(train_state.params, updates)
     update_step = train_state.update_step + 1
-    target_params = jax.lax.cond(
-        update_step % config.target_network_frequency == 0,
-        lambda: params,
-        lambda: train_state.target_params,
+    target_params = sync_target(
+        update_step % config.target_network_frequency == 0, params, train_state.target_params
     )
     new_state = TrainState(
         params=params, target_params=target_params, opt_state=opt_state, update_step=update_step

@@ -108,6 +108,26 @@ def test_target_syncs_only_every_500_updates(key):
     assert int(state.update_step) == 1001
 
 
+def test_vmapped_target_sync_is_per_seed(key):
+    config = dqn.DQNConfig(hidden_sizes=(8,), batch_size=4, learning_rate=1e-2)
+    batch = random_batch(0, config, lead=(2,))
+    init = jax.vmap(dqn.init, in_axes=(0, None))
+    states = jax.jit(init, static_argnums=1)(jax.random.split(key, 2), config)
+    states = states.replace(update_step=jnp.asarray([0, 200], jnp.int32))
+    update = jax.vmap(dqn.update, in_axes=(0, 0, None))
+
+    def step(state, _):
+        new, _ = update(state, batch, config)
+        synced = jax.tree.map(
+            lambda a, b: jnp.all(a == b, axis=range(1, a.ndim)), new.target_params, new.params
+        )
+        return new, jax.tree.reduce(jnp.logical_and, synced)
+
+    _, synced = jax.jit(lambda s: jax.lax.scan(step, s, None, length=500))(states)
+    np.testing.assert_array_equal(np.flatnonzero(synced[:, 0]), [499])
+    np.testing.assert_array_equal(np.flatnonzero(synced[:, 1]), [299])
+
+
 # A tiny deterministic MDP (2 states one-hot, 2 actions, gamma 0.9):
 # s0 --a0--> s1 (r 0); s0 --a1--> end (r 1); s1 --a0--> end (r 2); s1 --a1--> s0 (r 0).
 # V(s1) = 2, Q(s0, a0) = 1.8 > 1 so V(s0) = 1.8, Q(s1, a1) = 1.62.

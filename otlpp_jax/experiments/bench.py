@@ -1,0 +1,231 @@
+"""`nox -s bench`: every performance figure of DESIGN.md in one JSON, each with its baseline.
+
+Run as `python -m otlpp_jax.experiments.bench --out bench.json`. Each entry of `BENCHMARKS` is
+a function `(Context) -> list[dict]` of figures; add a new one with `@benchmark`. Every figure
+carries the baseline it is a ratio to, measured in the same run, interleaved with the subject
+(baseline, subject, baseline, ...) so that load from other processes hits both alike.
+"""
+
+import argparse
+import dataclasses
+import datetime
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from otlpp_jax import beliefs, dqn, replay, task, team_model
+
+BENCHMARKS = []
+
+
+def benchmark(fn):
+    """Register `fn(ctx) -> list[dict]` as a benchmark (named by the function)."""
+    BENCHMARKS.append(fn)
+    return fn
+
+
+@dataclasses.dataclass
+class Context:
+    """Shared settings and helpers for benchmark functions."""
+
+    repeats: int = 7
+    warmup: int = 2
+
+    def seconds(self, fn, iters=1):
+        """Median wall seconds of `fn()` (blocked until ready) over `repeats`, after warmup."""
+        for _ in range(self.warmup):
+            jax.block_until_ready(fn())
+        times = []
+        for _ in range(self.repeats):
+            start = time.perf_counter()
+            for _ in range(iters):
+                out = fn()
+            jax.block_until_ready(out)
+            times.append((time.perf_counter() - start) / iters)
+        return statistics.median(times)
+
+    def paired(self, subject, baseline, subject_iters=1, baseline_iters=1):
+        """Median seconds of subject and baseline, each repeat measuring both back to back."""
+        for _ in range(self.warmup):
+            jax.block_until_ready(subject())
+            jax.block_until_ready(baseline())
+        pairs = []
+        for _ in range(self.repeats):
+            once = dataclasses.replace(self, repeats=1, warmup=0)
+            pairs.append(
+                (once.seconds(subject, subject_iters), once.seconds(baseline, baseline_iters))
+            )
+        subject_s, baseline_s = (statistics.median(x) for x in zip(*pairs, strict=True))
+        ratio = statistics.median(b / s for s, b in pairs)
+        return subject_s, baseline_s, ratio
+
+
+MATMUL_SHAPE = (2048, 512, 512)
+
+
+def matmul_baseline():
+    """The roofline: a jitted jnp.dot of 2048x512 by 512x512 (float32), and its FLOPs."""
+    m, k, n = MATMUL_SHAPE
+    a = jnp.asarray(np.random.default_rng(0).standard_normal((m, k)), jnp.float32)
+    b = jnp.asarray(np.random.default_rng(1).standard_normal((k, n)), jnp.float32)
+    dot = jax.jit(jnp.dot)
+    return (lambda: dot(a, b)), 2 * m * k * n
+
+
+def _dqn_updates(ctx, num_seeds, updates_per_call=10):
+    config = dqn.DQNConfig()
+    rng = np.random.default_rng(0)
+    lead = (num_seeds,) if num_seeds > 1 else ()
+    shape = (*lead, config.batch_size)
+    batch = replay.Transition(
+        obs=jnp.asarray(rng.standard_normal((*shape, config.num_features)), jnp.float32),
+        action=jnp.asarray(rng.integers(0, config.num_actions, shape), jnp.int32),
+        reward=jnp.asarray(rng.standard_normal(shape), jnp.float32),
+        next_obs=jnp.asarray(rng.standard_normal((*shape, config.num_features)), jnp.float32),
+        terminated=jnp.asarray(rng.random(shape) < 0.05),
+    )
+    update = dqn.update
+    init = dqn.init
+    if num_seeds > 1:
+        update = jax.vmap(dqn.update, in_axes=(0, 0, None))
+        init = jax.vmap(dqn.init, in_axes=(0, None))
+        keys = jax.random.split(jax.random.key(0), num_seeds)
+    else:
+        keys = jax.random.key(0)
+
+    def run(state, batch):
+        def body(state, _):
+            return update(state, batch, config)
+
+        state, losses = jax.lax.scan(body, state, None, length=updates_per_call)
+        return state, losses[-1]
+
+    run = jax.jit(run, donate_argnums=0)
+    cell = [jax.jit(init, static_argnums=1)(keys, config)]
+
+    def subject():
+        cell[0], loss = run(cell[0], batch)
+        return loss
+
+    dot, dot_flops = matmul_baseline()
+    subject_s, dot_s, ratio = ctx.paired(subject, dot, baseline_iters=10)
+    flops = dqn.update_flops(config) * num_seeds * updates_per_call
+    return {
+        "name": f"dqn_update_{num_seeds}_seed" + ("s" if num_seeds > 1 else ""),
+        "seeds": num_seeds,
+        "config": "paper (12 -> 3x512 -> 11, batch 64, Adam)",
+        "updates_per_s": num_seeds * updates_per_call / subject_s,
+        "update_matmul_flops": dqn.update_flops(config),
+        "achieved_flops_per_s": flops / subject_s,
+        "fraction_of_matmul_rate": ratio * flops / dot_flops,
+        "baseline": {
+            "name": "jnp.dot 2048x512 @ 512x512 float32",
+            "flops_per_s": dot_flops / dot_s,
+        },
+        "method": f"jitted lax.scan of {updates_per_call} updates, donated state; median of "
+        f"{ctx.repeats} repeats interleaved with the baseline",
+    }
+
+
+@benchmark
+def dqn_updates(ctx):
+    """DQN update throughput for 1 seed and 8 vmapped seeds vs the matmul roofline."""
+    return [_dqn_updates(ctx, 1), _dqn_updates(ctx, 8)]
+
+
+def _random_library(rng, num_models, num_transitions):
+    models = []
+    for _ in range(num_models):
+        states = rng.uniform(-1, 1, (num_transitions, task.NUM_FEATURES)).astype(np.float32)
+        models.append(team_model.fit(states, states + 0.01))
+    return team_model.stack(models)
+
+
+@benchmark
+def belief_updates(ctx):
+    """UpdateBeliefs latency for 4 and 32 models of 1e4 and 1e5 transitions each."""
+    rng = np.random.default_rng(0)
+    figures = []
+    for num_models in (4, 32):
+        for num_transitions in (10_000, 100_000):
+            library = _random_library(rng, num_models, num_transitions)
+            state = jnp.asarray(rng.uniform(-1, 1, task.NUM_FEATURES), jnp.float32)
+            prior = beliefs.uniform(num_models)
+            stream = jax.jit(lambda x: jnp.sum(x))
+
+            def subject(library=library, state=state, prior=prior):
+                return beliefs.update_beliefs(prior, library, state, state)
+
+            def baseline(library=library, stream=stream):
+                return stream(library.states_t)
+
+            subject_s, baseline_s, ratio = ctx.paired(subject, baseline, 10, 10)
+            figures.append(
+                {
+                    "name": f"belief_update_{num_models}x{num_transitions}",
+                    "models": num_models,
+                    "transitions_per_model": num_transitions,
+                    "latency_ms": 1e3 * subject_s,
+                    "fraction_of_stream_rate": ratio,
+                    "target_ms": 5.0 if (num_models, num_transitions) == (4, 100_000) else None,
+                    "baseline": {
+                        "name": "jitted jnp.sum over the library's stored states",
+                        "latency_ms": 1e3 * baseline_s,
+                        "bytes_per_s": library.states_t.nbytes / baseline_s,
+                    },
+                    "method": f"eager update_beliefs call (validation included), median of "
+                    f"{ctx.repeats} repeats of 10 calls, interleaved with the baseline",
+                }
+            )
+            del library
+    return figures
+
+
+def machine():
+    return {
+        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        "python": sys.version.split()[0],
+        "jax": jax.__version__,
+        "backend": jax.default_backend(),
+        "devices": [str(d) for d in jax.devices()],
+        "cpu_count": os.cpu_count(),
+        "processor": platform.processor() or platform.machine(),
+        "load_average_at_start": os.getloadavg(),
+    }
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default="bench.json", help="path of the JSON to write")
+    parser.add_argument("--only", nargs="*", help="names of the benchmark functions to run")
+    parser.add_argument("--repeats", type=int, default=Context.repeats)
+    args = parser.parse_args(argv)
+    ctx = Context(repeats=args.repeats)
+    known = {fn.__name__ for fn in BENCHMARKS}
+    unknown = set(args.only or ()) - known
+    if unknown:
+        parser.error(f"unknown benchmarks {sorted(unknown)}; known: {sorted(known)}")
+    results = {"machine": machine(), "figures": []}
+    for fn in BENCHMARKS:
+        if args.only and fn.__name__ not in args.only:
+            continue
+        print(f"[bench] {fn.__name__} ...", file=sys.stderr, flush=True)
+        for figure in fn(ctx):
+            figure["benchmark"] = fn.__name__
+            results["figures"].append(figure)
+            print(f"[bench]   {json.dumps(figure)}", file=sys.stderr, flush=True)
+    results["machine"]["load_average_at_end"] = os.getloadavg()
+    with open(args.out, "w") as f:
+        json.dump(results, f, indent=2)
+    print(f"[bench] wrote {args.out}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()
