@@ -1,0 +1,121 @@
+"""Behaviour primitives shared by the agent's actions and the scripted players.
+
+Each returns one player's `Command` fields (turn, dash, kick velocity, kicks) for one cycle,
+built from rcssserver's three basic commands, the way agent2d's behaviours are.
+"""
+
+import jax.numpy as jnp
+
+from otlpp_jax import task
+from surrogate import physics
+
+# A player turns before dashing when its target lies further off its body than this.
+TURN_THRESHOLD = jnp.deg2rad(25.0)
+ARRIVED_DISTANCE = 0.5
+INTERCEPT_HORIZON = 30
+DRIBBLE_ANGLES = jnp.deg2rad(jnp.array([0.0, 30.0, -30.0, 60.0, -60.0, 90.0, -90.0]))
+DRIBBLE_PACE = 0.7  # metres per cycle the ball rolls ahead of a dribbler
+DRIBBLE_SAFETY = 1.5  # metres an opponent must be farther from the spot than the dribbler
+
+
+def go_to(pos, vel, body, target, power=physics.MAX_POWER):
+    """Turn toward `target`, or dash to it when facing it (agent2d's Body_GoToPoint)."""
+    offset = target - (pos + vel)
+    distance = physics.norm(offset)
+    turn = physics.wrap_angle(physics.heading(offset) - body)
+    needs_turn = (jnp.abs(turn) > TURN_THRESHOLD) & (distance > 1.0)
+    arrived = distance < ARRIVED_DISTANCE
+    dash = jnp.where(needs_turn | arrived, 0.0, jnp.minimum(power, distance * 100.0))
+    return jnp.where(needs_turn & ~arrived, turn, 0.0), dash
+
+
+def kick_velocity(ball_pos, target, end_speed):
+    """Ball velocity that sends the ball to `target`, arriving at `end_speed` m/cycle."""
+    offset = target - ball_pos
+    speed = physics.kick_speed_to_reach(physics.norm(offset), end_speed)
+    return physics.unit(physics.heading(offset)) * speed[..., None]
+
+
+def dribble_kick(ball_pos, target):
+    """Ball velocity that rolls the ball to `target` at about a running player's pace, so the
+    dribbler arrives with it (agent2d's dribble kicks for a trap point a few dashes ahead)."""
+    offset = target - ball_pos
+    distance = physics.norm(offset)
+    cycles = jnp.maximum(distance / DRIBBLE_PACE, 1.0)
+    speed = distance * (1.0 - physics.BALL_DECAY) / (1.0 - physics.BALL_DECAY**cycles)
+    return (
+        physics.unit(physics.heading(offset))
+        * jnp.minimum(speed, physics.BALL_SPEED_MAX)[..., None]
+    )
+
+
+def ball_path(ball_pos, ball_vel, horizon=INTERCEPT_HORIZON):
+    """Ball positions for the next `horizon` cycles without kicks (rcssserver decay)."""
+    decay = physics.BALL_DECAY ** jnp.arange(1, horizon + 1)
+    travelled = (1.0 - decay) / (1.0 - physics.BALL_DECAY)
+    return ball_pos + travelled[:, None] * ball_vel
+
+
+def intercepts(pos, ball_pos, ball_vel, speed=0.95 * physics.PLAYER_SPEED_MAX):
+    """Earliest point on the ball's path each player can reach (agent2d's intercept, simplified).
+
+    `pos` is (players, 2); returns the points (players, 2) and the cycles to reach them.
+    One ball path serves every player, so the scripted players and the agent share the cost.
+    """
+    path = ball_path(ball_pos, ball_vel)
+    cycles = jnp.arange(1, INTERCEPT_HORIZON + 1)
+    gap = physics.norm(path[None] - pos[:, None]) - task.KICKABLE_AREA
+    reachable = gap <= speed * cycles
+    first = jnp.where(
+        jnp.any(reachable, axis=1), jnp.argmax(reachable, axis=1), INTERCEPT_HORIZON - 1
+    )
+    return path[first], cycles[first]
+
+
+def clamp_to_field(point, margin=1.0):
+    """Keep a target inside HFO's attacking half."""
+    x = jnp.clip(point[..., 0], margin, task.PITCH_HALF_LENGTH - margin)
+    y = jnp.clip(point[..., 1], -task.PITCH_HALF_WIDTH + margin, task.PITCH_HALF_WIDTH - margin)
+    return jnp.stack([x, y], axis=-1)
+
+
+def best_shot(ball_pos, opponents, reach_radii, num_targets=9, horizon=16):
+    """The shot course (target on the goal line, at full speed) that defenders come closest
+    to missing, and its margin: how many cycles every defender is short of the ball's path
+    before it crosses the line (agent2d's ShootGenerator, reduced to nine targets)."""
+    ys = jnp.linspace(-task.GOAL_HALF_WIDTH + 0.7, task.GOAL_HALF_WIDTH - 0.7, num_targets)
+    targets = jnp.stack([jnp.full_like(ys, task.PITCH_HALF_LENGTH), ys], axis=-1)
+    offsets = targets - ball_pos
+    line_distance = physics.norm(offsets)
+    cycles = jnp.arange(1, horizon + 1)
+    travelled = (
+        physics.BALL_SPEED_MAX * (1.0 - physics.BALL_DECAY**cycles) / (1.0 - physics.BALL_DECAY)
+    )
+    path = ball_pos + physics.unit(physics.heading(offsets))[:, None] * travelled[None, :, None]
+    before_line = travelled[None, :] <= line_distance[:, None] + 1.0
+    gap = physics.norm(path[:, :, None] - opponents[None, None]) - reach_radii
+    spare = gap / physics.PLAYER_SPEED_MAX - cycles[None, :, None]
+    margin = jnp.min(jnp.where(before_line[..., None], spare, jnp.inf), axis=(1, 2))
+    best = jnp.argmax(margin)
+    return targets[best], margin[best]
+
+
+def dribble_target(pos, ball_pos, opponents, distance, wing_angle):
+    """Where to push the ball: the candidate direction within 90 degrees of the goal that
+    gains most ground while no opponent reaches the spot first (agent2d's dribble search,
+    reduced to seven directions), turned `wing_angle` toward the player's own wing."""
+    to_goal = physics.heading(jnp.array(task.GOAL_CENTRE) - pos)
+    wing = jnp.where(pos[1] >= 0.0, 1.0, -1.0)
+    angles = to_goal + wing * wing_angle + DRIBBLE_ANGLES
+    targets = clamp_to_field(ball_pos + physics.unit(angles) * distance, 2.0)
+    my_time = physics.norm(targets - pos)
+    opponent_time = jnp.min(physics.norm(targets[:, None] - opponents[None]), axis=1)
+    safe = opponent_time > my_time + DRIBBLE_SAFETY
+    progress = -physics.norm(targets - jnp.array(task.GOAL_CENTRE))
+    score = jnp.where(safe, progress, progress - 1e3 - 10.0 * (my_time - opponent_time))
+    return targets[jnp.argmax(score)]
+
+
+def away_from(pos, other, distance=10.0):
+    """A point `distance` metres from `pos`, straight away from `other`, kept on the field."""
+    return clamp_to_field(pos + physics.unit(physics.heading(pos - other)) * distance)

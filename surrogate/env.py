@@ -1,0 +1,223 @@
+"""The 2v2 half-field soccer surrogate in gymnax 1.0's functional shape.
+
+`obs, state = env.reset(key, params)`;
+`obs, state, reward, terminated, truncated, info = env.step(key, state, action, params)`.
+One step is one agent decision: one 100 ms cycle, or `task.NOOP_HOLD_STEPS` cycles for NOOP.
+Episodes reset automatically; `info["final_observation"]` holds the last observation of the
+episode that just ended. Every function jits and vmaps over keys, states, actions and params.
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from otlpp_jax import task
+from surrogate import actions, controllers, defense, features, physics, rules, styles, teammate
+from surrogate.defense import DefenseParams
+from surrogate.features import AGENT, DEFENDER, GOALIE, TEAMMATE
+
+NUM_PLAYERS = 4
+MAX_UNTOUCHED = 100  # bin/HFO --untouched-time
+MAX_CYCLES = 1000  # bin/HFO --frames-per-trial
+
+
+@struct.dataclass
+class EnvParams:
+    """Everything that varies between envs of one batch: the teammate and the rules."""
+
+    style: styles.TeammateStyle
+    defense: DefenseParams = DefenseParams()
+    max_untouched: int = MAX_UNTOUCHED
+    max_cycles: int = MAX_CYCLES
+
+
+@struct.dataclass
+class EnvState:
+    """The world: players are (agent, teammate, goalie, defender) on the leading axis."""
+
+    pos: jax.Array  # (4, 2) metres
+    vel: jax.Array  # (4, 2) metres per cycle
+    body: jax.Array  # (4,) radians
+    stamina: jax.Array  # (4,)
+    ball_pos: jax.Array  # (2,)
+    ball_vel: jax.Array  # (2,)
+    cycle: jax.Array  # cycles since the trial started
+    steps: jax.Array  # agent decisions since the trial started
+    untouched: jax.Array  # cycles since a player was last within kickable distance
+    take_time: jax.Array  # cycles a defender has held the ball
+    last_action_ok: jax.Array  # the last action was possible (HFO's feature 22)
+
+
+def _check_key(key):
+    """Eager check that `key` is one PRNG key (raw uint32[2] or a typed key scalar)."""
+    if isinstance(key, jax.core.Tracer):
+        return
+    key = jnp.asarray(key) if not jax.dtypes.issubdtype(key.dtype, jax.dtypes.prng_key) else key
+    typed = jax.dtypes.issubdtype(key.dtype, jax.dtypes.prng_key)
+    if (typed and key.shape != ()) or (
+        not typed and (key.shape != (2,) or key.dtype != jnp.uint32)
+    ):
+        raise ValueError(
+            f"expected one PRNG key (jax.random.key(seed) or PRNGKey(seed), shape (2,) uint32), "
+            f"got shape {key.shape} dtype {key.dtype}; vmap over a batch of keys instead"
+        )
+
+
+def _check_action(action):
+    """Eager check that `action` is in 0..NUM_ACTIONS-1; under jit it is clamped instead."""
+    if isinstance(action, jax.core.Tracer):
+        return
+    values = np.asarray(action)
+    if not np.issubdtype(values.dtype, np.integer) or np.any(
+        (values < 0) | (values >= task.NUM_ACTIONS)
+    ):
+        raise ValueError(
+            f"action {action!r} is not a valid action: expected an integer in "
+            f"0..{task.NUM_ACTIONS - 1} ({', '.join(a.name for a in task.Action)})"
+        )
+
+
+def observe(state):
+    """The 24 HFO features and the paper's 12-feature observation of `state`."""
+    hfo = features.hfo_features(
+        state.pos, state.body, state.ball_pos, state.stamina, state.last_action_ok
+    )
+    return task.select_features(hfo), hfo
+
+
+def _simulate_cycle(key, state, agent_action, params):
+    """One cycle: every player's command, kicks, movement, then the referee."""
+    kick_key, move_key, ball_key, pass_key = jax.random.split(key, 4)
+    points, cycles = controllers.intercepts(state.pos, state.ball_pos, state.ball_vel)
+    agent = actions.agent_command(agent_action, state, points)
+    mate = teammate.teammate_command(pass_key, state, params.style, points, cycles)
+    goalie = defense.goalie_command(state, params.defense, points, cycles)
+    defender = defense.defender_command(state, params.defense, points, cycles)
+    order = (AGENT, TEAMMATE, GOALIE, DEFENDER)
+    assert order == tuple(range(NUM_PLAYERS))
+    zero_kick = jnp.zeros(2)
+    command = physics.Command(
+        turn=jnp.stack([agent[0], mate[0], goalie[0], defender[0]]),
+        dash=jnp.stack([agent[1], mate[1], goalie[1], defender[1]]),
+        kick=jnp.stack([agent[2], mate[2], zero_kick, zero_kick]),
+        kicks=jnp.stack([agent[3], mate[3], False, False]),
+    )
+    ball_vel = physics.apply_kicks(
+        kick_key, command, state.pos, state.body, state.ball_pos, state.ball_vel
+    )
+    pos, vel, body, stamina = physics.move_players(
+        move_key, command, state.pos, state.vel, state.body, state.stamina
+    )
+    ball_pos, ball_vel = physics.move_ball(ball_key, state.ball_pos, ball_vel)
+    cycle = state.cycle + 1
+    status, take_time, untouched = rules.referee(
+        state.ball_pos,
+        ball_pos,
+        pos,
+        state.take_time,
+        state.untouched,
+        cycle,
+        params.max_untouched,
+        params.max_cycles,
+    )
+    state = state.replace(
+        pos=pos,
+        vel=vel,
+        body=body,
+        stamina=stamina,
+        ball_pos=ball_pos,
+        ball_vel=ball_vel,
+        cycle=cycle,
+        take_time=take_time,
+        untouched=untouched,
+    )
+    return state, status
+
+
+class HalfField2v2:
+    """HFO 2v2: the agent and a scripted teammate against a scripted goalie and defender."""
+
+    num_actions = task.NUM_ACTIONS
+    observation_shape = (task.NUM_FEATURES,)
+
+    def reset(self, key, params):
+        """A new trial: (obs, state)."""
+        _check_key(key)
+        return self._reset(key, params)
+
+    def _reset(self, key, params):
+        place_key, body_key = jax.random.split(key)
+        ball, pos = rules.initial_positions(place_key)
+        state = EnvState(
+            pos=pos,
+            vel=jnp.zeros((NUM_PLAYERS, 2)),
+            body=jax.random.uniform(body_key, (NUM_PLAYERS,), minval=-jnp.pi, maxval=jnp.pi),
+            stamina=jnp.full((NUM_PLAYERS,), physics.STAMINA_MAX),
+            ball_pos=ball,
+            ball_vel=jnp.zeros(2),
+            cycle=jnp.zeros((), jnp.int32),
+            steps=jnp.zeros((), jnp.int32),
+            untouched=jnp.zeros((), jnp.int32),
+            take_time=jnp.zeros((), jnp.int32),
+            last_action_ok=jnp.ones((), bool),
+        )
+        return observe(state)[0], state
+
+    def step(self, key, state, action, params):
+        """One agent decision; resets automatically when the trial ends.
+
+        An action outside 0..10 raises a ValueError when called eagerly; under jit it is
+        clamped into range.
+        """
+        _check_key(key)
+        _check_action(action)
+        return self._step(key, state, action, params)
+
+    def _step(self, key, state, action, params):
+        step_key, reset_key = jax.random.split(key)
+        action = jnp.clip(jnp.asarray(action, jnp.int32), 0, task.NUM_ACTIONS - 1)
+        kickable = physics.norm(state.ball_pos - state.pos[AGENT]) <= task.KICKABLE_AREA
+        resolved = task.resolve_action(action, kickable)
+        is_kick = jnp.isin(action, jnp.asarray(task.KICK_ACTIONS))
+        num_cycles = jnp.where(resolved == task.Action.NOOP, task.NOOP_HOLD_STEPS, 1)
+        state = state.replace(last_action_ok=~is_kick | kickable, steps=state.steps + 1)
+
+        def running(carry):
+            i, _, _, status = carry
+            return (i < num_cycles) & (status == task.Status.IN_GAME)
+
+        def one_cycle(carry):
+            i, cycle_key, world, _ = carry
+            cycle_key, sub = jax.random.split(cycle_key)
+            agent_action = jnp.where(i == 0, resolved, task.Action.NOOP)
+            world, status = _simulate_cycle(sub, world, agent_action, params)
+            return i + 1, cycle_key, world, status
+
+        start = (jnp.zeros((), jnp.int32), step_key, state, jnp.int32(task.Status.IN_GAME))
+        cycles_run, _, state, status = jax.lax.while_loop(running, one_cycle, start)
+        obs, hfo = observe(state)
+
+        done = status != task.Status.IN_GAME
+        truncated = (status == task.Status.OUT_OF_TIME) & (state.cycle >= params.max_cycles)
+        terminated = done & ~truncated
+        reset_obs, reset_state = self._reset(reset_key, params)
+        next_state = jax.tree.map(lambda r, s: jnp.where(done, r, s), reset_state, state)
+        next_obs = jnp.where(done, reset_obs, obs)
+        info = {
+            "status": status,
+            "hfo_features": hfo,
+            "final_observation": obs,
+            "cycles": cycles_run,
+            "episode_cycles": state.cycle,
+            "episode_steps": state.steps,
+        }
+        return next_obs, next_state, task.reward(status), terminated, truncated, info
+
+
+def make(style="agent2d"):
+    """`env, params = make("agent2d")`, or `make(TeammateStyle(...))` for any teammate."""
+    if isinstance(style, str):
+        style = styles.style_by_name(style)
+    styles.validate(style)
+    return HalfField2v2(), EnvParams(style=style)

@@ -1,0 +1,145 @@
+"""One 100 ms simulation cycle, close to rcssserver's defaults (player type 0, no wind).
+
+Each player sends one command per cycle, as in rcssserver: a turn, a dash along its body, or a
+kick. A `Command` holds all three; the controllers fill in one and leave the others at zero.
+Kicks are given as the ball velocity wanted; `apply_kicks` turns that into a power-limited
+acceleration with rcssserver's kick effectiveness and noise.
+"""
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from otlpp_jax import task
+
+BALL_DECAY = 0.94
+BALL_SPEED_MAX = 3.0
+BALL_ACCEL_MAX = 2.7
+BALL_RAND = 0.05
+PLAYER_DECAY = 0.4
+PLAYER_SPEED_MAX = 1.05
+PLAYER_ACCEL_MAX = 1.0
+PLAYER_RAND = 0.1
+DASH_POWER_RATE = 0.006
+MAX_POWER = 100.0
+KICK_POWER_RATE = 0.027
+KICK_RAND = 0.1
+INERTIA_MOMENT = 5.0
+MAX_MOMENT = jnp.pi
+STAMINA_MAX = 8000.0
+STAMINA_INC_MAX = 45.0
+
+
+@struct.dataclass
+class Command:
+    """One cycle's command per player (leading axis: players)."""
+
+    turn: jax.Array  # wanted body turn, radians (limited by inertia)
+    dash: jax.Array  # dash power in [0, 100] along the body
+    kick: jax.Array  # (.., 2) wanted ball velocity after the kick, m/cycle
+    kicks: jax.Array  # bool: this player kicks (only effective when kickable)
+
+
+def idle(num_players):
+    """A command that does nothing, for `num_players` players."""
+    return Command(
+        turn=jnp.zeros(num_players),
+        dash=jnp.zeros(num_players),
+        kick=jnp.zeros((num_players, 2)),
+        kicks=jnp.zeros(num_players, bool),
+    )
+
+
+def wrap_angle(angle):
+    """Angle in [-pi, pi)."""
+    return (angle + jnp.pi) % (2 * jnp.pi) - jnp.pi
+
+
+def unit(angle):
+    """Unit vector at `angle` (last axis of size 2)."""
+    return jnp.stack([jnp.cos(angle), jnp.sin(angle)], axis=-1)
+
+
+def heading(vector):
+    """Direction of a vector (last axis of size 2), radians."""
+    return jnp.arctan2(vector[..., 1], vector[..., 0])
+
+
+def norm(vector):
+    """Euclidean length over the last axis."""
+    return jnp.sqrt(jnp.sum(vector**2, axis=-1) + 1e-12)
+
+
+def limit(vector, max_length):
+    """Scale `vector` down to at most `max_length` (last axis)."""
+    length = norm(vector)
+    return vector * jnp.minimum(1.0, max_length / length)[..., None]
+
+
+def kick_effectiveness(player_pos, player_body, ball_pos):
+    """rcssserver's kick power reduction for the ball's distance and direction from the body."""
+    offset = ball_pos - player_pos
+    dir_diff = jnp.abs(wrap_angle(heading(offset) - player_body)) / jnp.pi
+    dist_diff = jnp.maximum(0.0, norm(offset) - task.PLAYER_SIZE - task.BALL_SIZE)
+    dist_diff = jnp.minimum(dist_diff / task.KICKABLE_MARGIN, 1.0)
+    return 1.0 - 0.25 * dir_diff - 0.25 * dist_diff, dir_diff, dist_diff
+
+
+def apply_kicks(key, command, player_pos, player_body, ball_pos, ball_vel):
+    """Ball velocity after this cycle's kicks; the first kickable kicker in player order wins."""
+    distance = norm(ball_pos - player_pos)
+    kicking = command.kicks & (distance <= task.KICKABLE_AREA)
+    effectiveness, dir_diff, dist_diff = kick_effectiveness(player_pos, player_body, ball_pos)
+    max_accel = jnp.minimum(KICK_POWER_RATE * MAX_POWER * effectiveness, BALL_ACCEL_MAX)
+    accel = limit(command.kick - ball_vel, max_accel)
+    power = norm(accel) / (KICK_POWER_RATE * effectiveness)
+    noise_radius = KICK_RAND * power / MAX_POWER * (0.5 + 0.25 * (dir_diff + dist_diff))
+    angle_key, radius_key = jax.random.split(key)
+    noise_angle = jax.random.uniform(angle_key, kicking.shape, minval=-jnp.pi, maxval=jnp.pi)
+    noise = (
+        unit(noise_angle)
+        * (noise_radius * jax.random.uniform(radius_key, kicking.shape))[..., None]
+    )
+    first = jnp.argmax(kicking)
+    new_vel = limit(ball_vel + accel[first] + noise[first], BALL_SPEED_MAX)
+    return jnp.where(kicking[first], new_vel, ball_vel)
+
+
+def move_players(key, command, pos, vel, body, stamina):
+    """Turn, dash and move every player one cycle (rcssserver's inertia, decay and noise)."""
+    speed = norm(vel)
+    max_turn = MAX_MOMENT / (1.0 + INERTIA_MOMENT * speed)
+    body = wrap_angle(body + jnp.clip(command.turn, -max_turn, max_turn))
+    effort_power = jnp.minimum(command.dash, stamina)
+    accel = limit(unit(body) * (DASH_POWER_RATE * effort_power)[:, None], PLAYER_ACCEL_MAX)
+    vel = limit(vel + accel, PLAYER_SPEED_MAX)
+    noise = jax.random.uniform(key, vel.shape, minval=-1.0, maxval=1.0) * PLAYER_RAND
+    pos = pos + vel + noise * norm(vel)[:, None]
+    stamina = jnp.clip(stamina - effort_power + STAMINA_INC_MAX, 0.0, STAMINA_MAX)
+    return pos, vel * PLAYER_DECAY, body, stamina
+
+
+def move_ball(key, pos, vel):
+    """Move the ball one cycle with rcssserver's decay and noise; returns (old, new) positions."""
+    noise = jax.random.uniform(key, vel.shape, minval=-1.0, maxval=1.0) * BALL_RAND * norm(vel)
+    new_pos = pos + vel + noise
+    return new_pos, vel * BALL_DECAY
+
+
+def kick_speed_to_reach(distance, end_speed):
+    """Initial ball speed that covers `distance` and still moves at `end_speed` on arrival."""
+    return jnp.minimum(distance * (1.0 - BALL_DECAY) + end_speed, BALL_SPEED_MAX)
+
+
+def ball_travel(speed):
+    """Total distance a ball kicked at `speed` rolls before it stops (geometric decay)."""
+    return speed / (1.0 - BALL_DECAY)
+
+
+def segment_distance(point, start, end):
+    """Distance from `point` to the segment start-end (for catches during a fast cycle)."""
+    segment = end - start
+    t = jnp.clip(
+        jnp.sum((point - start) * segment, -1) / (jnp.sum(segment**2, -1) + 1e-9), 0.0, 1.0
+    )
+    return norm(point - (start + t[..., None] * segment))

@@ -1,0 +1,103 @@
+"""How a trial starts and ends, as rcssserver's `HFORef` (src/referee.cpp) does it.
+
+Start (`HFORef::resetField`): ball uniform in x in [0, 0.2] * half length, y in [-0.8, 0.8] *
+half width; each attacker at the ball plus 10.5 m * (U(0, 1) + offset), offsets drawn without
+replacement from ten fixed ones; the goalie on the goal line centre; the defender uniform in
+x in [42, 52.5], |y| <= 27.2. End (`HFORef::analyse`), checked in this order: GOAL (the ball
+crosses the goal line inside the mouth), OUT_OF_BOUNDS (ball outside the attacking half),
+CAPTURED_BY_DEFENSE (a defender within kickable distance of the ball for 2 cycles, or the goalie
+at once), OUT_OF_TIME (no player within kickable distance for more than `max_untouched`
+cycles, or the trial longer than `max_cycles`).
+"""
+
+import jax
+import jax.numpy as jnp
+
+from otlpp_jax import task
+from surrogate import physics
+from surrogate.features import DEFENDER, GOALIE
+
+BALL_X_RANGE = (0.0, 0.2 * task.PITCH_HALF_LENGTH)
+BALL_Y_RANGE = (-0.8 * task.PITCH_HALF_WIDTH, 0.8 * task.PITCH_HALF_WIDTH)
+START_OFFSETS = jnp.array(
+    [[-1, -1], [-1, 1], [1, 1], [1, -1], [0, 2], [0, -2], [-2, -2], [-2, 2], [2, 2], [2, -2]],
+    jnp.float32,
+)
+OFFSET_SCALE = 0.1 * 2 * task.PITCH_HALF_LENGTH
+TURNOVER_CYCLES = 2
+GOALIE_CATCH_AREA = 1.25  # agent2d catches inside catchable_area - 0.05; the catch then ends it
+GOAL_POST_RADIUS = 0.06
+PENALTY_AREA_LENGTH = 16.5
+
+
+def initial_positions(key):
+    """Ball and player positions at the start of a trial (agent, teammate, goalie, defender)."""
+    ball_key, offset_key, jitter_key, defender_key = jax.random.split(key, 4)
+    ball = jax.random.uniform(
+        ball_key,
+        (2,),
+        minval=jnp.array([BALL_X_RANGE[0], BALL_Y_RANGE[0]]),
+        maxval=jnp.array([BALL_X_RANGE[1], BALL_Y_RANGE[1]]),
+    )
+    offsets = START_OFFSETS[jax.random.permutation(offset_key, START_OFFSETS.shape[0])[:2]]
+    attackers = ball + OFFSET_SCALE * (jax.random.uniform(jitter_key, (2, 2)) + offsets)
+    attackers = jnp.stack(
+        [
+            jnp.clip(attackers[:, 0], -0.1, task.PITCH_HALF_LENGTH),
+            jnp.clip(attackers[:, 1], -0.4 * task.PITCH_WIDTH, 0.4 * task.PITCH_WIDTH),
+        ],
+        axis=-1,
+    )
+    goalie = jnp.array([[task.PITCH_HALF_LENGTH, 0.0]])
+    defender = jax.random.uniform(
+        defender_key,
+        (1, 2),
+        minval=jnp.array([0.8 * task.PITCH_HALF_LENGTH, -0.4 * task.PITCH_WIDTH]),
+        maxval=jnp.array([task.PITCH_HALF_LENGTH, 0.4 * task.PITCH_WIDTH]),
+    )
+    return ball, jnp.concatenate([attackers, goalie, defender], axis=0)
+
+
+def crossed_goal_line(old_ball, new_ball):
+    """The ball crossed the goal line between the posts during this cycle."""
+    line = task.PITCH_HALF_LENGTH + task.BALL_SIZE
+    crosses = (old_ball[0] <= line) & (new_ball[0] > line)
+    t = (line - old_ball[0]) / jnp.maximum(new_ball[0] - old_ball[0], 1e-6)
+    y_at_line = old_ball[1] + t * (new_ball[1] - old_ball[1])
+    return crosses & (jnp.abs(y_at_line) <= task.GOAL_HALF_WIDTH + GOAL_POST_RADIUS)
+
+
+def in_play_area(ball):
+    """HFORef::inHFOArea: inside the attacking half, touchlines included."""
+    return (
+        (ball[0] >= 0.0)
+        & (ball[0] <= task.PITCH_HALF_LENGTH)
+        & (jnp.abs(ball[1]) <= task.PITCH_HALF_WIDTH)
+    )
+
+
+def referee(old_ball, new_ball, pos, take_time, untouched, cycle, max_untouched, max_cycles):
+    """This cycle's status and the referee's counters (take_time, untouched)."""
+    distances = physics.norm(new_ball - pos)
+    near = distances <= task.KICKABLE_AREA
+    defense_near = near[GOALIE] | near[DEFENDER]
+    take_time = jnp.where(defense_near, take_time + 1, jnp.where(jnp.any(near), 0, take_time))
+    untouched = jnp.where(jnp.any(near), 0, untouched + 1)
+    goalie_catches = (distances[GOALIE] <= GOALIE_CATCH_AREA) & (
+        new_ball[0] >= task.PITCH_HALF_LENGTH - PENALTY_AREA_LENGTH
+    )
+    goal = crossed_goal_line(old_ball, new_ball)
+    out = ~in_play_area(new_ball)
+    captured = (take_time >= TURNOVER_CYCLES) | goalie_catches
+    timed_out = (untouched > max_untouched) | (cycle >= max_cycles)
+    status = jnp.select(
+        [goal, out, captured, timed_out],
+        [
+            task.Status.GOAL,
+            task.Status.OUT_OF_BOUNDS,
+            task.Status.CAPTURED_BY_DEFENSE,
+            task.Status.OUT_OF_TIME,
+        ],
+        task.Status.IN_GAME,
+    ).astype(jnp.int32)
+    return status, take_time, untouched

@@ -1,0 +1,159 @@
+"""Teammate styles as data: one dataclass of floats, the five named styles points in it.
+
+The styles differ where ad hoc teamwork needs them to: where the teammate goes (the team model
+sees only its x, y) and what makes a good partner for it. `random_style` samples unseen
+teammates from the same box.
+"""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+
+@struct.dataclass
+class TeammateStyle:
+    """How the scripted teammate plays. Distances in metres, angles in radians."""
+
+    shoot_range: float  # shoots when this close to the goal centre...
+    shot_safety: float  # ...and defenders miss the shot's path by at least this many cycles
+    pass_tendency: float  # chance per decision with the ball of passing to an open agent
+    pass_opening: float  # smallest pass opening angle it passes through
+    dribble_distance: float  # how far ahead it kicks the ball when dribbling
+    dribble_angle: float  # how far its dribble line turns from the goal toward the wing
+    support_depth: float  # where it waits when the agent has the ball: metres ahead of it...
+    support_width: float  # ...and metres to the side, away from the agent
+    marking_response: float  # how far it moves away from the nearest defender when waiting
+    intercept_margin: float  # leaves a loose ball to the agent unless this much nearer to it
+    run_power: float  # dash power while positioning (intercepts are always at full power)
+
+
+# Valid range of every field: the box `random_style` samples and `validate` checks.
+STYLE_BOUNDS = {
+    "shoot_range": (8.0, 32.0),
+    "shot_safety": (-3.0, 3.0),
+    "pass_tendency": (0.0, 1.0),
+    "pass_opening": (0.0, 0.75),
+    "dribble_distance": (1.0, 10.0),
+    "dribble_angle": (0.0, 1.2),
+    "support_depth": (-15.0, 20.0),
+    "support_width": (0.0, 25.0),
+    "marking_response": (0.0, 8.0),
+    "intercept_margin": (-5.0, 5.0),
+    "run_power": (30.0, 100.0),
+}
+FIELDS = tuple(f.name for f in dataclasses.fields(TeammateStyle))
+assert set(FIELDS) == set(STYLE_BOUNDS)
+
+STYLES = {
+    # Balanced agent2d: shoots from middle range, dribbles toward goal, supports at an angle.
+    "agent2d": TeammateStyle(
+        shoot_range=20.0,
+        shot_safety=-1.0,
+        pass_tendency=0.08,
+        pass_opening=0.3,
+        dribble_distance=3.0,
+        dribble_angle=0.3,
+        support_depth=6.0,
+        support_width=10.0,
+        marking_response=2.0,
+        intercept_margin=-3.0,
+        run_power=80.0,
+    ),
+    # A finisher: shoots from far with little opening, waits high and central for the pass.
+    "helios": TeammateStyle(
+        shoot_range=30.0,
+        shot_safety=-1.0,
+        pass_tendency=0.02,
+        pass_opening=0.5,
+        dribble_distance=2.0,
+        dribble_angle=0.1,
+        support_depth=14.0,
+        support_width=4.0,
+        marking_response=5.0,
+        intercept_margin=-2.0,
+        run_power=100.0,
+    ),
+    # A passer: rarely shoots, gives the ball away early, trails behind the play.
+    "aut": TeammateStyle(
+        shoot_range=10.0,
+        shot_safety=1.5,
+        pass_tendency=0.6,
+        pass_opening=0.15,
+        dribble_distance=2.0,
+        dribble_angle=0.5,
+        support_depth=-8.0,
+        support_width=8.0,
+        marking_response=1.0,
+        intercept_margin=2.0,
+        run_power=60.0,
+    ),
+    # A dribbler: long runs down the wing with the ball, keeps it, supports wide.
+    "gliders": TeammateStyle(
+        shoot_range=16.0,
+        shot_safety=0.5,
+        pass_tendency=0.03,
+        pass_opening=0.5,
+        dribble_distance=8.0,
+        dribble_angle=0.9,
+        support_depth=2.0,
+        support_width=20.0,
+        marking_response=3.0,
+        intercept_margin=-4.0,
+        run_power=90.0,
+    ),
+    # A runner into space: sprints deep behind the defence, waits for a through ball.
+    "receptivity": TeammateStyle(
+        shoot_range=24.0,
+        shot_safety=0.0,
+        pass_tendency=0.25,
+        pass_opening=0.3,
+        dribble_distance=5.0,
+        dribble_angle=0.2,
+        support_depth=20.0,
+        support_width=15.0,
+        marking_response=7.0,
+        intercept_margin=4.0,
+        run_power=100.0,
+    ),
+}
+
+
+def validate(style: TeammateStyle) -> TeammateStyle:
+    """Check every field is a finite number inside STYLE_BOUNDS (eagerly; raises ValueError)."""
+    if not isinstance(style, TeammateStyle):
+        raise TypeError(f"expected a TeammateStyle, got {type(style).__name__}")
+    for name in FIELDS:
+        low, high = STYLE_BOUNDS[name]
+        values = np.asarray(getattr(style, name), dtype=np.float64)
+        if not np.all(np.isfinite(values)) or np.any(values < low) or np.any(values > high):
+            raise ValueError(
+                f"TeammateStyle.{name}={getattr(style, name)!r} is outside its valid range "
+                f"[{low}, {high}]"
+            )
+    return style
+
+
+def style_by_name(name: str) -> TeammateStyle:
+    """A named style; unknown names raise a ValueError listing the valid ones."""
+    if name not in STYLES:
+        raise ValueError(f"unknown teammate style {name!r}; valid styles: {sorted(STYLES)}")
+    return STYLES[name]
+
+
+def random_style(key: jax.Array) -> TeammateStyle:
+    """An unseen teammate: every field uniform in its STYLE_BOUNDS range (jittable)."""
+    keys = jax.random.split(key, len(FIELDS))
+    return TeammateStyle(
+        **{
+            name: jax.random.uniform(k, minval=STYLE_BOUNDS[name][0], maxval=STYLE_BOUNDS[name][1])
+            for name, k in zip(FIELDS, keys, strict=True)
+        }
+    )
+
+
+def stack(styles) -> TeammateStyle:
+    """Stack styles on a leading axis, so one vmapped batch of envs can mix teammates."""
+    return jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x, jnp.float32) for x in xs]), *styles)
