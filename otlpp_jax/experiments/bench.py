@@ -51,17 +51,22 @@ class Context:
             times.append((time.perf_counter() - start) / iters)
         return statistics.median(times)
 
-    def paired(self, subject, baseline, subject_iters=1, baseline_iters=1):
-        """Median seconds of subject and baseline, each repeat measuring both back to back."""
+    def paired(self, subject, baseline, subject_iters=1):
+        """Median seconds of subject and baseline, each repeat measuring both back to back.
+
+        The baseline is repeated to last about as long as the subject, so that both see the
+        same load; the ratio is the median over repeats of baseline / subject per call.
+        """
         for _ in range(self.warmup):
             jax.block_until_ready(subject())
             jax.block_until_ready(baseline())
-        pairs = []
-        for _ in range(self.repeats):
-            once = dataclasses.replace(self, repeats=1, warmup=0)
-            pairs.append(
-                (once.seconds(subject, subject_iters), once.seconds(baseline, baseline_iters))
-            )
+        once = dataclasses.replace(self, repeats=1, warmup=0)
+        ratio_guess = once.seconds(subject, subject_iters) / once.seconds(baseline)
+        baseline_iters = max(1, round(ratio_guess))
+        pairs = [
+            (once.seconds(subject, subject_iters), once.seconds(baseline, baseline_iters))
+            for _ in range(self.repeats)
+        ]
         subject_s, baseline_s = (statistics.median(x) for x in zip(*pairs, strict=True))
         ratio = statistics.median(b / s for s, b in pairs)
         return subject_s, baseline_s, ratio
@@ -115,7 +120,7 @@ def _dqn_updates(ctx, num_seeds, updates_per_call=10):
         return loss
 
     dot, dot_flops = matmul_baseline()
-    subject_s, dot_s, ratio = ctx.paired(subject, dot, baseline_iters=10)
+    subject_s, dot_s, ratio = ctx.paired(subject, dot)
     flops = dqn.update_flops(config) * num_seeds * updates_per_call
     return {
         "name": f"dqn_update_{num_seeds}_seed" + ("s" if num_seeds > 1 else ""),
@@ -130,7 +135,7 @@ def _dqn_updates(ctx, num_seeds, updates_per_call=10):
             "flops_per_s": dot_flops / dot_s,
         },
         "method": f"jitted lax.scan of {updates_per_call} updates, donated state; median of "
-        f"{ctx.repeats} repeats interleaved with the baseline",
+        f"{ctx.repeats} repeats interleaved with an equally long baseline",
     }
 
 
@@ -166,7 +171,7 @@ def belief_updates(ctx):
             def baseline(library=library, stream=stream):
                 return stream(library.states_t)
 
-            subject_s, baseline_s, ratio = ctx.paired(subject, baseline, 10, 10)
+            subject_s, baseline_s, ratio = ctx.paired(subject, baseline, subject_iters=10)
             figures.append(
                 {
                     "name": f"belief_update_{num_models}x{num_transitions}",
@@ -181,7 +186,8 @@ def belief_updates(ctx):
                         "bytes_per_s": library.states_t.nbytes / baseline_s,
                     },
                     "method": f"eager update_beliefs call (validation included), median of "
-                    f"{ctx.repeats} repeats of 10 calls, interleaved with the baseline",
+                    f"{ctx.repeats} repeats of 10 calls, interleaved with an equally long "
+                    "baseline",
                 }
             )
             del library
