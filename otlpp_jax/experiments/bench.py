@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+import surrogate
 from otlpp_jax import beliefs, dqn, replay, task, team_model
 
 BENCHMARKS = []
@@ -191,6 +192,127 @@ def belief_updates(ctx):
                 }
             )
             del library
+    return figures
+
+
+HFO_STEPS_PER_S = 1300.0  # real HFO server, --fullstate, 2-core machine (issue 2)
+SURROGATE_STEPS = {1: 200, 64: 200, 4096: 50}  # scanned steps per call, by batch size
+
+
+def _surrogate_scan(batch, num_steps):
+    """A jitted lax.scan of `num_steps` vmapped env steps with uniform random actions, over
+    `batch` agent2d envs; `subject()` runs it once, carrying (and donating) the env state."""
+    env, params = surrogate.make("agent2d")
+
+    def run(state, key):
+        def body(state, step_key):
+            action_key, env_key = jax.random.split(step_key)
+            actions = jax.random.randint(action_key, (batch,), 0, task.NUM_ACTIONS)
+            _, state, _, _, _, info = jax.vmap(env.step, in_axes=(0, 0, 0, None))(
+                jax.random.split(env_key, batch), state, actions, params
+            )
+            return state, jnp.sum(info["cycles"])
+
+        state, cycles = jax.lax.scan(body, state, jax.random.split(key, num_steps))
+        return state, jnp.sum(cycles)
+
+    run = jax.jit(run, donate_argnums=0)
+    reset = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))
+    _, state = reset(jax.random.split(jax.random.key(0), batch), params)
+    # Strong types, so the donated carry keeps one signature (reset's stamina is weak).
+    cell = [jax.tree.map(lambda x: jnp.asarray(x, x.dtype), state), jax.random.key(1), []]
+
+    def subject():
+        cell[1], key = jax.random.split(cell[1])
+        cell[0], cycles = run(cell[0], key)
+        cell[2].append(cycles)
+        return cycles
+
+    def cycles_per_step():
+        done = [int(c) for c in cell[2]]
+        return sum(done) / (len(done) * batch * num_steps)
+
+    return subject, cycles_per_step
+
+
+def _surrogate_python_loop(num_steps):
+    """Baseline for batch 1: a plain Python loop over the jitted single-env step."""
+    env, params = surrogate.make("agent2d")
+    step = jax.jit(env.step)
+    _, state = env.reset(jax.random.key(0), params)
+    cell = [jax.tree.map(lambda x: jnp.asarray(x, x.dtype), state), jax.random.key(2)]
+
+    def baseline():
+        for _ in range(num_steps):
+            cell[1], action_key, env_key = jax.random.split(cell[1], 3)
+            action = jax.random.randint(action_key, (), 0, task.NUM_ACTIONS)
+            _, cell[0], reward, *_ = step(env_key, cell[0], action, params)
+        return reward
+
+    return baseline
+
+
+@benchmark
+def surrogate_steps(ctx):
+    """Surrogate env steps/s (and 100 ms cycles/s) at batch 1, 64 and 4096, random actions.
+
+    Batch 1 is paired with a Python loop over the jitted step; larger batches with the
+    batch-1 scan. Every figure also gives its ratio to the real HFO server's 1,300 steps/s
+    (a stated reference from issue 2, not measured here)."""
+    figures = []
+    one_steps = SURROGATE_STEPS[1]
+    one, one_cycles = _surrogate_scan(1, one_steps)
+    loop_steps = 50
+    loop = _surrogate_python_loop(loop_steps)
+    one_s, loop_s, ratio = ctx.paired(one, loop)
+    one_rate = one_steps / one_s
+    figures.append(
+        {
+            "name": "surrogate_env_steps_batch_1",
+            "batch": 1,
+            "env_steps_per_s": one_rate,
+            "cycles_per_s": one_rate * one_cycles(),
+            "cycles_per_step": one_cycles(),
+            "ratio_to_hfo": one_rate / HFO_STEPS_PER_S,
+            "ratio_to_batch_1": 1.0,
+            "ratio_to_python_loop": ratio * one_steps / loop_steps,
+            "baseline": {
+                "name": "Python loop over jax.jit(env.step), one env, random actions",
+                "env_steps_per_s": loop_steps / loop_s,
+                "hfo_reference_steps_per_s": HFO_STEPS_PER_S,
+            },
+            "method": f"jitted lax.scan of {one_steps} vmapped steps (batch 1), donated "
+            f"state, auto-reset inside; median of {ctx.repeats} repeats interleaved with "
+            f"the baseline ({loop_steps} steps per repeat)",
+        }
+    )
+    for batch in (64, 4096):
+        num_steps = SURROGATE_STEPS[batch]
+        subject, cycles = _surrogate_scan(batch, num_steps)
+        # The large batch takes seconds per call: fewer repeats keep the bench short.
+        run_ctx = ctx if batch < 1024 else dataclasses.replace(ctx, repeats=min(ctx.repeats, 3))
+        subject_s, base_s, ratio = run_ctx.paired(subject, one)
+        rate = batch * num_steps / subject_s
+        figures.append(
+            {
+                "name": f"surrogate_env_steps_batch_{batch}",
+                "batch": batch,
+                "env_steps_per_s": rate,
+                "cycles_per_s": rate * cycles(),
+                "cycles_per_step": cycles(),
+                "ratio_to_hfo": rate / HFO_STEPS_PER_S,
+                "ratio_to_batch_1": ratio * batch * num_steps / one_steps,
+                "target_env_steps_per_s": 1000 * HFO_STEPS_PER_S if batch == 4096 else None,
+                "baseline": {
+                    "name": "the same scan at batch 1 (interleaved)",
+                    "env_steps_per_s": one_steps / base_s,
+                    "hfo_reference_steps_per_s": HFO_STEPS_PER_S,
+                },
+                "method": f"jitted lax.scan of {num_steps} vmapped steps, donated state, "
+                f"uniform random actions over the 11, auto-reset inside; median of "
+                f"{run_ctx.repeats} repeats interleaved with the baseline",
+            }
+        )
     return figures
 
 

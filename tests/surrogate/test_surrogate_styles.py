@@ -1,0 +1,114 @@
+"""Teammate styles: the five named ones play measurably differently; random ones are valid."""
+
+import itertools
+
+import jax
+import numpy as np
+
+import surrogate
+from otlpp_jax import task
+from surrogate import styles
+
+SEPARATION = 3.0  # every pair of styles differs by this many times the seed-to-seed noise
+MIN_DISTANCE_M = 2.0
+
+
+def _descriptor(run, style_of_env, num_styles):
+    """Per style, where the teammate goes (metres): its offset from the ball while the agent
+    has the ball (support depth, width away from the ball's side), its offset from the ball
+    over all play, and where it takes the ball when it has it (|y|, x)."""
+    state = run["state"]
+    live = ~(run["terminated"] | run["truncated"])  # state and features are the same world
+    mate, ball = state.pos[:, :, 1], state.ball_pos
+    side = np.where(ball[..., 1] >= 0, -1.0, 1.0)
+    offset = np.stack([mate[..., 0] - ball[..., 0], (mate[..., 1] - ball[..., 1]) * side], -1)
+    agent_has_ball = live & (run["hfo"][..., task.FEATURE_INDEX["able_to_kick"]] > 0)
+    mate_has_ball = live & (np.linalg.norm(mate - ball, axis=-1) <= task.KICKABLE_AREA)
+    rows = []
+    for i in range(num_styles):
+        mine = style_of_env == i
+        support = offset[:, mine][agent_has_ball[:, mine]]
+        anywhere = offset[:, mine][live[:, mine]]
+        carried = ball[:, mine][mate_has_ball[:, mine]]
+        assert len(support) > 200 and len(carried) > 200, (i, len(support), len(carried))
+        rows.append(
+            np.concatenate(
+                [
+                    support.mean(0),
+                    anywhere.mean(0),
+                    [np.abs(carried[:, 1]).mean(), carried[:, 0].mean()],
+                ]
+            )
+        )
+    return np.array(rows)
+
+
+def test_named_styles_play_measurably_differently(sim):
+    """Same agent policy (the scripted one), same batch shape, two seeds. Each style's
+    descriptor moves by `noise` between seeds; every pair of styles must differ by more than
+    SEPARATION times the largest such noise, so two styles collapsing into one fails."""
+    names = sim.STYLE_NAMES
+    per_seed = [
+        _descriptor(sim.rollout(seed, "scripted"), sim.style_of_env(), len(names))
+        for seed in (0, 1)
+    ]
+    noise = np.linalg.norm(per_seed[0] - per_seed[1], axis=1)
+    pooled = (per_seed[0] + per_seed[1]) / 2
+    pairs = {
+        (names[i], names[j]): float(np.linalg.norm(pooled[i] - pooled[j]))
+        for i, j in itertools.combinations(range(len(names)), 2)
+    }
+    threshold = max(SEPARATION * noise.max(), MIN_DISTANCE_M)
+    close = {pair: round(d, 2) for pair, d in pairs.items() if d <= threshold}
+    assert not close, (
+        close,
+        f"threshold {threshold:.2f} m",
+        dict(zip(names, noise.round(2), strict=True)),
+    )
+
+
+def test_a_collapsed_style_would_fail_the_check(sim):
+    """The check's power: the same style under two seeds is far below the threshold."""
+    names = sim.STYLE_NAMES
+    per_seed = [
+        _descriptor(sim.rollout(seed, "scripted"), sim.style_of_env(), len(names))
+        for seed in (0, 1)
+    ]
+    noise = np.linalg.norm(per_seed[0] - per_seed[1], axis=1)
+    pooled = (per_seed[0] + per_seed[1]) / 2
+    smallest = min(
+        np.linalg.norm(pooled[i] - pooled[j]) for i, j in itertools.combinations(range(5), 2)
+    )
+    assert noise.max() * SEPARATION < smallest
+
+
+def test_random_styles_stay_in_bounds_and_are_valid(sim):
+    keys = jax.random.split(jax.random.key(0), 2000)
+    sampled = jax.jit(jax.vmap(surrogate.random_style))(keys)
+    styles.validate(sampled)
+    for field, (low, high) in surrogate.STYLE_BOUNDS.items():
+        values = np.asarray(getattr(sampled, field))
+        assert values.shape == (2000,) and values.dtype == np.float32
+        assert (values >= low).all() and (values <= high).all(), field
+        # The samples cover the box, not a corner of it.
+        assert values.min() < low + 0.05 * (high - low) and values.max() > high - 0.05 * (
+            high - low
+        )
+    assert len(np.unique(np.asarray(sampled.shoot_range))) > 1900
+    one = jax.tree.map(lambda x: x[0], sampled)
+    env, params = surrogate.make(one)
+    assert params.style is one
+    # A batch of unseen styles steps through the same compiled step.
+    batch = [
+        surrogate.make(jax.tree.map(lambda x, i=i: x[i], sampled))[1] for i in range(sim.BATCH)
+    ]
+    _, states = sim.reset_batch()(
+        jax.random.split(jax.random.key(1), sim.BATCH), sim.mixed_params()
+    )
+    out = sim.step_batch()(
+        jax.random.split(jax.random.key(2), sim.BATCH),
+        states,
+        np.full(sim.BATCH, task.Action.NOOP, np.int32),
+        sim.stack_params(batch),
+    )
+    assert np.isfinite(np.asarray(out[0])).all()
