@@ -25,4 +25,14 @@ def lint(session: nox.Session) -> None:
 def bench(session: nox.Session) -> None:
     """Every Performance figure of DESIGN.md, each as a ratio to a same-run baseline."""
     session.install("-e", ".")
-    session.run("python", "-m", "otlpp_jax.experiments.bench", *(session.posargs or ["--out", "bench.json"]))
+    session.run(
+        "python", "-m", "otlpp_jax.experiments.bench", *(session.posargs or ["--out", "bench.json"])
+    )
+
+
+@nox.session
+def demo(session: nox.Session) -> None:
+    """Draw one surrogate episode per teammate style into runs/demo/ (a minute on 2 cores)."""
+    session.install("-e", ".")
+    for style in ("agent2d", "aut", "gliders", "helios", "receptivity"):
+        session.run("otlpp", "render", "--style", style, "--out", f"runs/demo/{style}.gif")

@@ -143,8 +143,8 @@ def reward(status):
 
 def normalize(value, low, high):
     """HFO's `FeatureExtractor::normalize`: clip to [low, high], map linearly to [-1, 1]."""
-    value = jnp.clip(value, low, high)
-    return (value - low) / (high - low) * (FEAT_MAX - FEAT_MIN) + FEAT_MIN
+    scaled = (jnp.clip(value, low, high) - low) / (high - low) * (FEAT_MAX - FEAT_MIN) + FEAT_MIN
+    return jnp.clip(scaled, FEAT_MIN, FEAT_MAX)  # float32 rounding may overshoot by an ulp
 
 
 def unnormalize(feature, low, high):

@@ -17,6 +17,9 @@ from surrogate.env import observe
 A = task.Action
 F = task.FEATURE_INDEX
 SHOOT_DISTANCE = 14.0  # metres from the goal centre
+FORWARD_DEPTH = 3.0  # agent2d's centre forward waits this far ahead of the ball...
+FORWARD_SPACING = 15.0  # ...and at least this far from its teammate,
+FORWARD_MAX_X = 45.0  # ...but no nearer the goal line than this (agent2d's formation)
 
 # Real HFO, --fullstate, base teammate and defenders (issue 2), the server's own counts.
 HFO_REFERENCE = {
@@ -60,11 +63,15 @@ def has_ball(hfo):
 
 def move(hfo):
     """HFO's MOVE for the agent (agent2d's Bhv_BasicMove): intercept when it is nearer the
-    ball than its teammate, otherwise run ahead of the ball toward the goal."""
+    ball than its teammate; otherwise take a forward's spot, ahead of the ball and apart from
+    the teammate, and wait there."""
     me, ball, mate = _positions(hfo)
     nearer = jnp.linalg.norm(ball - me) < jnp.linalg.norm(ball - mate)
-    ahead = me[0] > ball[0] + 8.0
-    return jnp.where(nearer, A.GO_TO_BALL, jnp.where(ahead, A.GO_AWAY_FROM_TEAMMATE, A.GO_TO_GOAL))
+    behind = me[0] < jnp.minimum(ball[0] + FORWARD_DEPTH, FORWARD_MAX_X)
+    crowded = jnp.linalg.norm(mate - me) < FORWARD_SPACING
+    return jnp.select(
+        [nearer, behind, crowded], [A.GO_TO_BALL, A.GO_TO_GOAL, A.GO_AWAY_FROM_TEAMMATE], A.NOOP
+    )
 
 
 def noop_policy(key, hfo):

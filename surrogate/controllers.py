@@ -15,7 +15,6 @@ ARRIVED_DISTANCE = 0.5
 INTERCEPT_HORIZON = 30
 DRIBBLE_ANGLES = jnp.deg2rad(jnp.array([0.0, 30.0, -30.0, 60.0, -60.0, 90.0, -90.0]))
 DRIBBLE_PACE = 0.7  # metres per cycle the ball rolls ahead of a dribbler
-DRIBBLE_SAFETY = 1.5  # metres an opponent must be farther from the spot than the dribbler
 
 
 def go_to(pos, vel, body, target, power=physics.MAX_POWER):
@@ -79,11 +78,13 @@ def clamp_to_field(point, margin=1.0):
     return jnp.stack([x, y], axis=-1)
 
 
-def best_shot(ball_pos, opponents, reach_radii, num_targets=9, horizon=16):
+def best_shot(ball_pos, opponents, reach_radii, num_targets=9, horizon=12):
     """The shot course (target on the goal line, at full speed) that defenders come closest
     to missing, and its margin: how many cycles every defender is short of the ball's path
-    before it crosses the line (agent2d's ShootGenerator, reduced to nine targets)."""
-    ys = jnp.linspace(-task.GOAL_HALF_WIDTH + 0.7, task.GOAL_HALF_WIDTH - 0.7, num_targets)
+    before it crosses the line (agent2d's ShootGenerator, reduced to nine targets, inset from
+    the posts as agent2d does)."""
+    inset = jnp.minimum(1.5, 0.6 + 0.042 * physics.norm(jnp.array(task.GOAL_CENTRE) - ball_pos))
+    ys = jnp.linspace(-1.0, 1.0, num_targets) * (task.GOAL_HALF_WIDTH - inset)
     targets = jnp.stack([jnp.full_like(ys, task.PITCH_HALF_LENGTH), ys], axis=-1)
     offsets = targets - ball_pos
     line_distance = physics.norm(offsets)
@@ -91,7 +92,8 @@ def best_shot(ball_pos, opponents, reach_radii, num_targets=9, horizon=16):
     travelled = (
         physics.BALL_SPEED_MAX * (1.0 - physics.BALL_DECAY**cycles) / (1.0 - physics.BALL_DECAY)
     )
-    path = ball_pos + physics.unit(physics.heading(offsets))[:, None] * travelled[None, :, None]
+    directions = offsets / line_distance[:, None]
+    path = ball_pos + directions[:, None] * travelled[None, :, None]
     before_line = travelled[None, :] <= line_distance[:, None] + 1.0
     gap = physics.norm(path[:, :, None] - opponents[None, None]) - reach_radii
     spare = gap / physics.PLAYER_SPEED_MAX - cycles[None, :, None]
@@ -100,17 +102,18 @@ def best_shot(ball_pos, opponents, reach_radii, num_targets=9, horizon=16):
     return targets[best], margin[best]
 
 
-def dribble_target(pos, ball_pos, opponents, distance, wing_angle):
+def dribble_target(pos, ball_pos, opponents, distance, wing_angle, safety):
     """Where to push the ball: the candidate direction within 90 degrees of the goal that
-    gains most ground while no opponent reaches the spot first (agent2d's dribble search,
-    reduced to seven directions), turned `wing_angle` toward the player's own wing."""
+    gains most ground while every opponent is `safety` metres farther from the spot than the
+    dribbler (agent2d's dribble search, reduced to seven directions), turned `wing_angle`
+    toward the player's own wing."""
     to_goal = physics.heading(jnp.array(task.GOAL_CENTRE) - pos)
     wing = jnp.where(pos[1] >= 0.0, 1.0, -1.0)
     angles = to_goal + wing * wing_angle + DRIBBLE_ANGLES
     targets = clamp_to_field(ball_pos + physics.unit(angles) * distance, 2.0)
     my_time = physics.norm(targets - pos)
     opponent_time = jnp.min(physics.norm(targets[:, None] - opponents[None]), axis=1)
-    safe = opponent_time > my_time + DRIBBLE_SAFETY
+    safe = opponent_time > my_time + safety
     progress = -physics.norm(targets - jnp.array(task.GOAL_CENTRE))
     score = jnp.where(safe, progress, progress - 1e3 - 10.0 * (my_time - opponent_time))
     return targets[jnp.argmax(score)]

@@ -53,14 +53,13 @@ def _check_key(key):
     """Eager check that `key` is one PRNG key (raw uint32[2] or a typed key scalar)."""
     if isinstance(key, jax.core.Tracer):
         return
-    key = jnp.asarray(key) if not jax.dtypes.issubdtype(key.dtype, jax.dtypes.prng_key) else key
-    typed = jax.dtypes.issubdtype(key.dtype, jax.dtypes.prng_key)
-    if (typed and key.shape != ()) or (
-        not typed and (key.shape != (2,) or key.dtype != jnp.uint32)
-    ):
+    typed = isinstance(key, jax.Array) and jax.dtypes.issubdtype(key.dtype, jax.dtypes.prng_key)
+    shape, dtype = (key.shape, key.dtype) if typed else (np.shape(key), np.asarray(key).dtype)
+    if (typed and shape != ()) or (not typed and (shape != (2,) or dtype != np.uint32)):
         raise ValueError(
-            f"expected one PRNG key (jax.random.key(seed) or PRNGKey(seed), shape (2,) uint32), "
-            f"got shape {key.shape} dtype {key.dtype}; vmap over a batch of keys instead"
+            f"expected one PRNG key (jax.random.key(seed), or PRNGKey(seed) of shape (2,) "
+            f"uint32), got {key!r:.60} with shape {shape} dtype {dtype}; vmap over a batch "
+            f"of keys instead"
         )
 
 
@@ -90,8 +89,12 @@ def _simulate_cycle(key, state, agent_action, params):
     """One cycle: every player's command, kicks, movement, then the referee."""
     kick_key, move_key, ball_key, pass_key = jax.random.split(key, 4)
     points, cycles = controllers.intercepts(state.pos, state.ball_pos, state.ball_vel)
-    agent = actions.agent_command(agent_action, state, points)
-    mate = teammate.teammate_command(pass_key, state, params.style, points, cycles)
+    # The best shot depends only on the ball and the defenders: one search serves both shooters.
+    shot = controllers.best_shot(
+        state.ball_pos, state.pos[jnp.array([GOALIE, DEFENDER])], defense.REACH_RADII
+    )
+    agent = actions.agent_command(agent_action, state, points, shot)
+    mate = teammate.teammate_command(pass_key, state, params.style, points, cycles, shot)
     goalie = defense.goalie_command(state, params.defense, points, cycles)
     defender = defense.defender_command(state, params.defense, points, cycles)
     order = (AGENT, TEAMMATE, GOALIE, DEFENDER)
@@ -153,7 +156,7 @@ class HalfField2v2:
             pos=pos,
             vel=jnp.zeros((NUM_PLAYERS, 2)),
             body=jax.random.uniform(body_key, (NUM_PLAYERS,), minval=-jnp.pi, maxval=jnp.pi),
-            stamina=jnp.full((NUM_PLAYERS,), physics.STAMINA_MAX),
+            stamina=jnp.full((NUM_PLAYERS,), physics.STAMINA_MAX, jnp.float32),
             ball_pos=ball,
             ball_vel=jnp.zeros(2),
             cycle=jnp.zeros((), jnp.int32),

@@ -85,15 +85,30 @@ def kick_effectiveness(player_pos, player_body, ball_pos):
     return 1.0 - 0.25 * dir_diff - 0.25 * dist_diff, dir_diff, dist_diff
 
 
+def _accel_keeping_direction(wanted_vel, ball_vel, max_accel):
+    """Kick acceleration that sends the ball along `wanted_vel`'s direction, as fast as that
+    speed or the kick's power allows (agent2d's smart kick aims before it accelerates)."""
+    direction = wanted_vel / norm(wanted_vel)[..., None]
+    along = jnp.sum(direction * ball_vel, axis=-1)
+    discriminant = along**2 - jnp.sum(ball_vel**2, axis=-1) + max_accel**2
+    reachable = along + jnp.sqrt(jnp.maximum(discriminant, 0.0))
+    speed = jnp.minimum(norm(wanted_vel), reachable)
+    accel = direction * speed[..., None] - ball_vel
+    fallback = limit(wanted_vel - ball_vel, max_accel)
+    return jnp.where((discriminant >= 0.0)[..., None], limit(accel, max_accel), fallback)
+
+
 def apply_kicks(key, command, player_pos, player_body, ball_pos, ball_vel):
     """Ball velocity after this cycle's kicks; the first kickable kicker in player order wins."""
     distance = norm(ball_pos - player_pos)
     kicking = command.kicks & (distance <= task.KICKABLE_AREA)
     effectiveness, dir_diff, dist_diff = kick_effectiveness(player_pos, player_body, ball_pos)
     max_accel = jnp.minimum(KICK_POWER_RATE * MAX_POWER * effectiveness, BALL_ACCEL_MAX)
-    accel = limit(command.kick - ball_vel, max_accel)
+    accel = _accel_keeping_direction(command.kick, ball_vel, max_accel)
     power = norm(accel) / (KICK_POWER_RATE * effectiveness)
-    noise_radius = KICK_RAND * power / MAX_POWER * (0.5 + 0.25 * (dir_diff + dist_diff))
+    position_rate = 0.5 + 0.25 * (dir_diff + dist_diff)
+    speed_rate = 0.5 + 0.5 * norm(ball_vel) / (BALL_SPEED_MAX * BALL_DECAY)
+    noise_radius = KICK_RAND * power / MAX_POWER * (position_rate + speed_rate)
     angle_key, radius_key = jax.random.split(key)
     noise_angle = jax.random.uniform(angle_key, kicking.shape, minval=-jnp.pi, maxval=jnp.pi)
     noise = (

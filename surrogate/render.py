@@ -81,6 +81,7 @@ def _draw_step(ax, states, t, title):
 def render(states, path, status=None, fps=10, trails=False):
     """Draw `states` (stacked over time, from `record_episode`) to `path`; returns the path."""
     path = pathlib.Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
     num_steps = states.pos.shape[0]
     outcome = "" if status is None else f" -> {task.Status(status).name}"
     fig, ax = plt.subplots(figsize=(6, 7))

@@ -83,8 +83,11 @@ def referee(old_ball, new_ball, pos, take_time, untouched, cycle, max_untouched,
     defense_near = near[GOALIE] | near[DEFENDER]
     take_time = jnp.where(defense_near, take_time + 1, jnp.where(jnp.any(near), 0, take_time))
     untouched = jnp.where(jnp.any(near), 0, untouched + 1)
-    goalie_catches = (distances[GOALIE] <= GOALIE_CATCH_AREA) & (
-        new_ball[0] >= task.PITCH_HALF_LENGTH - PENALTY_AREA_LENGTH
+    # HFORef ends the trial as soon as the goalie is within kickable distance; inside its box
+    # it also catches a little farther out.
+    goalie_catches = near[GOALIE] | (
+        (distances[GOALIE] <= GOALIE_CATCH_AREA)
+        & (new_ball[0] >= task.PITCH_HALF_LENGTH - PENALTY_AREA_LENGTH)
     )
     goal = crossed_goal_line(old_ball, new_ball)
     out = ~in_play_area(new_ball)

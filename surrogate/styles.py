@@ -23,6 +23,7 @@ class TeammateStyle:
     pass_opening: float  # smallest pass opening angle it passes through
     dribble_distance: float  # how far ahead it kicks the ball when dribbling
     dribble_angle: float  # how far its dribble line turns from the goal toward the wing
+    dribble_safety: float  # metres of room it wants from defenders before dribbling somewhere
     support_depth: float  # where it waits when the agent has the ball: metres ahead of it...
     support_width: float  # ...and metres to the side, away from the agent
     marking_response: float  # how far it moves away from the nearest defender when waiting
@@ -38,6 +39,7 @@ STYLE_BOUNDS = {
     "pass_opening": (0.0, 0.75),
     "dribble_distance": (1.0, 10.0),
     "dribble_angle": (0.0, 1.2),
+    "dribble_safety": (0.0, 5.0),
     "support_depth": (-15.0, 20.0),
     "support_width": (0.0, 25.0),
     "marking_response": (0.0, 8.0),
@@ -51,11 +53,12 @@ STYLES = {
     # Balanced agent2d: shoots from middle range, dribbles toward goal, supports at an angle.
     "agent2d": TeammateStyle(
         shoot_range=20.0,
-        shot_safety=-1.0,
+        shot_safety=-0.5,
         pass_tendency=0.08,
         pass_opening=0.3,
         dribble_distance=3.0,
         dribble_angle=0.3,
+        dribble_safety=1.5,
         support_depth=6.0,
         support_width=10.0,
         marking_response=2.0,
@@ -70,6 +73,7 @@ STYLES = {
         pass_opening=0.5,
         dribble_distance=2.0,
         dribble_angle=0.1,
+        dribble_safety=1.0,
         support_depth=14.0,
         support_width=4.0,
         marking_response=5.0,
@@ -84,6 +88,7 @@ STYLES = {
         pass_opening=0.15,
         dribble_distance=2.0,
         dribble_angle=0.5,
+        dribble_safety=2.5,
         support_depth=-8.0,
         support_width=8.0,
         marking_response=1.0,
@@ -98,6 +103,7 @@ STYLES = {
         pass_opening=0.5,
         dribble_distance=8.0,
         dribble_angle=0.9,
+        dribble_safety=3.5,
         support_depth=2.0,
         support_width=20.0,
         marking_response=3.0,
@@ -112,6 +118,7 @@ STYLES = {
         pass_opening=0.3,
         dribble_distance=5.0,
         dribble_angle=0.2,
+        dribble_safety=2.0,
         support_depth=20.0,
         support_width=15.0,
         marking_response=7.0,

@@ -8,7 +8,7 @@ import jax
 import jax.numpy as jnp
 
 from otlpp_jax import task
-from surrogate import controllers, defense, features, physics
+from surrogate import controllers, features, physics
 from surrogate.features import AGENT, OPPONENTS, TEAMMATE
 
 SHOT_SPEED = physics.BALL_SPEED_MAX
@@ -31,8 +31,9 @@ def support_position(pos, ball_pos, style):
     return controllers.clamp_to_field(target + jnp.where(close, step_away, 0.0), FIELD_MARGIN)
 
 
-def teammate_command(key, state, style, intercept_points, reach_cycles):
-    """This cycle's (turn, dash, kick velocity, kicks) for the teammate."""
+def teammate_command(key, state, style, intercept_points, reach_cycles, shot):
+    """This cycle's (turn, dash, kick velocity, kicks) for the teammate; `shot` is this
+    cycle's `controllers.best_shot` (target, margin)."""
     pos, ball = state.pos, state.ball_pos
     me, agent = pos[TEAMMATE], pos[AGENT]
     opponents = pos[jnp.array(OPPONENTS)]
@@ -40,7 +41,7 @@ def teammate_command(key, state, style, intercept_points, reach_cycles):
     kickable = distances <= task.KICKABLE_AREA
 
     # With the ball: shoot, pass or dribble.
-    shot_target, shot_margin = controllers.best_shot(ball, opponents, defense.REACH_RADII)
+    shot_target, shot_margin = shot
     goal_distance = physics.norm(jnp.array(task.GOAL_CENTRE) - me)
     shoots = (goal_distance < style.shoot_range) & (shot_margin >= style.shot_safety)
     pass_open = features.pass_opening_angle(me, agent, [pos[i] for i in OPPONENTS])
@@ -51,7 +52,7 @@ def teammate_command(key, state, style, intercept_points, reach_cycles):
         & (jax.random.uniform(key) < style.pass_tendency)
     )
     dribble_target = controllers.dribble_target(
-        me, ball, opponents, style.dribble_distance, style.dribble_angle
+        me, ball, opponents, style.dribble_distance, style.dribble_angle, style.dribble_safety
     )
     kick = jnp.where(
         shoots,

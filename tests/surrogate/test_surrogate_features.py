@@ -239,11 +239,6 @@ def test_features_stay_in_range_over_random_play(sim):
             assert moving[np.setdiff1d(np.arange(task.NUM_HFO_FEATURES), UNUM_FEATURES)].all()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="otlpp_jax/task.py normalize: under XLA (x - low) / (high - low) becomes a multiply "
-    "by the reciprocal, so full stamina (8000) normalises to 1.0000001; a final clip fixes it",
-)
 def test_features_stay_in_range_exactly(sim):
     bad = _out_of_range(sim.rollout(2, "uniform", 150)["hfo"], tolerance=0.0)
     assert not bad, sorted(set(bad))[:5]
