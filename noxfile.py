@@ -1,4 +1,4 @@
-"""Sessions: `nox -s test`, `nox -s lint`, `nox -s bench` (and `nox -s demo` with the experiments)."""
+"""Sessions: `nox -s test`, `nox -s lint`, `nox -s bench`, `nox -s demo`."""
 
 import nox
 
