@@ -5,18 +5,15 @@ A checkpoint holds the arrays (`state`, StandardSave) and a JSON `meta` with the
 the DQN config, the task's feature indices and a format version; loading checks all of them.
 """
 
-import dataclasses
-import pathlib
-
 import jax
 import jax.numpy as jnp
 import numpy as np
-import orbax.checkpoint as ocp
 from flax import struct
 
-from otlpp_jax import dqn, task, team_model
+from otlpp_jax import checkpoint, team_model
 
 FORMAT_VERSION = 1
+_WHAT = "library"
 
 
 @struct.dataclass
@@ -52,11 +49,8 @@ def make(params, team_models, names):
 
 def _meta(library, config):
     return {
-        "format_version": FORMAT_VERSION,
+        **checkpoint.task_meta(config, FORMAT_VERSION),
         "names": list(library.names),
-        "config": dataclasses.asdict(config),
-        "selected_features": list(task.SELECTED_FEATURES),
-        "teammate_xy_in_state": list(task.TEAMMATE_XY_IN_STATE),
         "num_transitions": int(library.team_models.next_states.shape[1]),
     }
 
@@ -79,33 +73,10 @@ def _check_matches(library, config):
 
 
 def save(directory, library, config, step=0):
-    """Write `library` (with `config`) as checkpoint `step` under `directory`."""
+    """Write `library` (with `config`) as checkpoint `step` under `directory` (a new step)."""
     _check_matches(library, config)
     state = {"params": library.params, "team_models": library.team_models}
-    with ocp.CheckpointManager(pathlib.Path(directory).absolute()) as manager:
-        manager.save(
-            step,
-            args=ocp.args.Composite(
-                state=ocp.args.StandardSave(state),
-                meta=ocp.args.JsonSave(_meta(library, config)),
-            ),
-        )
-        manager.wait_until_finished()
-
-
-def _config_from_meta(meta):
-    fields = dict(meta["config"])
-    fields["hidden_sizes"] = tuple(fields["hidden_sizes"])
-    return dqn.DQNConfig(**fields)
-
-
-def _restore(manager, step, path, **items):
-    try:
-        return manager.restore(step, args=ocp.args.Composite(**items))
-    except Exception as error:
-        raise ValueError(
-            f"damaged or unreadable library checkpoint at {path} (step {step}): {error}"
-        ) from error
+    checkpoint.write(directory, step, state, _meta(library, config), what=_WHAT)
 
 
 def load(directory, config=None, step=None):
@@ -114,17 +85,14 @@ def load(directory, config=None, step=None):
     Raises ValueError when the checkpoint is missing or damaged, its format version or feature
     indices differ from this code's, or its dimensions differ from `config` (if given).
     """
-    path = pathlib.Path(directory).absolute()
-    if not path.is_dir():
-        raise ValueError(f"no library checkpoint directory at {path}")
-    with ocp.CheckpointManager(path) as manager:
-        step = manager.latest_step() if step is None else step
-        if step is None:
-            raise ValueError(f"no library checkpoint under {path}")
-        meta = _restore(manager, step, path, meta=ocp.args.JsonRestore())["meta"]
-        saved_config = _check_meta(meta, config, path)
-        abstract = _abstract_state(meta, saved_config)
-        restored = _restore(manager, step, path, state=ocp.args.StandardRestore(abstract))["state"]
+    saved_config = None
+
+    def abstract(meta, path):
+        nonlocal saved_config
+        saved_config = checkpoint.check_meta(meta, config, path, what=_WHAT, version=FORMAT_VERSION)
+        return _abstract_state(meta, saved_config)
+
+    restored, meta = checkpoint.read(directory, step, what=_WHAT, abstract=abstract)
     library = Library(
         params=tuple(restored["params"]),
         team_models=restored["team_models"],
@@ -132,31 +100,6 @@ def load(directory, config=None, step=None):
     )
     _check_matches(library, saved_config)
     return library, saved_config
-
-
-def _check_meta(meta, config, path):
-    version = meta.get("format_version")
-    if version != FORMAT_VERSION:
-        raise ValueError(
-            f"library at {path} has format version {version}; this code reads {FORMAT_VERSION}"
-        )
-    if tuple(meta["selected_features"]) != task.SELECTED_FEATURES or tuple(
-        meta["teammate_xy_in_state"]
-    ) != (task.TEAMMATE_XY_IN_STATE):
-        raise ValueError(
-            f"library at {path} uses features {meta['selected_features']} (teammate x, y at "
-            f"{meta['teammate_xy_in_state']}); this task uses {list(task.SELECTED_FEATURES)} "
-            f"(at {list(task.TEAMMATE_XY_IN_STATE)})"
-        )
-    saved = _config_from_meta(meta)
-    if config is not None:
-        for name in ("num_features", "num_actions", "hidden_sizes"):
-            if getattr(saved, name) != getattr(config, name):
-                raise ValueError(
-                    f"library at {path} has {name}={getattr(saved, name)} but the config has "
-                    f"{name}={getattr(config, name)}"
-                )
-    return saved
 
 
 def _abstract_state(meta, config):
