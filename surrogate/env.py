@@ -58,8 +58,7 @@ def _check_key(key):
     if (typed and shape != ()) or (not typed and (shape != (2,) or dtype != np.uint32)):
         raise ValueError(
             f"expected one PRNG key (jax.random.key(seed), or PRNGKey(seed) of shape (2,) "
-            f"uint32), got {key!r:.60} with shape {shape} dtype {dtype}; vmap over a batch "
-            f"of keys instead"
+            f"uint32), got shape {shape} dtype {dtype}; vmap over a batch of keys instead"
         )
 
 

@@ -202,5 +202,10 @@ def rollout(seed, policy="scripted", num_steps=300, params=None):
 def sim():
     """These helpers (`sim.run_step`, `sim.rollout`, `sim.BATCH`, ...), shared by the session.
 
-    A fixture rather than an import: test directories each have a `conftest` module."""
-    return sys.modules[__name__]
+    A fixture rather than an import: test directories each have a `conftest` module, and
+    `sys.modules["conftest"]` names whichever was imported last, so this module is captured
+    while it is being imported."""
+    return _THIS_MODULE
+
+
+_THIS_MODULE = sys.modules[__name__]

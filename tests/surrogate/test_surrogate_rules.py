@@ -74,7 +74,7 @@ class GeometryTest(chex.TestCase):
         near_goalie = far.copy()
         near_goalie[2] = (50.0, 1.0)  # inside the catch area, in the penalty box
         far_goalie = far.copy()
-        far_goalie[2] = (30.0, 0.5)  # within reach, but outside the penalty box
+        far_goalie[2] = (30.0, 0.5)  # within kickable distance, outside the penalty box
         cases = [
             # old ball, new ball, positions, take_time, untouched, cycle -> status, take_time
             ((52.0, 0.0), (53.0, 0.0), far, 0, 0, 10, S.GOAL, 0),
@@ -86,7 +86,8 @@ class GeometryTest(chex.TestCase):
             ((30.0, 0.0), (30.0, 0.0), near_defender, 0, 0, 10, S.IN_GAME, 1),
             ((30.0, 0.0), (30.0, 0.0), near_defender, 1, 0, 10, S.CAPTURED_BY_DEFENSE, 2),
             ((50.0, 0.0), (50.0, 0.0), near_goalie, 0, 0, 10, S.CAPTURED_BY_DEFENSE, 1),
-            ((30.0, 0.0), (30.0, 0.0), far_goalie, 0, 0, 10, S.IN_GAME, 1),
+            # HFORef::analyse: the goalie within kickable distance ends the trial anywhere.
+            ((30.0, 0.0), (30.0, 0.0), far_goalie, 0, 0, 10, S.CAPTURED_BY_DEFENSE, 1),
             ((30.0, 0.0), (30.0, 0.0), far, 1, 0, 10, S.IN_GAME, 1),  # no one near: kept
             ((30.0, 0.0), (30.0, 0.0), far, 0, 99, 10, S.IN_GAME, 0),
             ((30.0, 0.0), (30.0, 0.0), far, 0, 100, 10, S.OUT_OF_TIME, 0),
