@@ -3,6 +3,8 @@
 Full state (HFO's `--fullstate`): every player is seen, so no feature is ever FEAT_INVALID here.
 """
 
+import functools
+
 import jax.numpy as jnp
 
 from otlpp_jax import task
@@ -69,11 +71,11 @@ def hfo_features(pos, body, ball_pos, stamina, last_action_ok):
     me, mate = pos[AGENT], pos[TEAMMATE]
     opponents = [pos[i] for i in OPPONENTS]
     opponent_pos = pos[jnp.array(OPPONENTS)]
-    x = lambda v: task.normalize(v, *task.X_RANGE)  # noqa: E731
-    y = lambda v: task.normalize(v, *task.Y_RANGE)  # noqa: E731
-    dist = lambda v: task.normalize(v, 0.0, task.MAX_DISTANCE)  # noqa: E731
-    angle = lambda v: task.normalize(v, -jnp.pi, jnp.pi)  # noqa: E731
-    opening = lambda v: task.normalize(v, 0.0, jnp.pi)  # noqa: E731
+    x = functools.partial(task.normalize, low=task.X_RANGE[0], high=task.X_RANGE[1])
+    y = functools.partial(task.normalize, low=task.Y_RANGE[0], high=task.Y_RANGE[1])
+    dist = functools.partial(task.normalize, low=0.0, high=task.MAX_DISTANCE)
+    angle = functools.partial(task.normalize, low=-jnp.pi, high=jnp.pi)
+    opening = functools.partial(task.normalize, low=0.0, high=jnp.pi)
     goal = jnp.array(task.GOAL_CENTRE)
     kickable = physics.norm(ball_pos - me) <= task.KICKABLE_AREA
     order = jnp.argsort(physics.norm(opponent_pos - me))

@@ -9,15 +9,13 @@ import pathlib
 
 import jax
 import jax.numpy as jnp
-import matplotlib
+import matplotlib.animation as animation
+import matplotlib.figure
+import matplotlib.patches
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.animation as animation  # noqa: E402
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from otlpp_jax import task  # noqa: E402
-from surrogate import env as env_module  # noqa: E402
+from otlpp_jax import task
+from surrogate import env as env_module
 
 COLOURS = ("tab:red", "tab:orange", "tab:blue", "tab:cyan")
 LABELS = ("agent", "teammate", "goalie", "defender")
@@ -48,7 +46,7 @@ def _draw_field(ax):
     ax.set_aspect("equal")
     ax.set_facecolor("#3a7d44")
     ax.add_patch(
-        plt.Rectangle(
+        matplotlib.patches.Rectangle(
             (0, -task.PITCH_HALF_WIDTH),
             task.PITCH_HALF_LENGTH,
             task.PITCH_WIDTH,
@@ -84,7 +82,8 @@ def render(states, path, status=None, fps=10, trails=False):
     path.parent.mkdir(parents=True, exist_ok=True)
     num_steps = states.pos.shape[0]
     outcome = "" if status is None else f" -> {task.Status(status).name}"
-    fig, ax = plt.subplots(figsize=(6, 7))
+    fig = matplotlib.figure.Figure(figsize=(6, 7))
+    ax = fig.subplots()
     try:
         if trails:
             _draw_step(ax, states, num_steps - 1, f"{num_steps} steps{outcome}")
@@ -102,5 +101,5 @@ def render(states, path, status=None, fps=10, trails=False):
                 _draw_step(ax, states, t, f"step {t}/{num_steps - 1}{outcome}")
                 fig.savefig(path / f"frame_{t:04d}.png", dpi=80)
     finally:
-        plt.close(fig)
+        fig.clear()
     return path
