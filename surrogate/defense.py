@@ -13,8 +13,6 @@ from otlpp_jax import task
 from surrogate import controllers, physics, rules
 from surrogate.features import AGENT, DEFENDER, GOALIE, TEAMMATE
 
-PENALTY_AREA_LENGTH = 16.5
-PENALTY_AREA_HALF_WIDTH = 20.16
 GOALIE_MAX_Y = task.GOAL_HALF_WIDTH - 0.5
 # How far each defender (goalie, defender) reaches for the ball: catch area, kickable area.
 REACH_RADII = jnp.array([rules.GOALIE_CATCH_AREA, task.KICKABLE_AREA])
@@ -33,13 +31,6 @@ class DefenseParams:
     goalie_slack: float = 2.0  # the goalie comes out unless attackers are this much faster
 
 
-def in_penalty_area(point):
-    """Inside the penalty box in front of the attacked goal."""
-    return (point[..., 0] >= task.PITCH_HALF_LENGTH - PENALTY_AREA_LENGTH) & (
-        jnp.abs(point[..., 1]) <= PENALTY_AREA_HALF_WIDTH
-    )
-
-
 def goalie_command(state, params, intercept_points, reach_cycles):
     """The goalie's (turn, dash): guard the line between the ball and goal, or come out."""
     ball = state.ball_pos
@@ -49,7 +40,7 @@ def goalie_command(state, params, intercept_points, reach_cycles):
     guard_y = jnp.clip(ball[1] * share, -GOALIE_MAX_Y, GOALIE_MAX_Y)
     guard = jnp.stack([params.goalie_line_x, guard_y])
     attackers_reach = jnp.minimum(reach_cycles[AGENT], reach_cycles[TEAMMATE])
-    comes_out = in_penalty_area(intercept_points[GOALIE]) & (
+    comes_out = rules.in_penalty_area(intercept_points[GOALIE]) & (
         attackers_reach > reach_cycles[GOALIE] - params.goalie_slack
     )
     target = jnp.where(comes_out, intercept_points[GOALIE], guard)

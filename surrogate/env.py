@@ -15,7 +15,7 @@ from flax import struct
 from otlpp_jax import task
 from surrogate import actions, controllers, defense, features, physics, rules, styles, teammate
 from surrogate.defense import DefenseParams
-from surrogate.features import AGENT, DEFENDER, GOALIE, TEAMMATE
+from surrogate.features import AGENT, DEFENDER, GOALIE
 
 NUM_PLAYERS = 4
 MAX_UNTOUCHED = 100  # bin/HFO --untouched-time
@@ -96,8 +96,6 @@ def _simulate_cycle(key, state, agent_action, params):
     mate = teammate.teammate_command(pass_key, state, params.style, points, cycles, shot)
     goalie = defense.goalie_command(state, params.defense, points, cycles)
     defender = defense.defender_command(state, params.defense, points, cycles)
-    order = (AGENT, TEAMMATE, GOALIE, DEFENDER)
-    assert order == tuple(range(NUM_PLAYERS))
     zero_kick = jnp.zeros(2)
     command = physics.Command(
         turn=jnp.stack([agent[0], mate[0], goalie[0], defender[0]]),

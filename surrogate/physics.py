@@ -40,16 +40,6 @@ class Command:
     kicks: jax.Array  # bool: this player kicks (only effective when kickable)
 
 
-def idle(num_players):
-    """A command that does nothing, for `num_players` players."""
-    return Command(
-        turn=jnp.zeros(num_players),
-        dash=jnp.zeros(num_players),
-        kick=jnp.zeros((num_players, 2)),
-        kicks=jnp.zeros(num_players, bool),
-    )
-
-
 def wrap_angle(angle):
     """Angle in [-pi, pi)."""
     return (angle + jnp.pi) % (2 * jnp.pi) - jnp.pi
@@ -144,17 +134,3 @@ def move_ball(key, pos, vel):
 def kick_speed_to_reach(distance, end_speed):
     """Initial ball speed that covers `distance` and still moves at `end_speed` on arrival."""
     return jnp.minimum(distance * (1.0 - BALL_DECAY) + end_speed, BALL_SPEED_MAX)
-
-
-def ball_travel(speed):
-    """Total distance a ball kicked at `speed` rolls before it stops (geometric decay)."""
-    return speed / (1.0 - BALL_DECAY)
-
-
-def segment_distance(point, start, end):
-    """Distance from `point` to the segment start-end (for catches during a fast cycle)."""
-    segment = end - start
-    t = jnp.clip(
-        jnp.sum((point - start) * segment, -1) / (jnp.sum(segment**2, -1) + 1e-9), 0.0, 1.0
-    )
-    return norm(point - (start + t[..., None] * segment))

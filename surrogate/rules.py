@@ -28,6 +28,7 @@ TURNOVER_CYCLES = 2
 GOALIE_CATCH_AREA = 1.25  # agent2d catches inside catchable_area - 0.05; the catch then ends it
 GOAL_POST_RADIUS = 0.06
 PENALTY_AREA_LENGTH = 16.5
+PENALTY_AREA_HALF_WIDTH = 20.16
 
 
 def initial_positions(key):
@@ -58,6 +59,13 @@ def initial_positions(key):
     return ball, jnp.concatenate([attackers, goalie, defender], axis=0)
 
 
+def in_penalty_area(point):
+    """Inside the penalty box in front of the attacked goal."""
+    return (point[..., 0] >= task.PITCH_HALF_LENGTH - PENALTY_AREA_LENGTH) & (
+        jnp.abs(point[..., 1]) <= PENALTY_AREA_HALF_WIDTH
+    )
+
+
 def crossed_goal_line(old_ball, new_ball):
     """The ball crossed the goal line between the posts during this cycle."""
     line = task.PITCH_HALF_LENGTH + task.BALL_SIZE
@@ -86,8 +94,7 @@ def referee(old_ball, new_ball, pos, take_time, untouched, cycle, max_untouched,
     # HFORef ends the trial as soon as the goalie is within kickable distance; inside its box
     # it also catches a little farther out.
     goalie_catches = near[GOALIE] | (
-        (distances[GOALIE] <= GOALIE_CATCH_AREA)
-        & (new_ball[0] >= task.PITCH_HALF_LENGTH - PENALTY_AREA_LENGTH)
+        (distances[GOALIE] <= GOALIE_CATCH_AREA) & in_penalty_area(new_ball)
     )
     goal = crossed_goal_line(old_ball, new_ball)
     out = ~in_play_area(new_ball)
