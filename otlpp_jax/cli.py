@@ -61,6 +61,10 @@ def main(argv=None):
     draw.add_argument("--out", default="episode.gif")
     draw.set_defaults(run=_render)
 
+    from hfo_bridge.cli import add_commands as add_hfo_commands
+
+    add_hfo_commands(commands)
+
     args = parser.parse_args(argv)
     args.run(args)
     return 0

@@ -1,0 +1,172 @@
+"""The agent's methods driven step by step from Python against real HFO.
+
+Each agent has `act(obs, features) -> action` and `observe(obs, action, reward, next_obs,
+terminated, truncated, done, key)`. They use the core's own jitted pieces: `dqn.greedy`,
+`dqn.act`, `beliefs.update_beliefs`, the replay buffer and `dqn.update` (the gate and the
+update as in `otlpp_jax.loop`), and `transfer.transfer_knowledge` for OTLPP. HFO gives no true
+final state of a trial, so beliefs skip the pair that ends one, and the learner stores it
+with the next trial's first state (terminal transitions do not bootstrap).
+"""
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from otlpp_jax import beliefs as beliefs_lib
+from otlpp_jax import dqn, loop, replay, transfer
+
+METHODS = ("policy", "plastic", "otlpp", "scratch")
+
+
+@jax.jit
+def _greedy(params, obs):
+    return dqn.greedy(params, obs)
+
+
+@jax.jit
+def _plastic_act(library_params, beliefs, obs):
+    params = jax.tree.map(lambda x: x[beliefs_lib.select_policy(beliefs)], library_params)
+    return dqn.greedy(params, obs)
+
+
+@functools.partial(jax.jit, static_argnames=("eta", "sigma"))
+def _update_beliefs(beliefs, team_models, obs, next_obs, eta, sigma):
+    return beliefs_lib.update_beliefs(beliefs, team_models, obs, next_obs, eta=eta, sigma=sigma)
+
+
+@functools.partial(jax.jit, static_argnames="config")
+def _explore(key, params, obs, step, config):
+    return dqn.act(key, params, obs, dqn.epsilon(step, config))
+
+
+@functools.partial(jax.jit, static_argnames="config", donate_argnums=(0, 1))
+def _learn(train_state, buffer_state, transition, key, step, config):
+    """Store one transition; one `dqn.update` when `loop`'s learning gate is open."""
+    buffer = loop.make_buffer(config)
+    buffer_state = buffer.add(buffer_state, transition)
+    learn = buffer.can_sample(buffer_state) & ((step + 1) % config.train_frequency == 0)
+
+    def update(train_state):
+        return dqn.update(train_state, buffer.sample(buffer_state, key), config)
+
+    def skip(train_state):
+        return train_state, jnp.zeros((), jnp.float32)
+
+    train_state, loss = jax.lax.cond(learn, update, skip, train_state)
+    return train_state, buffer_state, loss
+
+
+class PolicyAgent:
+    """One fixed policy played greedily (a library entry)."""
+
+    def __init__(self, params):
+        self.params = params
+
+    def act(self, obs, features):
+        return int(_greedy(self.params, obs))
+
+    def observe(self, obs, action, reward, next_obs, terminated, truncated, done, key):
+        """A fixed policy learns nothing."""
+
+    def summary(self):
+        return {}
+
+
+class PlasticAgent:
+    """PLASTIC-Policy (Fig. 1): the greedy action of the argmax-belief library policy,
+    beliefs updated on every in-trial (s, s')."""
+
+    def __init__(self, library, eta=beliefs_lib.ETA, sigma=beliefs_lib.SIGMA, beliefs=None):
+        self.library = library
+        self.eta, self.sigma = eta, sigma
+        self.beliefs = (
+            beliefs_lib.uniform(len(library)) if beliefs is None else jnp.asarray(beliefs)
+        )
+
+    def act(self, obs, features):
+        return int(_plastic_act(self.library.params, self.beliefs, obs))
+
+    def observe(self, obs, action, reward, next_obs, terminated, truncated, done, key):
+        if not done:
+            self.beliefs = _update_beliefs(
+                self.beliefs, self.library.team_models, obs, next_obs, self.eta, self.sigma
+            )
+
+    def summary(self):
+        beliefs = np.asarray(self.beliefs)
+        return {
+            "beliefs": [round(float(b), 6) for b in beliefs],
+            "policy": self.library.names[int(np.argmax(beliefs))],
+        }
+
+
+class LearnerAgent:
+    """Online DQN (epsilon-greedy, replay, `dqn.update`) from `params` or a fresh init."""
+
+    def __init__(self, key, config, params=None):
+        init_key, self.key = jax.random.split(key)
+        self.config = config
+        self.train_state = dqn.init(init_key, config, params)
+        self.buffer_state = loop.make_buffer(config).init(
+            replay.example_transition(config.num_features)
+        )
+        self.step = 0
+
+    def act(self, obs, features):
+        self.key, key = jax.random.split(self.key)
+        return int(_explore(key, self.train_state.params, obs, self.step, self.config))
+
+    def observe(self, obs, action, reward, next_obs, terminated, truncated, done, key):
+        transition = replay.Transition(
+            obs=jnp.asarray(obs, jnp.float32),
+            action=jnp.int32(action),
+            reward=jnp.float32(reward),
+            next_obs=jnp.asarray(next_obs, jnp.float32),
+            terminated=jnp.bool_(terminated),
+        )
+        self.train_state, self.buffer_state, _ = _learn(
+            self.train_state, self.buffer_state, transition, key, self.step, self.config
+        )
+        self.step += 1
+
+    def summary(self):
+        return {"env_steps": self.step, "updates": int(self.train_state.update_step)}
+
+
+class OTLPPAgent:
+    """OTLPP (Fig. 3): PLASTIC-Policy for `identify_games` trials, then transfer the
+    identified policy's layers into a learner and keep learning online."""
+
+    def __init__(self, key, library, config, identify_games=25, num_layers=None, beliefs=None):
+        self.key, self.library, self.config = key, library, config
+        self.identify_games, self.num_layers = identify_games, num_layers
+        self.plastic = PlasticAgent(library, beliefs=beliefs)
+        self.learner = None
+        self.games = 0
+
+    def act(self, obs, features):
+        return (self.learner or self.plastic).act(obs, features)
+
+    def observe(self, obs, action, reward, next_obs, terminated, truncated, done, key):
+        (self.learner or self.plastic).observe(
+            obs, action, reward, next_obs, terminated, truncated, done, key
+        )
+        self.games += int(done)
+        if self.learner is None and self.games >= self.identify_games:
+            chosen = int(np.argmax(np.asarray(self.plastic.beliefs)))
+            init_key, learn_key = jax.random.split(self.key)
+            fresh = dqn.init_params(init_key, self.config)
+            params = transfer.transfer_knowledge(
+                self.library.policy(chosen), fresh, self.num_layers
+            )
+            self.learner = LearnerAgent(learn_key, self.config, params)
+
+    def summary(self):
+        phase = {"phase": "learn" if self.learner else "identify"}
+        return {
+            **phase,
+            **self.plastic.summary(),
+            **(self.learner.summary() if self.learner else {}),
+        }

@@ -1,0 +1,266 @@
+"""Real HFO behind the task contract (`otlpp_jax.task`): the same observations, actions, reward
+and statuses as the surrogate, so a policy trained there plays here unchanged.
+
+`HFOEnv` wraps a connected `hfo.HFOEnvironment` (HIGH_LEVEL_FEATURE_SET, 24 features for one
+teammate and two opponents). Each of the paper's 11 actions becomes one HFO high-level action
+for one server cycle, as in `surrogate/actions.py`; NOOP is held `task.NOOP_HOLD_STEPS` cycles;
+a kick without the ball becomes `task.NO_BALL_FALLBACK`. HFO resets trials itself: after a
+terminal status the features already describe the next trial (HFO's step runs three NOOPs
+past the end), so `info["final_observation"]` is that first state, flagged invalid.
+`GymEnv` is the same behind Gymnasium's `Env` API (the `gym` extra).
+"""
+
+import time
+
+import numpy as np
+
+from otlpp_jax import task
+
+A = task.Action
+F = task.FEATURE_INDEX
+TEAMMATE_UNUM = 7  # HFO's NPC teammate in the 2v2 (the agent is 11)
+AWAY_DISTANCE = 10.0  # metres, as the surrogate's GO_AWAY_* actions
+FIELD_MARGIN = 1.0  # targets kept this far inside the attacking half (surrogate's clamp)
+# bin/HFO's start-of-trial lag: HFO's 3 post-trial NOOPs less the referee's reset cycle.
+TRIAL_START_CYCLES = 2
+
+# HFO action ids (hfo/hfo.py); fixed by HFO's C API, so no import of `hfo` is needed here.
+HFO_ACTIONS = dict(
+    MOVE_TO=5, DRIBBLE_TO=6, INTERCEPT=7, MOVE=8, SHOOT=9, PASS=10, DRIBBLE=11, NOOP=13, QUIT=14
+)
+HFO_STATUS_SERVER_DOWN = int(task.Status.SERVER_DOWN)
+
+
+class ServerDown(RuntimeError):
+    """The HFO server stopped answering (HFO's SERVER_DOWN status)."""
+
+
+def normalize_xy(x, y):
+    """Metres to HFO's normalised coordinates; MOVE_TO/DRIBBLE_TO use the features' scale."""
+    nx = (np.clip(x, *task.X_RANGE) - task.X_RANGE[0]) / (task.X_RANGE[1] - task.X_RANGE[0])
+    ny = (np.clip(y, *task.Y_RANGE) - task.Y_RANGE[0]) / (task.Y_RANGE[1] - task.Y_RANGE[0])
+    return float(2 * nx - 1), float(2 * ny - 1)
+
+
+def unnormalize_xy(features, index):
+    """Metres (x, y) of the position whose normalised x is at `features[index]`."""
+    fx, fy = np.clip(features[index : index + 2], task.FEAT_MIN, task.FEAT_MAX)
+    x = (fx + 1) / 2 * (task.X_RANGE[1] - task.X_RANGE[0]) + task.X_RANGE[0]
+    y = (fy + 1) / 2 * (task.Y_RANGE[1] - task.Y_RANGE[0]) + task.Y_RANGE[0]
+    return np.array([x, y])
+
+
+def away_from(me, other, distance=AWAY_DISTANCE):
+    """A point `distance` m from `me` straight away from `other`, kept inside the half field."""
+    delta = me - other
+    norm = np.hypot(*delta)
+    direction = delta / norm if norm > 1e-6 else np.array([-1.0, 0.0])
+    x, y = me + direction * distance
+    y_max = task.PITCH_HALF_WIDTH - FIELD_MARGIN
+    x = np.clip(x, FIELD_MARGIN, task.PITCH_HALF_LENGTH - FIELD_MARGIN)
+    return float(x), float(np.clip(y, -y_max, y_max))
+
+
+def resolve(action, able_to_kick):
+    """`task.resolve_action` for Python ints (no array dispatch on the per-step path)."""
+    if action in task.KICK_ACTIONS and not able_to_kick:
+        return int(task.NO_BALL_FALLBACK)
+    return int(action)
+
+
+def hfo_command(action, features):
+    """(HFO action id, params) for a resolved task `action` given the 24 `features`.
+
+    As the surrogate's actions: SHOOT, DRIBBLE (short), DRIBBLE_TO the goal (long), PASS to
+    the teammate, NOOP, INTERCEPT (the surrogate's GO_TO_BALL runs to the intercept point),
+    MOVE_TO the goal centre, the teammate, the nearest opponent, or 10 m away from either.
+    """
+    goal = normalize_xy(*task.GOAL_CENTRE)
+    if action == A.SHOOT:
+        return HFO_ACTIONS["SHOOT"], ()
+    if action == A.SHORT_DRIBBLE:
+        return HFO_ACTIONS["DRIBBLE"], ()
+    if action == A.LONG_DRIBBLE:
+        return HFO_ACTIONS["DRIBBLE_TO"], goal
+    if action == A.PASS:
+        unum = int(features[F["teammate_uniform_number"]])
+        return HFO_ACTIONS["PASS"], (float(unum if unum > 0 else TEAMMATE_UNUM),)
+    if action == A.NOOP:
+        return HFO_ACTIONS["NOOP"], ()
+    if action == A.GO_TO_BALL:
+        return HFO_ACTIONS["INTERCEPT"], ()
+    if action == A.GO_TO_GOAL:
+        return HFO_ACTIONS["MOVE_TO"], goal
+    me = unnormalize_xy(features, F["self_x"])
+    mate = unnormalize_xy(features, F["teammate_x"])
+    opponent = unnormalize_xy(features, F["opponent1_x"])  # HFO lists opponents nearest first
+    targets = {
+        A.GO_TO_TEAMMATE: tuple(mate),
+        A.GO_AWAY_FROM_TEAMMATE: away_from(me, mate),
+        A.GO_TO_NEAREST_OPPONENT: tuple(opponent),
+        A.GO_AWAY_FROM_OPPONENT: away_from(me, opponent),
+    }
+    return HFO_ACTIONS["MOVE_TO"], normalize_xy(*targets[action])
+
+
+def check_action(action):
+    """The action as an int; ValueError naming the valid ones otherwise."""
+    value = np.asarray(action)
+    if (
+        value.shape != ()
+        or not np.issubdtype(value.dtype, np.integer)
+        or not 0 <= value < task.NUM_ACTIONS
+    ):
+        raise ValueError(
+            f"action {action!r} is not a valid action: expected an integer in "
+            f"0..{task.NUM_ACTIONS - 1} ({', '.join(a.name for a in A)})"
+        )
+    return int(value)
+
+
+class HFOEnv:
+    """The task contract over a connected `hfo.HFOEnvironment` (or anything with its API)."""
+
+    num_actions = task.NUM_ACTIONS
+    observation_shape = (task.NUM_FEATURES,)
+
+    def __init__(self, hfo_env, frames_per_trial=1000):
+        self.hfo = hfo_env
+        self.frames_per_trial = frames_per_trial
+        self.features = self._read()
+        self.episode_steps = 0
+        self.episode_cycles = 0
+        self.trace = None  # a list to append (features, action, resolved, hfo action, status)
+
+    @classmethod
+    def connect(cls, server, hfo_module, frames_per_trial=None):
+        """Connect an agent to a started `launcher.Server`; blocks until the first trial."""
+        hfo_env = hfo_module.HFOEnvironment()
+        hfo_env.connectToServer(
+            hfo_module.HIGH_LEVEL_FEATURE_SET,
+            server.config_dir,
+            server.port,
+            "localhost",
+            server.team_name,
+            False,
+        )
+        return cls(hfo_env, frames_per_trial or server.frames_per_trial)
+
+    def _read(self):
+        features = np.asarray(self.hfo.getState(), dtype=np.float32)
+        if features.shape != (task.NUM_HFO_FEATURES,):
+            raise ValueError(
+                f"HFO sent {features.shape[0]} high-level features; the task needs "
+                f"{task.NUM_HFO_FEATURES} (one teammate, two opponents: is the server 2v2?)"
+            )
+        return features
+
+    def observe(self):
+        """The paper's 12-feature observation of the current state."""
+        return self.features[list(task.SELECTED_FEATURES)]
+
+    def _cycle(self, command, params):
+        self.hfo.act(command, *params)
+        status = int(self.hfo.step())
+        if status == HFO_STATUS_SERVER_DOWN:
+            raise ServerDown("the HFO server is down (SERVER_DOWN)")
+        return status
+
+    def step(self, action):
+        """One agent decision: (obs, reward, terminated, truncated, info), surrogate-style."""
+        action = check_action(action)
+        features = self.features
+        kickable = features[F["able_to_kick"]] > 0
+        resolved = resolve(action, kickable)
+        command, params = hfo_command(resolved, features)
+        cycles = task.NOOP_HOLD_STEPS if resolved == A.NOOP else 1
+        status, run = task.Status.IN_GAME, 0
+        while run < cycles and status == task.Status.IN_GAME:
+            status = self._cycle(command, params)
+            run += 1
+        self.episode_steps += 1
+        self.episode_cycles += run
+        self.features = self._read()
+        obs = self.observe()
+        done = status != task.Status.IN_GAME
+        truncated = (
+            status == task.Status.OUT_OF_TIME
+            and self.episode_cycles + TRIAL_START_CYCLES >= self.frames_per_trial
+        )
+        info = {
+            "status": int(status),
+            "hfo_features": self.features,
+            "final_observation": obs,
+            "final_observation_valid": not done,
+            "action": resolved,
+            "cycles": run,
+            "episode_steps": self.episode_steps,
+            "episode_cycles": self.episode_cycles,
+        }
+        if self.trace is not None:
+            self.trace.append((features, action, resolved, command, params, int(status)))
+        if done:
+            self.episode_steps = self.episode_cycles = 0
+        return obs, float(task.reward(status)), done and not truncated, truncated, info
+
+    def close(self):
+        """Tell the server this agent quits (best effort: the server may already be gone)."""
+        self.hfo.act(HFO_ACTIONS["QUIT"])
+        self.hfo.step()
+
+
+def play_episode(env, policy):
+    """Play until the current trial ends: a record of its outcome, length and speed."""
+    start = time.perf_counter()
+    while True:
+        _, _, terminated, truncated, info = env.step(policy(env.features))
+        if terminated or truncated:
+            break
+    seconds = time.perf_counter() - start
+    return {
+        "status": task.Status(info["status"]).name,
+        "steps": info["episode_steps"],
+        "cycles": info["episode_cycles"],
+        "seconds": seconds,
+    }
+
+
+try:
+    import gymnasium
+except ImportError:  # the `gym` extra is optional
+    gymnasium = None
+
+
+def make_gym_env(hfo_env):
+    """A Gymnasium `Env` over an `HFOEnv` (needs the `gym` extra)."""
+    if gymnasium is None:
+        raise ImportError("GymEnv needs gymnasium: pip install 'otlpp-jax[gym]'")
+    return GymEnv(hfo_env)
+
+
+if gymnasium is not None:
+
+    class GymEnv(gymnasium.Env):
+        """Gymnasium's API over `HFOEnv`. HFO starts trials itself: `reset` returns the current
+        trial's observation, first playing NOOP to the end of a trial left unfinished."""
+
+        metadata = {"render_modes": []}
+
+        def __init__(self, env):
+            self.env = env
+            self.observation_space = gymnasium.spaces.Box(
+                task.FEAT_INVALID, task.FEAT_MAX, (task.NUM_FEATURES,), np.float32
+            )
+            self.action_space = gymnasium.spaces.Discrete(task.NUM_ACTIONS)
+
+        def reset(self, *, seed=None, options=None):
+            super().reset(seed=seed)
+            while self.env.episode_steps > 0:
+                self.env.step(A.NOOP)
+            return self.env.observe(), {"hfo_features": self.env.features}
+
+        def step(self, action):
+            return self.env.step(action)
+
+        def close(self):
+            self.env.close()

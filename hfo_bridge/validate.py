@@ -1,0 +1,352 @@
+"""Validation runs in real HFO: play a method for N episodes, each appended to the run's
+results file as it finishes, surviving server deaths and resuming after a crash.
+
+A run directory holds `run.json` (what was asked), `results.jsonl` (one line per finished
+episode, written with one append each, so concurrent workers and crashes lose nothing),
+`report.md` and the servers' logs. A server that dies mid-episode is replaced and that
+episode is played again; an episode is counted once (by its index) however often it ran.
+`--workers K` runs K servers on distinct ports, each in its own process; `--ray-address`
+fans the episodes out to a Ray cluster (the `cluster` extra), one server per task.
+"""
+
+import json
+import math
+import multiprocessing
+import os
+import time
+from collections import Counter
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from hfo_bridge import agents, launcher
+from hfo_bridge.env import HFOEnv, ServerDown
+from otlpp_jax import library as library_lib
+from otlpp_jax import task
+
+RESULTS = "results.jsonl"
+RUN = "run.json"
+REPORT = "report.md"
+OUTCOMES = tuple(s.name for s in task.TERMINAL_STATUSES)
+MAX_RESTARTS = 20
+
+
+class RunError(ValueError):
+    """Bad arguments or a run directory that does not match them."""
+
+
+def load_library(path):
+    """(library, config) for this task; RunError if missing, damaged or of other dimensions."""
+    try:
+        library, config = library_lib.load(path)
+    except ValueError as error:
+        raise RunError(f"--library {path}: {error}") from error
+    want = (task.NUM_FEATURES, task.NUM_ACTIONS)
+    if (config.num_features, config.num_actions) != want:
+        raise RunError(
+            f"--library {path} was trained for {config.num_features} features and "
+            f"{config.num_actions} actions; HFO's task has {want[0]} and {want[1]}"
+        )
+    return library, config
+
+
+def wilson_interval(successes, trials, z=1.959963984540054):
+    """The 95% Wilson score interval of a binomial proportion."""
+    if trials == 0:
+        return (0.0, 1.0)
+    p = successes / trials
+    centre = (p + z * z / (2 * trials)) / (1 + z * z / trials)
+    half = (
+        z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / (1 + z * z / trials)
+    )
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def read_results(out):
+    """Finished episodes by index (the first record of an index wins; a torn last line is
+    ignored: it was being written when the process died)."""
+    path = Path(out) / RESULTS
+    records = {}
+    if not path.exists():
+        return records
+    for line in path.read_text().splitlines():
+        try:
+            record = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        records.setdefault(record["episode"], record)
+    return records
+
+
+def append_result(out, record):
+    """Append one record as a single write (atomic for one line with O_APPEND)."""
+    line = (json.dumps(record, sort_keys=True) + "\n").encode()
+    fd = os.open(Path(out) / RESULTS, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    try:
+        os.write(fd, line)
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def make_agent(spec, library, config, resumed):
+    """The agent of `spec["method"]`, resuming PLASTIC beliefs from the last record."""
+    key = jax.random.key(spec["seed"])
+    method = spec["method"]
+    beliefs = resumed.get("beliefs") if resumed else None
+    if method == "policy":
+        index = library.names.index(spec["policy"]) if spec.get("policy") else 0
+        return agents.PolicyAgent(library.policy(index))
+    if method == "plastic":
+        return agents.PlasticAgent(library, beliefs=beliefs)
+    if method == "otlpp":
+        return agents.OTLPPAgent(key, library, config, spec["identify_games"], beliefs=beliefs)
+    return agents.LearnerAgent(key, config)
+
+
+def play_episode(env, agent, key):
+    """Play the current trial to its end with `agent`: its outcome, length and speed."""
+    obs = env.observe()
+    start = time.perf_counter()
+    while True:
+        key, sub = jax.random.split(key)
+        action = agent.act(obs, env.features)
+        next_obs, reward, terminated, truncated, info = env.step(action)
+        done = terminated or truncated
+        agent.observe(obs, action, reward, next_obs, terminated, truncated, done, key=sub)
+        obs = next_obs
+        if done:
+            break
+    return {
+        "status": task.Status(info["status"]).name,
+        "steps": info["episode_steps"],
+        "cycles": info["episode_cycles"],
+        "seconds": round(time.perf_counter() - start, 4),
+    }, key
+
+
+def run_episodes(spec, episodes, port=None, hfo_module=None, agent=None, on_record=None):
+    """Play `episodes` (indices) on one server, replacing it whenever it dies; each finished
+    episode goes to the results file (or `on_record`). Returns the number of restarts."""
+    out = Path(spec["out"])
+    root = launcher.check_root(spec["hfo_root"])
+    hfo_module = hfo_module or launcher.load_hfo_module(root)
+    if agent is None:
+        library, config = load_library(spec["library"])
+        done = read_results(out)
+        agent = make_agent(spec, library, config, done[max(done)] if done else None)
+    on_record = on_record or (lambda record: append_result(out, record))
+    key = jax.random.key(spec["seed"] + 1)
+    pending = list(episodes)
+    restarts, server, env = 0, None, None
+    try:
+        while pending:
+            if server is None:
+                server = launcher.Server(
+                    root,
+                    spec["teammate"],
+                    port=port,
+                    seed=spec["seed"] + restarts,
+                    log_dir=out / "logs",
+                ).start()
+                env = HFOEnv.connect(server, hfo_module)
+            try:
+                record, key = play_episode(env, agent, key)
+            except ServerDown:
+                restarts += 1
+                if restarts > MAX_RESTARTS:
+                    raise launcher.HFOError(
+                        f"the HFO server died {restarts} times; last output:\n{server.log_tail()}"
+                    ) from None
+                server.stop()
+                server = env = None
+                continue
+            record.update(episode=pending.pop(0), port=server.port, **agent.summary())
+            on_record(record)
+    finally:
+        if server is not None:
+            server.stop()
+    return restarts
+
+
+def _worker(spec, episodes, port):
+    run_episodes(spec, episodes, port=port)
+
+
+def run_workers(spec, remaining, workers):
+    """K processes, K servers on distinct ports; a process that dies is started again on
+    its episodes still missing from the results file."""
+    context = multiprocessing.get_context("spawn")
+    shares = [remaining[i::workers] for i in range(workers)]
+    ports, used = [], set()
+    for _ in shares:
+        port = launcher.find_free_port(avoid=used)
+        used.update(range(port, port + launcher.PORTS_PER_SERVER))
+        ports.append(port)
+    procs = {}
+    for share, port in zip(shares, ports, strict=True):
+        if share:
+            procs[port] = (context.Process(target=_worker, args=(spec, share, port)), share, 0)
+            procs[port][0].start()
+    try:
+        while procs:
+            for port, (proc, share, tries) in list(procs.items()):
+                proc.join(timeout=0.5)
+                if proc.exitcode is None:
+                    continue
+                missing = [i for i in share if i not in read_results(spec["out"])]
+                if not missing:
+                    del procs[port]
+                    continue
+                if tries >= MAX_RESTARTS:
+                    raise launcher.HFOError(f"worker on port {port} failed {tries + 1} times")
+                new = context.Process(target=_worker, args=(spec, missing, port))
+                new.start()
+                procs[port] = (new, missing, tries + 1)
+    finally:
+        for proc, _, _ in procs.values():
+            if proc.is_alive():
+                proc.terminate()
+                proc.join(timeout=10)
+
+
+def run_ray(spec, remaining, address, chunk=10):
+    """Fan chunks of episodes out to a Ray cluster; each task owns one server for its life."""
+    try:
+        import ray
+    except ImportError as error:
+        raise ImportError(
+            "--ray-address needs Ray: pip install 'otlpp-jax[cluster]'; HFO must be installed "
+            "at the same --hfo-root on every node"
+        ) from error
+
+    @ray.remote(num_cpus=2)
+    def play_chunk(spec, episodes):
+        records = []
+        run_episodes(spec, episodes, on_record=records.append)
+        return records
+
+    ray.init(address=address)
+    futures = [
+        play_chunk.remote(spec, remaining[i : i + chunk]) for i in range(0, len(remaining), chunk)
+    ]
+    done = read_results(spec["out"])
+    while futures:
+        ready, futures = ray.wait(futures)
+        for record in ray.get(ready[0]):
+            if record["episode"] not in done:
+                append_result(spec["out"], record)
+                done[record["episode"]] = record
+
+
+def prepare(args):
+    """Check everything before any server starts; the run spec and the episodes left."""
+    root = launcher.check_root(args.hfo_root)
+    launcher.check_teammate(args.teammate, root)
+    launcher.load_hfo_module(root)
+    if args.method not in agents.METHODS:
+        raise RunError(f"unknown --method {args.method!r}; valid: {', '.join(agents.METHODS)}")
+    if args.episodes <= 0:
+        raise RunError(f"--episodes must be positive, got {args.episodes}")
+    if args.workers < 1:
+        raise RunError(f"--workers must be >= 1, got {args.workers}")
+    if args.workers > 1 and args.method in ("otlpp", "scratch"):
+        raise RunError(
+            f"--method {args.method} learns online from one stream of episodes: use --workers 1"
+        )
+    if args.port is not None:
+        launcher.check_ports(args.port)
+    library, _ = load_library(args.library)
+    if args.policy is not None and args.policy not in library.names:
+        raise RunError(f"--policy {args.policy!r} is not in the library; valid: {library.names}")
+    out = Path(args.out)
+    spec = {
+        "hfo_root": str(root),
+        "teammate": args.teammate,
+        "library": str(Path(args.library).resolve()),
+        "method": args.method,
+        "policy": args.policy,
+        "episodes": args.episodes,
+        "seed": args.seed,
+        "identify_games": args.identify_games,
+        "out": str(out.resolve()),
+    }
+    if (out / RUN).exists():
+        if not args.resume:
+            raise RunError(f"{out} already holds a run; pass --resume to continue it")
+        saved = json.loads((out / RUN).read_text())
+        changed = {
+            k: (saved.get(k), v) for k, v in spec.items() if k != "episodes" and saved.get(k) != v
+        }
+        if changed:
+            raise RunError(f"--resume with different settings than {out / RUN}: {changed}")
+    elif args.resume:
+        raise RunError(f"--resume: no run to continue in {out}")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / RUN).write_text(json.dumps(spec, indent=2) + "\n")
+    done = read_results(out)
+    return spec, [i for i in range(args.episodes) if i not in done]
+
+
+def summarize(records, wall_seconds=None):
+    """Goal fraction with its 95% interval, outcome distribution, steps/s."""
+    records = list(records)
+    n = len(records)
+    counts = Counter(r["status"] for r in records)
+    goals = counts.get("GOAL", 0)
+    steps = sum(r["steps"] for r in records)
+    seconds = sum(r["seconds"] for r in records)
+    summary = {
+        "episodes": n,
+        "goals": goals,
+        "goal_fraction": goals / n if n else 0.0,
+        "goal_ci95": wilson_interval(goals, n),
+        "outcomes": {o: counts.get(o, 0) / n if n else 0.0 for o in OUTCOMES},
+        "steps_per_episode": steps / n if n else 0.0,
+        "cycles_per_episode": float(np.mean([r["cycles"] for r in records])) if n else 0.0,
+        "steps_per_second": steps / seconds if seconds else 0.0,
+        "servers": len({r.get("port") for r in records}),
+    }
+    if wall_seconds:
+        summary["wall_seconds"] = wall_seconds
+    return summary
+
+
+def report(spec, summary):
+    """The run's report as Markdown."""
+    lo, hi = summary["goal_ci95"]
+    lines = [
+        f"# Validation in real HFO: {spec['method']} with {spec['teammate']}",
+        "",
+        f"- library: `{spec['library']}`; episodes: {summary['episodes']} of {spec['episodes']}",
+        f"- goal fraction: **{summary['goal_fraction']:.3f}** (95% Wilson CI {lo:.3f}-{hi:.3f})",
+        f"- steps per episode {summary['steps_per_episode']:.1f}, cycles per episode "
+        f"{summary['cycles_per_episode']:.1f}, steps per second {summary['steps_per_second']:.0f}",
+        "",
+        "| outcome | fraction |",
+        "|---|---|",
+        *(f"| {o} | {f:.3f} |" for o, f in summary["outcomes"].items()),
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def validate(args):
+    """`otlpp validate`: check, play the missing episodes, write and print the report."""
+    spec, remaining = prepare(args)
+    start = time.perf_counter()
+    if remaining:
+        if args.ray_address:
+            run_ray(spec, remaining, args.ray_address)
+        elif args.workers > 1:
+            run_workers(spec, remaining, args.workers)
+        else:
+            run_episodes(spec, remaining, port=args.port)
+    records = [r for i, r in sorted(read_results(spec["out"]).items()) if i < spec["episodes"]]
+    summary = summarize(records, time.perf_counter() - start)
+    text = report(spec, summary)
+    Path(spec["out"], REPORT).write_text(text)
+    Path(spec["out"], "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    print(text)
+    return summary
