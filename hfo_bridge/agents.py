@@ -1,7 +1,9 @@
 """The agent's methods driven step by step from Python against real HFO.
 
-Each agent has `act(obs, features) -> action` and `observe(obs, action, reward, next_obs,
-terminated, truncated, done, key)`. They use the core's own jitted pieces: `dqn.greedy`,
+Each agent has `act(obs, features) -> action`, `observe(obs, action, reward, next_obs,
+terminated, truncated, done, key)` and `warmup()`, which compiles everything before a server
+starts (HFO's client declares the server down after 5 s without a message, so no step may
+wait on a compilation). They use the core's own jitted pieces: `dqn.greedy`,
 `dqn.act`, `beliefs.update_beliefs`, the replay buffer and `dqn.update` (the gate and the
 update as in `otlpp_jax.loop`), and `transfer.transfer_knowledge` for OTLPP. HFO gives no true
 final state of a trial, so beliefs skip the pair that ends one, and the learner stores it
@@ -15,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from otlpp_jax import beliefs as beliefs_lib
-from otlpp_jax import dqn, loop, replay, transfer
+from otlpp_jax import dqn, loop, replay, task, transfer
 
 METHODS = ("policy", "plastic", "otlpp", "scratch")
 
@@ -58,6 +60,35 @@ def _learn(train_state, buffer_state, transition, key, step, config):
     return train_state, buffer_state, loss
 
 
+@functools.partial(jax.jit, static_argnames="policy")
+def _function_act(policy, key, step, features):
+    return policy(jax.random.fold_in(key, step), features)
+
+
+def _dummy(num_features):
+    return np.zeros(num_features, np.float32)
+
+
+class FunctionAgent:
+    """A fixed policy of (key, 24 HFO features) -> action, e.g. `surrogate.calibration`'s."""
+
+    def __init__(self, policy, seed=0):
+        self.policy, self.key, self.step = policy, jax.random.key(seed), 0
+
+    def act(self, obs, features):
+        self.step += 1
+        return int(_function_act(self.policy, self.key, self.step, features))
+
+    def warmup(self):
+        _function_act(self.policy, self.key, 0, _dummy(task.NUM_HFO_FEATURES))
+
+    def observe(self, obs, action, reward, next_obs, terminated, truncated, done, key):
+        """A fixed policy learns nothing."""
+
+    def summary(self):
+        return {}
+
+
 class PolicyAgent:
     """One fixed policy played greedily (a library entry)."""
 
@@ -66,6 +97,9 @@ class PolicyAgent:
 
     def act(self, obs, features):
         return int(_greedy(self.params, obs))
+
+    def warmup(self):
+        _greedy(self.params, _dummy(task.NUM_FEATURES))
 
     def observe(self, obs, action, reward, next_obs, terminated, truncated, done, key):
         """A fixed policy learns nothing."""
@@ -87,6 +121,11 @@ class PlasticAgent:
 
     def act(self, obs, features):
         return int(_plastic_act(self.library.params, self.beliefs, obs))
+
+    def warmup(self):
+        obs = _dummy(task.NUM_FEATURES)
+        _plastic_act(self.library.params, self.beliefs, obs)
+        _update_beliefs(self.beliefs, self.library.team_models, obs, obs, self.eta, self.sigma)
 
     def observe(self, obs, action, reward, next_obs, terminated, truncated, done, key):
         if not done:
@@ -118,6 +157,20 @@ class LearnerAgent:
         self.key, key = jax.random.split(self.key)
         return int(_explore(key, self.train_state.params, obs, self.step, self.config))
 
+    def warmup(self):
+        """Compile acting and learning on copies (learning donates its inputs)."""
+        obs = _dummy(self.config.num_features)
+        _explore(self.key, self.train_state.params, obs, 0, self.config)
+        copies = jax.tree.map(jnp.copy, (self.train_state, self.buffer_state))
+        transition = replay.Transition(
+            obs=jnp.asarray(obs),
+            action=jnp.int32(0),
+            reward=jnp.float32(0),
+            next_obs=jnp.asarray(obs),
+            terminated=jnp.bool_(False),
+        )
+        jax.block_until_ready(_learn(*copies, transition, self.key, 0, self.config))
+
     def observe(self, obs, action, reward, next_obs, terminated, truncated, done, key):
         transition = replay.Transition(
             obs=jnp.asarray(obs, jnp.float32),
@@ -148,6 +201,11 @@ class OTLPPAgent:
 
     def act(self, obs, features):
         return (self.learner or self.plastic).act(obs, features)
+
+    def warmup(self):
+        """Compile identification, and the learner the transfer will build mid-run."""
+        self.plastic.warmup()
+        LearnerAgent(self.key, self.config, self.library.policy(0)).warmup()
 
     def observe(self, obs, action, reward, next_obs, terminated, truncated, done, key):
         (self.learner or self.plastic).observe(

@@ -63,9 +63,7 @@ def _calibrate(args):
     ]
     rows = {}
     for name in policies:
-        records = play_hfo(
-            root, calibration.POLICIES[name], args.episodes, seed=args.seed, log_dir=out / "logs"
-        )
+        records = play_hfo(root, calibration.POLICIES[name], args.episodes, seed=args.seed, out=out)
         real = summarize(records)
         rows[name] = {
             "real HFO": {

@@ -10,10 +10,9 @@ past the end), so `info["final_observation"]` is that first state, flagged inval
 `GymEnv` is the same behind Gymnasium's `Env` API (the `gym` extra).
 """
 
-import time
-
 import numpy as np
 
+from hfo_bridge.link import LinkDown, ProcessLink
 from otlpp_jax import task
 
 A = task.Action
@@ -25,14 +24,10 @@ FIELD_MARGIN = 1.0  # targets kept this far inside the attacking half (surrogate
 TRIAL_START_CYCLES = 2
 
 # HFO action ids (hfo/hfo.py); fixed by HFO's C API, so no import of `hfo` is needed here.
-HFO_ACTIONS = dict(
-    MOVE_TO=5, DRIBBLE_TO=6, INTERCEPT=7, MOVE=8, SHOOT=9, PASS=10, DRIBBLE=11, NOOP=13, QUIT=14
-)
-HFO_STATUS_SERVER_DOWN = int(task.Status.SERVER_DOWN)
-
-
-class ServerDown(RuntimeError):
-    """The HFO server stopped answering (HFO's SERVER_DOWN status)."""
+HFO_ACTIONS = dict(MOVE_TO=5, DRIBBLE_TO=6, INTERCEPT=7, SHOOT=9, PASS=10, DRIBBLE=11, NOOP=13)
+ServerDown = LinkDown  # the server (or the child holding the agent) is gone
+# task.reward once per status: the per-step path stays free of array dispatch.
+REWARDS = {int(status): float(task.reward(status)) for status in task.Status}
 
 
 def normalize_xy(x, y):
@@ -119,35 +114,26 @@ def check_action(action):
 
 
 class HFOEnv:
-    """The task contract over a connected `hfo.HFOEnvironment` (or anything with its API)."""
+    """The task contract over a `link` to an agent connected to a real (or fake) server."""
 
     num_actions = task.NUM_ACTIONS
     observation_shape = (task.NUM_FEATURES,)
 
-    def __init__(self, hfo_env, frames_per_trial=1000):
-        self.hfo = hfo_env
+    def __init__(self, link, frames_per_trial=1000):
+        self.link = link
         self.frames_per_trial = frames_per_trial
-        self.features = self._read()
+        self.features = self._check(link.features())
         self.episode_steps = 0
         self.episode_cycles = 0
-        self.trace = None  # a list to append (features, action, resolved, hfo action, status)
 
     @classmethod
-    def connect(cls, server, hfo_module, frames_per_trial=None):
-        """Connect an agent to a started `launcher.Server`; blocks until the first trial."""
-        hfo_env = hfo_module.HFOEnvironment()
-        hfo_env.connectToServer(
-            hfo_module.HIGH_LEVEL_FEATURE_SET,
-            server.config_dir,
-            server.port,
-            "localhost",
-            server.team_name,
-            False,
-        )
-        return cls(hfo_env, frames_per_trial or server.frames_per_trial)
+    def connect(cls, server, timeout=60.0):
+        """Connect an agent (in a child process) to a started `launcher.Server`; returns at
+        the first trial, ServerDown if the server or the agent fails first."""
+        return cls(ProcessLink(server, timeout), server.frames_per_trial)
 
-    def _read(self):
-        features = np.asarray(self.hfo.getState(), dtype=np.float32)
+    @staticmethod
+    def _check(features):
         if features.shape != (task.NUM_HFO_FEATURES,):
             raise ValueError(
                 f"HFO sent {features.shape[0]} high-level features; the task needs "
@@ -159,28 +145,17 @@ class HFOEnv:
         """The paper's 12-feature observation of the current state."""
         return self.features[list(task.SELECTED_FEATURES)]
 
-    def _cycle(self, command, params):
-        self.hfo.act(command, *params)
-        status = int(self.hfo.step())
-        if status == HFO_STATUS_SERVER_DOWN:
-            raise ServerDown("the HFO server is down (SERVER_DOWN)")
-        return status
-
     def step(self, action):
         """One agent decision: (obs, reward, terminated, truncated, info), surrogate-style."""
         action = check_action(action)
-        features = self.features
-        kickable = features[F["able_to_kick"]] > 0
+        kickable = self.features[F["able_to_kick"]] > 0
         resolved = resolve(action, kickable)
-        command, params = hfo_command(resolved, features)
+        command, params = hfo_command(resolved, self.features)
         cycles = task.NOOP_HOLD_STEPS if resolved == A.NOOP else 1
-        status, run = task.Status.IN_GAME, 0
-        while run < cycles and status == task.Status.IN_GAME:
-            status = self._cycle(command, params)
-            run += 1
+        status, run, features = self.link.run(command, params, cycles)
+        self.features = self._check(features)
         self.episode_steps += 1
         self.episode_cycles += run
-        self.features = self._read()
         obs = self.observe()
         done = status != task.Status.IN_GAME
         truncated = (
@@ -193,36 +168,18 @@ class HFOEnv:
             "final_observation": obs,
             "final_observation_valid": not done,
             "action": resolved,
+            "hfo_action": (command, params),
             "cycles": run,
             "episode_steps": self.episode_steps,
             "episode_cycles": self.episode_cycles,
         }
-        if self.trace is not None:
-            self.trace.append((features, action, resolved, command, params, int(status)))
         if done:
             self.episode_steps = self.episode_cycles = 0
-        return obs, float(task.reward(status)), done and not truncated, truncated, info
+        return obs, REWARDS[status], done and not truncated, truncated, info
 
     def close(self):
-        """Tell the server this agent quits (best effort: the server may already be gone)."""
-        self.hfo.act(HFO_ACTIONS["QUIT"])
-        self.hfo.step()
-
-
-def play_episode(env, policy):
-    """Play until the current trial ends: a record of its outcome, length and speed."""
-    start = time.perf_counter()
-    while True:
-        _, _, terminated, truncated, info = env.step(policy(env.features))
-        if terminated or truncated:
-            break
-    seconds = time.perf_counter() - start
-    return {
-        "status": task.Status(info["status"]).name,
-        "steps": info["episode_steps"],
-        "cycles": info["episode_cycles"],
-        "seconds": seconds,
-    }
+        """Let the agent quit and its child process end."""
+        self.link.close()
 
 
 try:

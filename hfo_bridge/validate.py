@@ -126,45 +126,56 @@ def play_episode(env, agent, key):
     }, key
 
 
-def run_episodes(spec, episodes, port=None, hfo_module=None, agent=None, on_record=None):
-    """Play `episodes` (indices) on one server, replacing it whenever it dies; each finished
-    episode goes to the results file (or `on_record`). Returns the number of restarts."""
+def launch(spec, port, seed):
+    """A started server and an agent connected to it: (server, HFOEnv)."""
+    server = launcher.Server(
+        spec["hfo_root"], spec["teammate"], port=port, seed=seed, log_dir=Path(spec["out"]) / "logs"
+    ).start()
+    try:
+        return server, HFOEnv.connect(server)
+    except BaseException:
+        server.stop()
+        raise
+
+
+def run_episodes(spec, episodes, port=None, agent=None, on_record=None, connect=launch):
+    """Play `episodes` (indices) on one server, replacing it (and the agent's process)
+    whenever it dies; each finished episode goes to the results file (or `on_record`).
+    Returns the number of restarts."""
     out = Path(spec["out"])
-    root = launcher.check_root(spec["hfo_root"])
-    hfo_module = hfo_module or launcher.load_hfo_module(root)
     if agent is None:
         library, config = load_library(spec["library"])
         done = read_results(out)
         agent = make_agent(spec, library, config, done[max(done)] if done else None)
+    agent.warmup()
     on_record = on_record or (lambda record: append_result(out, record))
     key = jax.random.key(spec["seed"] + 1)
     pending = list(episodes)
     restarts, server, env = 0, None, None
     try:
         while pending:
-            if server is None:
-                server = launcher.Server(
-                    root,
-                    spec["teammate"],
-                    port=port,
-                    seed=spec["seed"] + restarts,
-                    log_dir=out / "logs",
-                ).start()
-                env = HFOEnv.connect(server, hfo_module)
             try:
+                if server is None:
+                    server, env = connect(spec, port, spec["seed"] + restarts)
                 record, key = play_episode(env, agent, key)
-            except ServerDown:
+            except ServerDown as error:
                 restarts += 1
+                tail = server.log_tail() if server is not None else ""
                 if restarts > MAX_RESTARTS:
                     raise launcher.HFOError(
-                        f"the HFO server died {restarts} times; last output:\n{server.log_tail()}"
+                        f"the HFO server died {restarts} times ({error}); last output:\n{tail}"
                     ) from None
-                server.stop()
+                if env is not None:
+                    env.close()
+                if server is not None:
+                    server.stop()
                 server = env = None
                 continue
             record.update(episode=pending.pop(0), port=server.port, **agent.summary())
             on_record(record)
     finally:
+        if env is not None:
+            env.close()
         if server is not None:
             server.stop()
     return restarts
@@ -244,7 +255,7 @@ def prepare(args):
     """Check everything before any server starts; the run spec and the episodes left."""
     root = launcher.check_root(args.hfo_root)
     launcher.check_teammate(args.teammate, root)
-    launcher.load_hfo_module(root)
+    launcher.load_hfo_module(root)  # fails early if libhfo_c.so cannot load
     if args.method not in agents.METHODS:
         raise RunError(f"unknown --method {args.method!r}; valid: {', '.join(agents.METHODS)}")
     if args.episodes <= 0:
