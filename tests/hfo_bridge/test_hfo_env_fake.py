@@ -1,0 +1,173 @@
+"""HFOEnv and the validation loop against a fake HFOEnvironment: the faults CI cannot stage
+with a real server (it dies mid-episode), plus results-file and statistics handling."""
+
+import json
+
+import numpy as np
+import pytest
+import scipy.stats
+from conftest import FakeHFO, FakeServer
+
+from hfo_bridge import agents, validate
+from hfo_bridge.env import HFO_ACTIONS, HFOEnv, ServerDown, check_action
+from hfo_bridge.link import LocalLink, ProcessLink
+from otlpp_jax import task
+
+A = task.Action
+
+
+def _base_rows(trace):
+    rows = trace["teammate"] == "base"
+    return trace["next_features"][rows], trace["status"][rows]
+
+
+def _env(trace, down_at=None):
+    features, statuses = _base_rows(trace)
+    fake = FakeHFO(features, statuses, down_at)
+    return HFOEnv(LocalLink(fake)), fake
+
+
+def test_step_follows_the_task_contract(trace):
+    env, fake = _env(trace)
+    first = env.features.copy()
+    obs, reward, terminated, truncated, info = env.step(A.SHOOT)
+    assert obs.shape == (task.NUM_FEATURES,)
+    np.testing.assert_array_equal(obs, env.features[list(task.SELECTED_FEATURES)])
+    # Without the ball (recorded state) SHOOT falls back to GO_TO_BALL: HFO's INTERCEPT.
+    assert first[task.FEATURE_INDEX["able_to_kick"]] < 0
+    assert info["action"] == task.NO_BALL_FALLBACK
+    assert fake.acts == [(HFO_ACTIONS["INTERCEPT"], ())]
+    assert reward == task.IN_GAME_REWARD and not terminated and not truncated
+    fake.acts.clear()
+    env.step(A.NOOP)
+    assert fake.acts == [(HFO_ACTIONS["NOOP"], ())] * task.NOOP_HOLD_STEPS
+
+
+def test_episode_end_reports_status_and_resets_counters(trace):
+    env, _ = _env(trace)
+    _, statuses = _base_rows(trace)
+    end = int(np.argmax(statuses != task.Status.IN_GAME))
+    for _ in range(end):
+        env.step(A.GO_TO_GOAL)
+    _, reward, terminated, truncated, info = env.step(A.GO_TO_GOAL)
+    assert info["status"] == statuses[end] and terminated and not truncated
+    assert reward == float(task.reward(statuses[end]))
+    assert info["episode_steps"] == end + 1 and not info["final_observation_valid"]
+    assert env.episode_steps == 0
+
+
+@pytest.mark.parametrize("bad", [11, -1, 2.0, True, "SHOOT", [1, 2]])
+def test_bad_action_names_the_valid_ones(bad):
+    with pytest.raises(ValueError, match="0..10 \\(SHOOT, SHORT_DRIBBLE"):
+        check_action(bad)
+
+
+def test_wrong_feature_count_is_refused():
+    with pytest.raises(ValueError, match="needs 24"):
+        HFOEnv(LocalLink(FakeHFO(np.zeros((1, 30), np.float32), [0])))
+
+
+def test_server_down_mid_episode_raises(trace):
+    env, _ = _env(trace, down_at=5)
+    with pytest.raises(ServerDown):
+        for _ in range(10):
+            env.step(A.GO_TO_BALL)
+
+
+def test_agent_process_death_is_server_down(tmp_path):
+    """The child holding HFO's client dies (here: its libhfo_c.so cannot load)."""
+    root = tmp_path / "hfo"
+    (root / "hfo").mkdir(parents=True)
+    (root / "hfo" / "__init__.py").write_text("")
+    (root / "hfo" / "libhfo_c.so").write_text("not a library")
+
+    class Server:
+        config_dir, port, team_name, log_dir = str(root), 6000, "base_left", tmp_path
+
+    Server.root = root
+    with pytest.raises(ServerDown, match="died"):
+        ProcessLink(Server(), timeout=60)
+
+
+class CountingAgent(agents.FunctionAgent):
+    """A fixed policy (GO_TO_GOAL) that counts the steps it saw."""
+
+    def __init__(self):
+        self.steps = 0
+
+    def act(self, obs, features):
+        self.steps += 1
+        return int(A.GO_TO_GOAL)
+
+    def warmup(self):
+        pass
+
+
+def test_server_death_mid_run_counts_every_episode_once(trace, tmp_path):
+    features, statuses = _base_rows(trace)
+    servers = []
+
+    def connect(spec, port, seed):
+        # The first server dies 30 cycles into the run (mid-episode); later ones live.
+        server = FakeServer(9000 + len(servers))
+        down_at = 30 if not servers else None
+        servers.append(server)
+        return server, HFOEnv(LocalLink(FakeHFO(features, statuses, down_at)))
+
+    spec = {"out": str(tmp_path), "seed": 0}
+    records = []
+    restarts = validate.run_episodes(
+        spec, range(6), agent=CountingAgent(), on_record=records.append, connect=connect
+    )
+    assert restarts == 1 and len(servers) == 2 and all(s.stopped for s in servers)
+    assert [r["episode"] for r in records] == list(range(6))
+    assert {r["port"] for r in records} <= {9000, 9001}
+    assert all(r["status"] in validate.OUTCOMES for r in records)
+
+
+def test_results_file_survives_torn_lines_and_resumes(tmp_path):
+    for i in (0, 1, 1, 3):
+        validate.append_result(tmp_path, {"episode": i, "status": "GOAL", "try": i})
+    with open(tmp_path / validate.RESULTS, "a") as f:
+        f.write('{"episode": 4, "sta')  # the process died while writing
+    done = validate.read_results(tmp_path)
+    assert sorted(done) == [0, 1, 3]
+    lines = (tmp_path / validate.RESULTS).read_text().splitlines()
+    assert json.loads(lines[0])["episode"] == 0
+
+
+@pytest.mark.parametrize("goals,n", [(0, 10), (3, 10), (250, 500), (10, 10)])
+def test_wilson_interval_matches_scipy(goals, n):
+    ci = scipy.stats.binomtest(goals, n).proportion_ci(method="wilson")
+    np.testing.assert_allclose(validate.wilson_interval(goals, n), (ci.low, ci.high), atol=1e-9)
+
+
+def test_summary_counts_outcomes_and_speed():
+    records = [
+        {"status": "GOAL", "steps": 10, "cycles": 12, "seconds": 0.5, "port": 1},
+        {"status": "GOAL", "steps": 20, "cycles": 25, "seconds": 0.5, "port": 1},
+        {"status": "OUT_OF_BOUNDS", "steps": 30, "cycles": 30, "seconds": 1.0, "port": 2},
+        {"status": "CAPTURED_BY_DEFENSE", "steps": 40, "cycles": 41, "seconds": 2.0, "port": 2},
+    ]
+    summary = validate.summarize(records)
+    assert summary["goal_fraction"] == 0.5 and summary["servers"] == 2
+    assert summary["outcomes"]["OUT_OF_TIME"] == 0.0
+    assert summary["steps_per_second"] == 100 / 4.0
+    assert "0.500" in validate.report(
+        {"method": "policy", "teammate": "base", "library": "x", "episodes": 4}, summary
+    )
+
+
+def test_gym_env_over_the_bridge(trace):
+    gymnasium = pytest.importorskip("gymnasium")
+    from hfo_bridge.env import make_gym_env
+
+    env, _ = _env(trace)
+    gym_env = make_gym_env(env)
+    assert isinstance(gym_env, gymnasium.Env)
+    gym_env.step(A.GO_TO_BALL)  # mid-episode: reset plays NOOP to the trial's end
+    obs, info = gym_env.reset()
+    assert gym_env.observation_space.contains(obs) and env.episode_steps == 0
+    assert info["hfo_features"].shape == (task.NUM_HFO_FEATURES,)
+    obs, reward, terminated, truncated, _ = gym_env.step(A.GO_TO_GOAL)
+    assert gym_env.action_space.n == task.NUM_ACTIONS and reward == task.IN_GAME_REWARD
