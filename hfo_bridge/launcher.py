@@ -225,11 +225,15 @@ class Server:
                 os.killpg(self.process.pid, signal.SIGTERM)
             with contextlib.suppress(subprocess.TimeoutExpired):
                 self.process.wait(timeout=grace)
-            # NPCs and rcssserver share the group; any straggler gets KILL.
+            # NPCs and rcssserver share the group; any straggler gets KILL, and we wait
+            # until the group is gone (orphans are reaped by init, not by us).
             with contextlib.suppress(ProcessLookupError):
                 os.killpg(self.process.pid, signal.SIGKILL)
             with contextlib.suppress(subprocess.TimeoutExpired):
                 self.process.wait(timeout=grace)
+            deadline = time.monotonic() + 10 * grace
+            while group_alive(self.process.pid) and time.monotonic() < deadline:
+                time.sleep(0.05)
             self.process = None
         if self.workdir is not None:
             shutil.rmtree(self.workdir, ignore_errors=True)

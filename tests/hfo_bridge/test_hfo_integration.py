@@ -1,0 +1,150 @@
+"""Against a real HFO install (HFO_ROOT): servers start, agents play with each teammate,
+servers killed mid-run are replaced, and every process, port and temporary folder is released.
+Skipped (and reported so) without HFO_ROOT."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import jax
+import pytest
+
+from hfo_bridge import launcher, validate
+from hfo_bridge.env import HFOEnv
+from otlpp_jax import dqn, library, task, team_model
+
+pytestmark = pytest.mark.hfo
+A = task.Action
+
+
+def _processes_on(port):
+    """Pids whose command line names this server port (bin/HFO, rcssserver, players)."""
+    needles = (f"--port={port}".encode(), f"server::port={port}".encode(), f"-p {port}".encode())
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ")
+            except OSError:
+                continue
+            if any(n in cmdline for n in needles):
+                pids.append(int(entry.name))
+    return pids
+
+
+def _assert_released(port, workdir):
+    assert _processes_on(port) == []
+    assert all(launcher.port_free(p) for p in range(port, port + launcher.PORTS_PER_SERVER))
+    assert not Path(workdir).exists()
+
+
+def _chase_and_shoot(features):
+    return A.SHOOT if features[task.FEATURE_INDEX["able_to_kick"]] > 0 else A.GO_TO_BALL
+
+
+@pytest.mark.parametrize("teammate", ["base", "helios"])
+def test_agent_plays_with_each_teammate_and_everything_is_released(
+    hfo_root, teammate, tmp_path, monkeypatch
+):
+    monkeypatch.chdir(tmp_path)
+    server = launcher.Server(hfo_root, teammate, log_dir=tmp_path / "logs").start()
+    port, workdir, pgid = server.port, server.workdir, server.process.pid
+    try:
+        env = HFOEnv.connect(server)
+        statuses = []
+        while len(statuses) < 3:
+            _, _, terminated, truncated, info = env.step(_chase_and_shoot(env.features))
+            assert info["hfo_features"].shape == (task.NUM_HFO_FEATURES,)
+            if terminated or truncated:
+                statuses.append(info["status"])
+        env.close()
+    finally:
+        server.stop()
+    assert all(s in [int(t) for t in task.TERMINAL_STATUSES] for s in statuses)
+    assert "Starting game" in (tmp_path / "logs" / f"hfo-server-{port}.log").read_text()
+    assert not launcher.group_alive(pgid)
+    _assert_released(port, workdir)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["logs"]  # nothing stray in cwd
+
+
+@pytest.fixture(scope="module")
+def small_library(tmp_path_factory):
+    """A tiny (untrained) library of this task's dimensions."""
+    config = dqn.DQNConfig(hidden_sizes=(16,), learning_starts=1, buffer_size=8)
+    states = jax.numpy.zeros((4, task.NUM_FEATURES))
+    lib = library.make(
+        [dqn.init_params(jax.random.key(0), config)],
+        [team_model.fit(states, states)],
+        ["untrained"],
+    )
+    path = tmp_path_factory.mktemp("lib") / "library"
+    library.save(path, lib, config)
+    return path
+
+
+def _validate(hfo_root, lib, out, episodes, *extra):
+    command = [
+        sys.executable,
+        "-m",
+        "otlpp_jax.cli",
+        "validate",
+        "--hfo-root",
+        str(hfo_root),
+        "--library",
+        str(lib),
+        "--method",
+        "policy",
+        "--episodes",
+        str(episodes),
+        "--out",
+        str(out),
+        *extra,
+    ]
+    return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+
+
+def _ports(out):
+    return {r["port"] for r in validate.read_results(out).values()}
+
+
+def test_killed_server_is_replaced_and_every_episode_counted_once(
+    hfo_root, small_library, tmp_path
+):
+    out = tmp_path / "run"
+    run = _validate(hfo_root, small_library, out, 8)
+    deadline = time.monotonic() + 240
+    while len(validate.read_results(out)) < 2:
+        assert run.poll() is None and time.monotonic() < deadline
+        time.sleep(0.2)
+    (victim,) = _ports(out)
+    for pid in _processes_on(victim):
+        if b"rcssserver" in Path(f"/proc/{pid}/cmdline").read_bytes():
+            os.kill(pid, signal.SIGKILL)
+    output = run.communicate(timeout=300)[0].decode()
+    assert run.returncode == 0, output
+    results = (out / validate.RESULTS).read_text().splitlines()
+    episodes = [json.loads(line)["episode"] for line in results]
+    assert sorted(episodes) == list(range(8))  # once each, none lost
+    assert len(_ports(out)) >= 2 and victim in _ports(out)
+    for port in _ports(out):
+        assert _processes_on(port) == []
+
+
+def test_resume_and_workers(hfo_root, small_library, tmp_path):
+    out = tmp_path / "run"
+    assert _validate(hfo_root, small_library, out, 3).wait(timeout=300) == 0
+    again = _validate(hfo_root, small_library, out, 3)
+    assert b"already holds a run" in again.communicate(timeout=60)[0]
+    run = _validate(hfo_root, small_library, out, 9, "--resume", "--workers", "2")
+    output = run.communicate(timeout=400)[0].decode()
+    assert run.returncode == 0, output
+    assert sorted(validate.read_results(out)) == list(range(9))
+    assert len(_ports(out)) == 3  # the first run's server, then two workers
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["episodes"] == 9 and 0.0 <= summary["goal_ci95"][0] <= summary["goal_fraction"]
+    for port in _ports(out):
+        assert _processes_on(port) == []
