@@ -6,8 +6,6 @@ server starts; errors name the bad value and the valid ones.
 
 import json
 import os
-import signal
-import sys
 from pathlib import Path
 
 from hfo_bridge import launcher
@@ -17,16 +15,11 @@ def _hfo_root(args):
     return args.hfo_root or os.environ.get("HFO_ROOT")
 
 
-def _exit_on_sigterm():
-    """Turn SIGTERM into SystemExit so every `finally` stops its servers."""
-    signal.signal(signal.SIGTERM, lambda *_: sys.exit(128 + signal.SIGTERM))
-
-
 def _validate(args):
     from hfo_bridge import validate
 
     args.hfo_root = _hfo_root(args)
-    _exit_on_sigterm()
+    launcher.exit_on_sigterm()
     try:
         validate.validate(args)
     except (launcher.HFOError, validate.RunError, ImportError) as error:
@@ -40,7 +33,7 @@ def _calibrate(args):
     from hfo_bridge.validate import summarize
     from surrogate import calibration
 
-    _exit_on_sigterm()
+    launcher.exit_on_sigterm()
     try:
         root = launcher.check_root(_hfo_root(args))
         launcher.load_hfo_module(root)

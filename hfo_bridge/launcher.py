@@ -246,6 +246,11 @@ class Server:
         self.stop()
 
 
+def exit_on_sigterm():
+    """Turn SIGTERM into SystemExit so every `finally` stops its servers."""
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(128 + signal.SIGTERM))
+
+
 def group_alive(pgid):
     """True while any process of group `pgid` exists (for leak checks)."""
     try:

@@ -182,6 +182,7 @@ def run_episodes(spec, episodes, port=None, agent=None, on_record=None, connect=
 
 
 def _worker(spec, episodes, port):
+    launcher.exit_on_sigterm()  # the parent ends workers with SIGTERM: stop their servers
     run_episodes(spec, episodes, port=port)
 
 

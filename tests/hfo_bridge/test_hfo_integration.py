@@ -148,3 +148,13 @@ def test_resume_and_workers(hfo_root, small_library, tmp_path):
     assert summary["episodes"] == 9 and 0.0 <= summary["goal_ci95"][0] <= summary["goal_fraction"]
     for port in _ports(out):
         assert _processes_on(port) == []
+
+
+def test_overhead_measures_both_paths(hfo_root, small_library, tmp_path):
+    from hfo_bridge import overhead
+
+    result = overhead.measure(hfo_root, small_library, episodes=2, rounds=1, log_dir=tmp_path)
+    (round_,) = result["rounds"]
+    assert round_["cycles"] > 0
+    assert round_["bridge_cycles_per_s"] > 0 and round_["replay_cycles_per_s"] > 0
+    assert result["overhead"] == pytest.approx(round_["overhead"])
