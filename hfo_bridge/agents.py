@@ -22,15 +22,19 @@ from otlpp_jax import dqn, loop, replay, task, transfer
 METHODS = ("policy", "plastic", "otlpp", "scratch")
 
 
-@jax.jit
-def _greedy(params, obs):
-    return dqn.greedy(params, obs)
+def numpy_greedy(params):
+    """`dqn.greedy` over `params` as a NumPy function of one observation: at batch 1 a JAX
+    dispatch costs more than the matmuls, and every microsecond here delays the server."""
+    layers = [(np.asarray(layer["kernel"]), np.asarray(layer["bias"])) for layer in params]
 
+    def greedy(obs):
+        x = np.asarray(obs, np.float32)
+        for kernel, bias in layers[:-1]:
+            x = np.maximum(x @ kernel + bias, 0.0)
+        kernel, bias = layers[-1]
+        return int(np.argmax(x @ kernel + bias))
 
-@jax.jit
-def _plastic_act(library_params, beliefs, obs):
-    params = jax.tree.map(lambda x: x[beliefs_lib.select_policy(beliefs)], library_params)
-    return dqn.greedy(params, obs)
+    return greedy
 
 
 @functools.partial(jax.jit, static_argnames=("eta", "sigma"))
@@ -93,13 +97,13 @@ class PolicyAgent:
     """One fixed policy played greedily (a library entry)."""
 
     def __init__(self, params):
-        self.params = params
+        self.greedy = numpy_greedy(params)
 
     def act(self, obs, features):
-        return int(_greedy(self.params, obs))
+        return self.greedy(obs)
 
     def warmup(self):
-        _greedy(self.params, _dummy(task.NUM_FEATURES))
+        """Nothing to compile."""
 
     def observe(self, obs, action, reward, next_obs, terminated, truncated, done, key):
         """A fixed policy learns nothing."""
@@ -118,13 +122,13 @@ class PlasticAgent:
         self.beliefs = (
             beliefs_lib.uniform(len(library)) if beliefs is None else jnp.asarray(beliefs)
         )
+        self.policies = [numpy_greedy(library.policy(i)) for i in range(len(library))]
 
     def act(self, obs, features):
-        return int(_plastic_act(self.library.params, self.beliefs, obs))
+        return self.policies[int(beliefs_lib.select_policy(self.beliefs))](obs)
 
     def warmup(self):
         obs = _dummy(task.NUM_FEATURES)
-        _plastic_act(self.library.params, self.beliefs, obs)
         _update_beliefs(self.beliefs, self.library.team_models, obs, obs, self.eta, self.sigma)
 
     def observe(self, obs, action, reward, next_obs, terminated, truncated, done, key):

@@ -10,6 +10,8 @@ past the end), so `info["final_observation"]` is that first state, flagged inval
 `GymEnv` is the same behind Gymnasium's `Env` API (the `gym` extra).
 """
 
+import math
+
 import numpy as np
 
 from hfo_bridge.link import LinkDown, ProcessLink
@@ -30,30 +32,36 @@ ServerDown = LinkDown  # the server (or the child holding the agent) is gone
 REWARDS = {int(status): float(task.reward(status)) for status in task.Status}
 
 
+def _clip(value, low, high):
+    return low if value < low else high if value > high else value
+
+
 def normalize_xy(x, y):
-    """Metres to HFO's normalised coordinates; MOVE_TO/DRIBBLE_TO use the features' scale."""
-    nx = (np.clip(x, *task.X_RANGE) - task.X_RANGE[0]) / (task.X_RANGE[1] - task.X_RANGE[0])
-    ny = (np.clip(y, *task.Y_RANGE) - task.Y_RANGE[0]) / (task.Y_RANGE[1] - task.Y_RANGE[0])
-    return float(2 * nx - 1), float(2 * ny - 1)
+    """Metres to HFO's normalised coordinates; MOVE_TO/DRIBBLE_TO use the features' scale.
+
+    Plain floats: NumPy's scalar calls would cost more than the rest of a step."""
+    (x_low, x_high), (y_low, y_high) = task.X_RANGE, task.Y_RANGE
+    nx = (_clip(float(x), x_low, x_high) - x_low) / (x_high - x_low)
+    ny = (_clip(float(y), y_low, y_high) - y_low) / (y_high - y_low)
+    return 2 * nx - 1, 2 * ny - 1
 
 
 def unnormalize_xy(features, index):
     """Metres (x, y) of the position whose normalised x is at `features[index]`."""
-    fx, fy = np.clip(features[index : index + 2], task.FEAT_MIN, task.FEAT_MAX)
-    x = (fx + 1) / 2 * (task.X_RANGE[1] - task.X_RANGE[0]) + task.X_RANGE[0]
-    y = (fy + 1) / 2 * (task.Y_RANGE[1] - task.Y_RANGE[0]) + task.Y_RANGE[0]
-    return np.array([x, y])
+    (x_low, x_high), (y_low, y_high) = task.X_RANGE, task.Y_RANGE
+    fx = _clip(float(features[index]), task.FEAT_MIN, task.FEAT_MAX)
+    fy = _clip(float(features[index + 1]), task.FEAT_MIN, task.FEAT_MAX)
+    return (fx + 1) / 2 * (x_high - x_low) + x_low, (fy + 1) / 2 * (y_high - y_low) + y_low
 
 
 def away_from(me, other, distance=AWAY_DISTANCE):
     """A point `distance` m from `me` straight away from `other`, kept inside the half field."""
-    delta = me - other
-    norm = np.hypot(*delta)
-    direction = delta / norm if norm > 1e-6 else np.array([-1.0, 0.0])
-    x, y = me + direction * distance
+    dx, dy = me[0] - other[0], me[1] - other[1]
+    norm = math.hypot(dx, dy)
+    ux, uy = (dx / norm, dy / norm) if norm > 1e-6 else (-1.0, 0.0)
     y_max = task.PITCH_HALF_WIDTH - FIELD_MARGIN
-    x = np.clip(x, FIELD_MARGIN, task.PITCH_HALF_LENGTH - FIELD_MARGIN)
-    return float(x), float(np.clip(y, -y_max, y_max))
+    x = _clip(me[0] + ux * distance, FIELD_MARGIN, task.PITCH_HALF_LENGTH - FIELD_MARGIN)
+    return x, _clip(me[1] + uy * distance, -y_max, y_max)
 
 
 def resolve(action, able_to_kick):
@@ -63,6 +71,18 @@ def resolve(action, able_to_kick):
     return int(action)
 
 
+GOAL = normalize_xy(*task.GOAL_CENTRE)
+SELECTED = np.array(task.SELECTED_FEATURES)
+SIMPLE_COMMANDS = {
+    A.SHOOT: (HFO_ACTIONS["SHOOT"], ()),
+    A.SHORT_DRIBBLE: (HFO_ACTIONS["DRIBBLE"], ()),
+    A.LONG_DRIBBLE: (HFO_ACTIONS["DRIBBLE_TO"], GOAL),
+    A.NOOP: (HFO_ACTIONS["NOOP"], ()),
+    A.GO_TO_BALL: (HFO_ACTIONS["INTERCEPT"], ()),
+    A.GO_TO_GOAL: (HFO_ACTIONS["MOVE_TO"], GOAL),
+}
+
+
 def hfo_command(action, features):
     """(HFO action id, params) for a resolved task `action` given the 24 `features`.
 
@@ -70,32 +90,19 @@ def hfo_command(action, features):
     the teammate, NOOP, INTERCEPT (the surrogate's GO_TO_BALL runs to the intercept point),
     MOVE_TO the goal centre, the teammate, the nearest opponent, or 10 m away from either.
     """
-    goal = normalize_xy(*task.GOAL_CENTRE)
-    if action == A.SHOOT:
-        return HFO_ACTIONS["SHOOT"], ()
-    if action == A.SHORT_DRIBBLE:
-        return HFO_ACTIONS["DRIBBLE"], ()
-    if action == A.LONG_DRIBBLE:
-        return HFO_ACTIONS["DRIBBLE_TO"], goal
+    if action in SIMPLE_COMMANDS:
+        return SIMPLE_COMMANDS[action]
     if action == A.PASS:
         unum = int(features[F["teammate_uniform_number"]])
         return HFO_ACTIONS["PASS"], (float(unum if unum > 0 else TEAMMATE_UNUM),)
-    if action == A.NOOP:
-        return HFO_ACTIONS["NOOP"], ()
-    if action == A.GO_TO_BALL:
-        return HFO_ACTIONS["INTERCEPT"], ()
-    if action == A.GO_TO_GOAL:
-        return HFO_ACTIONS["MOVE_TO"], goal
+    # HFO lists opponents nearest first.
+    if action in (A.GO_TO_TEAMMATE, A.GO_TO_NEAREST_OPPONENT):
+        index = F["teammate_x"] if action == A.GO_TO_TEAMMATE else F["opponent1_x"]
+        return HFO_ACTIONS["MOVE_TO"], normalize_xy(*unnormalize_xy(features, index))
+    index = F["teammate_x"] if action == A.GO_AWAY_FROM_TEAMMATE else F["opponent1_x"]
     me = unnormalize_xy(features, F["self_x"])
-    mate = unnormalize_xy(features, F["teammate_x"])
-    opponent = unnormalize_xy(features, F["opponent1_x"])  # HFO lists opponents nearest first
-    targets = {
-        A.GO_TO_TEAMMATE: tuple(mate),
-        A.GO_AWAY_FROM_TEAMMATE: away_from(me, mate),
-        A.GO_TO_NEAREST_OPPONENT: tuple(opponent),
-        A.GO_AWAY_FROM_OPPONENT: away_from(me, opponent),
-    }
-    return HFO_ACTIONS["MOVE_TO"], normalize_xy(*targets[action])
+    target = away_from(me, unnormalize_xy(features, index))
+    return HFO_ACTIONS["MOVE_TO"], normalize_xy(*target)
 
 
 def check_action(action):
@@ -143,7 +150,7 @@ class HFOEnv:
 
     def observe(self):
         """The paper's 12-feature observation of the current state."""
-        return self.features[list(task.SELECTED_FEATURES)]
+        return self.features[SELECTED]
 
     def step(self, action):
         """One agent decision: (obs, reward, terminated, truncated, info), surrogate-style."""

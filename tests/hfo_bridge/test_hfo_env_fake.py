@@ -171,3 +171,16 @@ def test_gym_env_over_the_bridge(trace):
     assert info["hfo_features"].shape == (task.NUM_HFO_FEATURES,)
     obs, reward, terminated, truncated, _ = gym_env.step(A.GO_TO_GOAL)
     assert gym_env.action_space.n == task.NUM_ACTIONS and reward == task.IN_GAME_REWARD
+
+
+def test_numpy_greedy_is_dqn_greedy(trace):
+    import jax
+
+    from otlpp_jax import dqn
+
+    params = dqn.init_params(jax.random.key(3), dqn.DQNConfig())
+    greedy = agents.numpy_greedy(params)
+    observations = trace["features"][:, list(task.SELECTED_FEATURES)][::10]
+    expected = np.asarray(dqn.greedy(params, observations))
+    assert [greedy(obs) for obs in observations] == expected.tolist()
+    assert len(set(expected.tolist())) > 1  # the check can tell actions apart
