@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from hfo_bridge.link import LinkDown, ProcessLink
+from hfo_bridge.link import LinkDown, LocalLink, ProcessLink
 from otlpp_jax import task
 
 A = task.Action
@@ -134,10 +134,14 @@ class HFOEnv:
         self.episode_cycles = 0
 
     @classmethod
-    def connect(cls, server, timeout=60.0):
-        """Connect an agent (in a child process) to a started `launcher.Server`; returns at
-        the first trial, ServerDown if the server or the agent fails first."""
-        return cls(ProcessLink(server, timeout), server.frames_per_trial)
+    def connect(cls, server, timeout=60.0, in_process=False):
+        """Connect an agent to a started `launcher.Server`; returns at the first trial.
+
+        By default HFO's client runs in a child process (ServerDown if the server or the
+        client fails); `in_process` runs it here, without a process hop per cycle, in a
+        process that must end after a ServerDown (see `hfo_bridge.link`)."""
+        link = LocalLink.connect(server) if in_process else ProcessLink(server, timeout)
+        return cls(link, server.frames_per_trial)
 
     @staticmethod
     def _check(features):

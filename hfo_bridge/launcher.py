@@ -8,6 +8,7 @@ goes to a log file in the run directory, and `stop` ends the whole group whateve
 
 import contextlib
 import importlib.util
+import json
 import os
 import random
 import shutil
@@ -124,6 +125,7 @@ class Server:
         untouched_time=100,
         log_dir=".",
         start_timeout=60.0,
+        note=False,
     ):
         self.root = check_root(hfo_root)
         check_teammate(teammate, self.root)
@@ -135,9 +137,11 @@ class Server:
         self.frames_per_trial, self.untouched_time = frames_per_trial, untouched_time
         self.log_dir = Path(log_dir)
         self.start_timeout = start_timeout
+        self.note = note
         self.process = None
         self.workdir = None
         self.log_path = None
+        self.log_offset = 0
 
     @property
     def team_name(self):
@@ -178,6 +182,7 @@ class Server:
         self.log_path = self.log_dir / f"hfo-server-{self.port}.log"
         env = dict(os.environ, HOME=self.workdir, PYTHONUNBUFFERED="1")
         with open(self.log_path, "ab") as log:
+            self.log_offset = log.tell()  # a reused port appends: read only this start's lines
             self.process = subprocess.Popen(
                 self.command(),
                 cwd=self.workdir,
@@ -187,6 +192,9 @@ class Server:
                 stdin=subprocess.DEVNULL,
                 start_new_session=True,
             )
+        if self.note:
+            note = {"pgid": self.process.pid, "workdir": self.workdir}
+            self.note_path.write_text(json.dumps(note))
         try:
             self._wait_ready()
         except BaseException:
@@ -194,10 +202,18 @@ class Server:
             raise
         return self
 
+    @property
+    def note_path(self):
+        """Where a noted server leaves its group and folder for `reap` until it is stopped."""
+        return self.log_dir / f"server-{self.port}.json"
+
     def _wait_ready(self):
         deadline = time.monotonic() + self.start_timeout
         while time.monotonic() < deadline:
-            if READY_LINE in self.log_path.read_text(errors="replace"):
+            with open(self.log_path, "rb") as log:
+                log.seek(self.log_offset)
+                output = log.read().decode(errors="replace")
+            if READY_LINE in output:
                 return
             if self.process.poll() is not None:
                 raise HFOError(
@@ -238,6 +254,8 @@ class Server:
         if self.workdir is not None:
             shutil.rmtree(self.workdir, ignore_errors=True)
             self.workdir = None
+        if self.note:
+            self.note_path.unlink(missing_ok=True)
 
     def __enter__(self):
         return self.start()
@@ -249,6 +267,20 @@ class Server:
 def exit_on_sigterm():
     """Turn SIGTERM into SystemExit so every `finally` stops its servers."""
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(128 + signal.SIGTERM))
+
+
+def reap(log_dir, port):
+    """End a noted server on `port` whose owner died without stopping it (its process group
+    and folder); nothing if it was stopped (its note is gone)."""
+    note_path = Path(log_dir) / f"server-{port}.json"
+    if not note_path.exists():
+        return
+    note = json.loads(note_path.read_text())
+    if Path(note["workdir"]).exists():  # not stopped: the group is still that server's
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(note["pgid"], signal.SIGKILL)
+        shutil.rmtree(note["workdir"], ignore_errors=True)
+    note_path.unlink()
 
 
 def group_alive(pgid):

@@ -1,9 +1,11 @@
 """The agent's connection to a server: `hfo.HFOEnvironment` here or in a child process.
 
 HFO's C client cannot reconnect within one process after its server died (librcsc keeps the
-team strategy global) and calls `exit(1)` when the server is gone while connecting, so the
-bridge keeps it in a child process (`ProcessLink`): a dead server costs a child, not the run.
-`LocalLink` drives any object with HFOEnvironment's API in-process (tests' fakes). Both
+team strategy global) and calls `exit(1)` when the server is gone while connecting. So either
+the client lives in a child process (`ProcessLink`: a dead server costs a child, and a learner
+in the parent keeps its state, at one process hop per cycle), or in this process (`LocalLink`:
+no hop, and the process must end after a server death; validation workers do that). `LocalLink`
+also drives any object with HFOEnvironment's API (tests' fakes). Both
 answer `run(command, params, cycles) -> (status, cycles run, features)`: up to `cycles`
 server cycles of one HFO action, stopping at a trial's end. This module imports no JAX, so
 a child starts fast.
@@ -30,6 +32,23 @@ class LocalLink:
     def __init__(self, hfo_env):
         self.hfo = hfo_env
 
+    @classmethod
+    def connect(cls, server):
+        """Connect HFO's client in this process to a started `launcher.Server`."""
+        from hfo_bridge import launcher
+
+        hfo = launcher.load_hfo_module(server.root)
+        env = hfo.HFOEnvironment()
+        env.connectToServer(
+            hfo.HIGH_LEVEL_FEATURE_SET,
+            server.config_dir,
+            server.port,
+            "localhost",
+            server.team_name,
+            False,
+        )
+        return cls(env)
+
     def features(self):
         return np.array(self.hfo.getState(), dtype=np.float32)
 
@@ -48,19 +67,17 @@ class LocalLink:
         self.hfo.step()
 
 
-def _serve(conn, hfo_root, config_dir, port, team_name, log_path):
-    """Child process: connect an agent, then answer `run` requests until told to quit.
-    The C client's chatter (stdout, stderr) goes to `log_path`."""
-    from hfo_bridge import launcher
-
+def redirect_output(log_path):
+    """Send this process's stdout and stderr (HFO's C client chatter) to `log_path`."""
     log = os.open(log_path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
     os.dup2(log, 1)
     os.dup2(log, 2)
 
-    hfo = launcher.load_hfo_module(hfo_root)
-    env = hfo.HFOEnvironment()
-    env.connectToServer(hfo.HIGH_LEVEL_FEATURE_SET, config_dir, port, "localhost", team_name, False)
-    link = LocalLink(env)
+
+def _serve(conn, server, log_path):
+    """Child process: connect an agent, then answer `run` requests until told to quit."""
+    redirect_output(log_path)
+    link = LocalLink.connect(server)
     conn.send(("ready", link.features()))
     while True:
         request = conn.recv()
@@ -73,6 +90,14 @@ def _serve(conn, hfo_root, config_dir, port, team_name, log_path):
             return
 
 
+class _Address:
+    """What a child needs of a `launcher.Server` to connect (picklable)."""
+
+    def __init__(self, server):
+        self.root, self.config_dir = server.root, server.config_dir
+        self.port, self.team_name = server.port, server.team_name
+
+
 class ProcessLink:
     """An agent connected to `server` (a started `launcher.Server`) from a child process."""
 
@@ -82,14 +107,7 @@ class ProcessLink:
         self.conn, child = context.Pipe()
         self.process = context.Process(
             target=_serve,
-            args=(
-                child,
-                str(server.root),
-                server.config_dir,
-                server.port,
-                server.team_name,
-                str(server.log_dir / f"hfo-agent-{server.port}.log"),
-            ),
+            args=(child, _Address(server), str(server.log_dir / f"hfo-agent-{server.port}.log")),
             daemon=True,
         )
         self.process.start()

@@ -1,6 +1,6 @@
 """The bridge's overhead: server cycles per second through the bridge (policy, action mapping,
-the agent's child process) vs the same run with the agent's decisions precomputed and
-replayed straight into `hfo.HFOEnvironment` in one process.
+HFO's client in-process, as validation workers run fixed policies) vs the same run with the
+agent's decisions precomputed and replayed straight into `hfo.HFOEnvironment`.
 
 `python -m hfo_bridge.overhead --hfo-root PATH --library DIR --episodes 100` plays the
 library's first policy through the bridge, records every HFO command it sent, replays them on
@@ -12,40 +12,54 @@ import json
 import multiprocessing
 import os
 import time
+from pathlib import Path
 
 from hfo_bridge import agents, launcher, validate
 from hfo_bridge.env import HFOEnv
+from hfo_bridge.link import redirect_output
 
 
-def bridge_run(root, agent, episodes, log_dir):
-    """(cycles, seconds, HFO commands) of `episodes` trials played through the bridge."""
+def _bridge(conn, root, library_dir, episodes, log_dir):
+    """Child: play `episodes` through the bridge; send (cycles, seconds, HFO commands)."""
+    redirect_output(Path(log_dir) / "overhead-bridge.log")
+    library, _ = validate.load_library(library_dir)
+    agent = agents.PolicyAgent(library.policy(0))
     commands, cycles, seconds = [], 0, 0.0
-    with launcher.Server(root, "base", log_dir=log_dir) as server:
-        env = HFOEnv.connect(server)
-        try:
-            for _ in range(episodes):
-                done = False
-                start = time.perf_counter()
-                while not done:
-                    action = agent.act(env.observe(), env.features)
-                    _, _, terminated, truncated, info = env.step(action)
-                    done = terminated or truncated
-                    commands.extend([info["hfo_action"]] * info["cycles"])
-                    cycles += info["cycles"]
-                seconds += time.perf_counter() - start
-        finally:
-            env.close()
-    return cycles, seconds, commands
+    with launcher.Server(root, "base", log_dir=log_dir, note=True) as server:
+        env = HFOEnv.connect(server, in_process=True)
+        for _ in range(episodes):
+            done = False
+            start = time.perf_counter()
+            while not done:
+                action = agent.act(env.observe(), env.features)
+                _, _, terminated, truncated, info = env.step(action)
+                done = terminated or truncated
+                commands.extend([info["hfo_action"]] * info["cycles"])
+                cycles += info["cycles"]
+            seconds += time.perf_counter() - start
+        env.close()
+    conn.send((cycles, seconds, commands))
 
 
-def _replay(conn, root, config_dir, port, team_name, commands, log_path):
+def _replay(conn, root, commands, log_dir):
     """Child: connect raw HFO and send the precomputed commands, one per cycle, timed."""
-    log = os.open(log_path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
-    os.dup2(log, 1)
-    os.dup2(log, 2)
-    hfo = launcher.load_hfo_module(root)
+    redirect_output(Path(log_dir) / "overhead-replay.log")
+    with launcher.Server(root, "base", log_dir=log_dir, note=True) as server:
+        _replay_into(conn, server, commands)
+
+
+def _replay_into(conn, server, commands):
+    """The timed replay: raw act, getState and step, one command per cycle."""
+    hfo = launcher.load_hfo_module(server.root)
     env = hfo.HFOEnvironment()
-    env.connectToServer(hfo.HIGH_LEVEL_FEATURE_SET, config_dir, port, "localhost", team_name, False)
+    env.connectToServer(
+        hfo.HIGH_LEVEL_FEATURE_SET,
+        server.config_dir,
+        server.port,
+        "localhost",
+        server.team_name,
+        False,
+    )
     start = time.perf_counter()
     for command, params in commands:
         env.act(command, *params)
@@ -56,32 +70,35 @@ def _replay(conn, root, config_dir, port, team_name, commands, log_path):
     env.step()
 
 
-def replay_run(root, commands, log_dir):
-    """Seconds to send `commands` (one per cycle) from raw HFO, decisions precomputed."""
+def _in_child(target, *args):
+    """Run `target(conn, *args)` in a fresh process (HFO's client connects once per
+    process) and return what it sends; its server is reaped if it died without stopping it."""
     context = multiprocessing.get_context("spawn")
-    with launcher.Server(root, "base", log_dir=log_dir) as server:
-        parent, child = context.Pipe()
-        log_path = str(server.log_dir / f"hfo-agent-{server.port}.log")
-        args = (child, str(root), server.config_dir, server.port, "base_left", commands, log_path)
-        process = context.Process(target=_replay, args=args)
-        process.start()
-        seconds = parent.recv()
-        process.join(timeout=10)
+    parent, child = context.Pipe()
+    process = context.Process(target=target, args=(child, *args))
+    process.start()
+    child.close()
+    try:
+        return parent.recv()
+    finally:
+        process.join(timeout=30)
         if process.is_alive():
             process.kill()
-    return seconds
+        for note in Path(args[-1]).glob("server-*.json"):
+            launcher.reap(note.parent, int(note.stem.split("-")[1]))
 
 
 def measure(hfo_root, library_dir, episodes, rounds, log_dir):
     """Cycles per second through the bridge and replayed, for each round; the overhead."""
     root = launcher.check_root(hfo_root)
-    library, _ = validate.load_library(library_dir)
-    agent = agents.PolicyAgent(library.policy(0))
-    agent.warmup()
+    validate.load_library(library_dir)
+    Path(log_dir).mkdir(parents=True, exist_ok=True)
     results = []
     for _ in range(rounds):
-        cycles, bridge_seconds, commands = bridge_run(root, agent, episodes, log_dir)
-        replay_seconds = replay_run(root, commands, log_dir)
+        cycles, bridge_seconds, commands = _in_child(
+            _bridge, root, str(library_dir), episodes, str(log_dir)
+        )
+        replay_seconds = _in_child(_replay, root, commands, str(log_dir))
         results.append(
             {
                 "cycles": cycles,

@@ -5,14 +5,19 @@ A run directory holds `run.json` (what was asked), `results.jsonl` (one line per
 episode, written with one append each, so concurrent workers and crashes lose nothing),
 `report.md` and the servers' logs. A server that dies mid-episode is replaced and that
 episode is played again; an episode is counted once (by its index) however often it ran.
-`--workers K` runs K servers on distinct ports, each in its own process; `--ray-address`
-fans the episodes out to a Ray cluster (the `cluster` extra), one server per task.
+Fixed policies and PLASTIC play in worker processes with HFO's client in-process (no process
+hop per cycle; a worker whose server died is started again, PLASTIC's beliefs restored from
+the results); `--workers K` runs K of them on distinct ports. Learners (OTLPP, from scratch)
+play from this process with the client in a child, so their state survives a server death.
+`--ray-address` fans the episodes out to a Ray cluster (the `cluster` extra), one server per
+task.
 """
 
 import json
 import math
 import multiprocessing
 import os
+import sys
 import time
 from collections import Counter
 from pathlib import Path
@@ -22,6 +27,7 @@ import numpy as np
 
 from hfo_bridge import agents, launcher
 from hfo_bridge.env import HFOEnv, ServerDown
+from hfo_bridge.link import redirect_output
 from otlpp_jax import library as library_lib
 from otlpp_jax import task
 
@@ -126,22 +132,32 @@ def play_episode(env, agent, key):
     }, key
 
 
-def launch(spec, port, seed):
-    """A started server and an agent connected to it: (server, HFOEnv)."""
+def launch(spec, port, seed, in_process=False):
+    """A started server and an agent connected to it: (server, HFOEnv). With `in_process`
+    the server is noted in the logs, so that whoever outlives this process (HFO's client may
+    `exit` it) can end the server (`launcher.reap`)."""
     server = launcher.Server(
-        spec["hfo_root"], spec["teammate"], port=port, seed=seed, log_dir=Path(spec["out"]) / "logs"
+        spec["hfo_root"],
+        spec["teammate"],
+        port=port,
+        seed=seed,
+        log_dir=Path(spec["out"]) / "logs",
+        note=in_process,
     ).start()
     try:
-        return server, HFOEnv.connect(server)
+        return server, HFOEnv.connect(server, in_process=in_process)
     except BaseException:
         server.stop()
         raise
 
 
-def run_episodes(spec, episodes, port=None, agent=None, on_record=None, connect=launch):
+def run_episodes(
+    spec, episodes, port=None, agent=None, on_record=None, connect=launch, in_process=False
+):
     """Play `episodes` (indices) on one server, replacing it (and the agent's process)
     whenever it dies; each finished episode goes to the results file (or `on_record`).
-    Returns the number of restarts."""
+    Returns the number of restarts. With `in_process` (HFO's client in this process) a
+    server death ends the call with ServerDown instead: the caller must start afresh."""
     out = Path(spec["out"])
     if agent is None:
         library, config = load_library(spec["library"])
@@ -156,9 +172,12 @@ def run_episodes(spec, episodes, port=None, agent=None, on_record=None, connect=
         while pending:
             try:
                 if server is None:
-                    server, env = connect(spec, port, spec["seed"] + restarts)
+                    server, env = connect(spec, port, spec["seed"] + restarts, in_process)
                 record, key = play_episode(env, agent, key)
             except ServerDown as error:
+                if in_process:
+                    env = None  # the client is unusable; the server is stopped below
+                    raise
                 restarts += 1
                 tail = server.log_tail() if server is not None else ""
                 if restarts > MAX_RESTARTS:
@@ -181,21 +200,32 @@ def run_episodes(spec, episodes, port=None, agent=None, on_record=None, connect=
     return restarts
 
 
+SERVER_DIED = 3  # a worker's exit code after its server died
+
+
 def _worker(spec, episodes, port):
+    """One server and HFO's client in this process (no hop per cycle); ends after a death."""
     launcher.exit_on_sigterm()  # the parent ends workers with SIGTERM: stop their servers
-    run_episodes(spec, episodes, port=port)
+    redirect_output(Path(spec["out"]) / "logs" / f"worker-{port}.log")
+    try:
+        run_episodes(spec, episodes, port=port, in_process=True)
+    except ServerDown:
+        sys.exit(SERVER_DIED)
 
 
-def run_workers(spec, remaining, workers):
-    """K processes, K servers on distinct ports; a process that dies is started again on
-    its episodes still missing from the results file."""
+def run_workers(spec, remaining, workers, port=None):
+    """K processes, K servers on distinct ports (the first on `port` if given); a process
+    that dies (with its server) is started again on its episodes still missing."""
     context = multiprocessing.get_context("spawn")
     shares = [remaining[i::workers] for i in range(workers)]
     ports, used = [], set()
-    for _ in shares:
-        port = launcher.find_free_port(avoid=used)
-        used.update(range(port, port + launcher.PORTS_PER_SERVER))
+    if port is not None:
         ports.append(port)
+        used.update(range(port, port + launcher.PORTS_PER_SERVER))
+    while len(ports) < len(shares):
+        free = launcher.find_free_port(avoid=used)
+        used.update(range(free, free + launcher.PORTS_PER_SERVER))
+        ports.append(free)
     procs = {}
     for share, port in zip(shares, ports, strict=True):
         if share:
@@ -207,6 +237,7 @@ def run_workers(spec, remaining, workers):
                 proc.join(timeout=0.5)
                 if proc.exitcode is None:
                     continue
+                launcher.reap(Path(spec["out"]) / "logs", port)
                 missing = [i for i in share if i not in read_results(spec["out"])]
                 if not missing:
                     del procs[port]
@@ -217,10 +248,11 @@ def run_workers(spec, remaining, workers):
                 new.start()
                 procs[port] = (new, missing, tries + 1)
     finally:
-        for proc, _, _ in procs.values():
+        for port, (proc, _, _) in procs.items():
             if proc.is_alive():
                 proc.terminate()
                 proc.join(timeout=10)
+            launcher.reap(Path(spec["out"]) / "logs", port)
 
 
 def run_ray(spec, remaining, address, chunk=10):
@@ -295,7 +327,7 @@ def prepare(args):
             raise RunError(f"--resume with different settings than {out / RUN}: {changed}")
     elif args.resume:
         raise RunError(f"--resume: no run to continue in {out}")
-    out.mkdir(parents=True, exist_ok=True)
+    (out / "logs").mkdir(parents=True, exist_ok=True)
     (out / RUN).write_text(json.dumps(spec, indent=2) + "\n")
     done = read_results(out)
     return spec, [i for i in range(args.episodes) if i not in done]
@@ -351,10 +383,10 @@ def validate(args):
     if remaining:
         if args.ray_address:
             run_ray(spec, remaining, args.ray_address)
-        elif args.workers > 1:
-            run_workers(spec, remaining, args.workers)
+        elif args.method in ("otlpp", "scratch"):
+            run_episodes(spec, remaining, port=args.port)  # the learner outlives servers
         else:
-            run_episodes(spec, remaining, port=args.port)
+            run_workers(spec, remaining, args.workers, port=args.port)
     records = [r for i, r in sorted(read_results(spec["out"]).items()) if i < spec["episodes"]]
     summary = summarize(records, time.perf_counter() - start)
     text = report(spec, summary)

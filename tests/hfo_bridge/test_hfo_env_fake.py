@@ -107,7 +107,7 @@ def test_server_death_mid_run_counts_every_episode_once(trace, tmp_path):
     features, statuses = _base_rows(trace)
     servers = []
 
-    def connect(spec, port, seed):
+    def connect(spec, port, seed, in_process):
         # The first server dies 30 cycles into the run (mid-episode); later ones live.
         server = FakeServer(9000 + len(servers))
         down_at = 30 if not servers else None

@@ -129,7 +129,9 @@ def test_killed_server_is_replaced_and_every_episode_counted_once(
     results = (out / validate.RESULTS).read_text().splitlines()
     episodes = [json.loads(line)["episode"] for line in results]
     assert sorted(episodes) == list(range(8))  # once each, none lost
-    assert len(_ports(out)) >= 2 and victim in _ports(out)
+    # A new server started (its worker reuses the port) and every server is gone.
+    starts = sum(p.read_text().count("Starting game") for p in (out / "logs").glob("hfo-server-*"))
+    assert starts >= 2 and victim in _ports(out)
     for port in _ports(out):
         assert _processes_on(port) == []
 
