@@ -1,10 +1,11 @@
-"""The bridge's overhead: server cycles per second through the bridge (policy, action mapping,
-HFO's client in-process, as validation workers run fixed policies) vs the same run with the
-agent's decisions precomputed and replayed straight into `hfo.HFOEnvironment`.
+"""The bridge's overhead in server cycles per second, three ways, each on a fresh server:
+`live`, the library's first policy deciding through the bridge (HFO's client in-process, as
+validation workers run fixed policies); `bridge_precomputed`, the same task actions replayed
+through the bridge (no policy); `raw_precomputed`, the same HFO commands sent straight into
+`hfo.HFOEnvironment` (no bridge, no policy).
 
-`python -m hfo_bridge.overhead --hfo-root PATH --library DIR --episodes 100` plays the
-library's first policy through the bridge, records every HFO command it sent, replays them on
-a fresh server, alternating the two `--rounds` times; prints and returns both rates.
+`python -m hfo_bridge.overhead --hfo-root PATH --library DIR --episodes 60 --rounds 4`
+prints and returns the rates and both overheads (bridge alone, bridge plus policy).
 """
 
 import argparse
@@ -19,26 +20,29 @@ from hfo_bridge.env import HFOEnv
 from hfo_bridge.link import redirect_output
 
 
-def _bridge(conn, root, library_dir, episodes, log_dir):
-    """Child: play `episodes` through the bridge; send (cycles, seconds, HFO commands)."""
+def _bridge(conn, root, library_dir, episodes, log_dir, actions=None):
+    """Child: play through the bridge, `episodes` trials of the library's first policy or
+    the precomputed task `actions`; send (cycles, seconds, HFO commands, task actions)."""
     redirect_output(Path(log_dir) / "overhead-bridge.log")
     library, _ = validate.load_library(library_dir)
-    agent = agents.PolicyAgent(library.policy(0))
-    commands, cycles, seconds = [], 0, 0.0
+    policy = agents.PolicyAgent(library.policy(0))
+    commands, taken, cycles, seconds = [], [], 0, 0.0
     with launcher.Server(root, "base", log_dir=log_dir, note=True) as server:
         env = HFOEnv.connect(server, in_process=True)
-        for _ in range(episodes):
-            done = False
-            start = time.perf_counter()
-            while not done:
-                action = agent.act(env.observe(), env.features)
-                _, _, terminated, truncated, info = env.step(action)
-                done = terminated or truncated
-                commands.extend([info["hfo_action"]] * info["cycles"])
-                cycles += info["cycles"]
-            seconds += time.perf_counter() - start
+        games, start = 0, time.perf_counter()
+        while games < episodes if actions is None else len(taken) < len(actions):
+            if actions is None:
+                action = policy.act(env.observe(), env.features)
+            else:
+                action = actions[len(taken)]
+            _, _, terminated, truncated, info = env.step(action)
+            games += terminated or truncated
+            taken.append(action)
+            commands.extend([info["hfo_action"]] * info["cycles"])
+            cycles += info["cycles"]
+        seconds = time.perf_counter() - start
         env.close()
-    conn.send((cycles, seconds, commands))
+    conn.send((cycles, seconds, commands, taken))
 
 
 def _replay(conn, root, commands, log_dir):
@@ -89,27 +93,34 @@ def _in_child(target, *args):
 
 
 def measure(hfo_root, library_dir, episodes, rounds, log_dir):
-    """Cycles per second through the bridge and replayed, for each round; the overhead."""
+    """Cycles per second of each way, per round and in total; the overheads vs raw HFO."""
     root = launcher.check_root(hfo_root)
     validate.load_library(library_dir)
     Path(log_dir).mkdir(parents=True, exist_ok=True)
-    results = []
+    rounds_out = []
     for _ in range(rounds):
-        cycles, bridge_seconds, commands = _in_child(
-            _bridge, root, str(library_dir), episodes, str(log_dir)
-        )
-        replay_seconds = _in_child(_replay, root, commands, str(log_dir))
-        results.append(
+        live = _in_child(_bridge, root, str(library_dir), episodes, str(log_dir))
+        bridge = _in_child(_bridge, root, str(library_dir), episodes, str(log_dir), live[3])
+        raw_seconds = _in_child(_replay, root, live[2], str(log_dir))
+        rounds_out.append(
             {
-                "cycles": cycles,
-                "bridge_cycles_per_s": cycles / bridge_seconds,
-                "replay_cycles_per_s": cycles / replay_seconds,
-                "overhead": 1.0 - replay_seconds / bridge_seconds,
+                "live": {"cycles": live[0], "seconds": live[1]},
+                "bridge_precomputed": {"cycles": bridge[0], "seconds": bridge[1]},
+                "raw_precomputed": {"cycles": live[0], "seconds": raw_seconds},
             }
         )
-    total_bridge = sum(r["cycles"] / r["bridge_cycles_per_s"] for r in results)
-    total_replay = sum(r["cycles"] / r["replay_cycles_per_s"] for r in results)
-    return {"rounds": results, "overhead": 1.0 - total_replay / total_bridge}
+    totals = {
+        name: sum(r[name]["cycles"] for r in rounds_out)
+        / sum(r[name]["seconds"] for r in rounds_out)
+        for name in ("live", "bridge_precomputed", "raw_precomputed")
+    }
+    raw = totals["raw_precomputed"]
+    return {
+        "rounds": rounds_out,
+        "cycles_per_second": totals,
+        "bridge_overhead": 1.0 - totals["bridge_precomputed"] / raw,
+        "overhead_with_policy": 1.0 - totals["live"] / raw,
+    }
 
 
 def main(argv=None):

@@ -152,11 +152,13 @@ def test_resume_and_workers(hfo_root, small_library, tmp_path):
         assert _processes_on(port) == []
 
 
-def test_overhead_measures_both_paths(hfo_root, small_library, tmp_path):
+def test_overhead_measures_three_ways(hfo_root, small_library, tmp_path):
     from hfo_bridge import overhead
 
     result = overhead.measure(hfo_root, small_library, episodes=2, rounds=1, log_dir=tmp_path)
     (round_,) = result["rounds"]
-    assert round_["cycles"] > 0
-    assert round_["bridge_cycles_per_s"] > 0 and round_["replay_cycles_per_s"] > 0
-    assert result["overhead"] == pytest.approx(round_["overhead"])
+    assert round_["live"]["cycles"] == round_["raw_precomputed"]["cycles"] > 0
+    assert round_["bridge_precomputed"]["cycles"] > 0
+    assert all(rate > 0 for rate in result["cycles_per_second"].values())
+    assert result["bridge_overhead"] < 1 and result["overhead_with_policy"] < 1
+    assert list(tmp_path.glob("server-*.json")) == []  # every server stopped
