@@ -74,9 +74,10 @@ def _replay_into(conn, server, commands):
     env.step()
 
 
-def _in_child(target, *args):
+def _in_child(target, log_dir, *args):
     """Run `target(conn, *args)` in a fresh process (HFO's client connects once per
-    process) and return what it sends; its server is reaped if it died without stopping it."""
+    process) and return what it sends; its server (noted in `log_dir`) is reaped if the
+    child died without stopping it."""
     context = multiprocessing.get_context("spawn")
     parent, child = context.Pipe()
     process = context.Process(target=target, args=(child, *args))
@@ -88,7 +89,7 @@ def _in_child(target, *args):
         process.join(timeout=30)
         if process.is_alive():
             process.kill()
-        for note in Path(args[-1]).glob("server-*.json"):
+        for note in Path(log_dir).glob("server-*.json"):
             launcher.reap(note.parent, int(note.stem.split("-")[1]))
 
 
@@ -99,9 +100,10 @@ def measure(hfo_root, library_dir, episodes, rounds, log_dir):
     Path(log_dir).mkdir(parents=True, exist_ok=True)
     rounds_out = []
     for _ in range(rounds):
-        live = _in_child(_bridge, root, str(library_dir), episodes, str(log_dir))
-        bridge = _in_child(_bridge, root, str(library_dir), episodes, str(log_dir), live[3])
-        raw_seconds = _in_child(_replay, root, live[2], str(log_dir))
+        logs = str(log_dir)
+        live = _in_child(_bridge, logs, root, str(library_dir), episodes, logs)
+        bridge = _in_child(_bridge, logs, root, str(library_dir), episodes, logs, live[3])
+        raw_seconds = _in_child(_replay, logs, root, live[2], logs)
         rounds_out.append(
             {
                 "live": {"cycles": live[0], "seconds": live[1]},

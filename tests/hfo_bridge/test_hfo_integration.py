@@ -86,7 +86,7 @@ def small_library(tmp_path_factory):
     return path
 
 
-def _validate(hfo_root, lib, out, episodes, *extra):
+def _validate(hfo_root, lib, out, episodes, *extra, method="policy"):
     command = [
         sys.executable,
         "-m",
@@ -97,7 +97,7 @@ def _validate(hfo_root, lib, out, episodes, *extra):
         "--library",
         str(lib),
         "--method",
-        "policy",
+        method,
         "--episodes",
         str(episodes),
         "--out",
@@ -150,6 +150,17 @@ def test_resume_and_workers(hfo_root, small_library, tmp_path):
     assert summary["episodes"] == 9 and 0.0 <= summary["goal_ci95"][0] <= summary["goal_fraction"]
     for port in _ports(out):
         assert _processes_on(port) == []
+
+
+def test_otlpp_learns_online_in_real_hfo(hfo_root, small_library, tmp_path):
+    out = tmp_path / "run"
+    run = _validate(hfo_root, small_library, out, 3, "--identify-games", "1", method="otlpp")
+    output = run.communicate(timeout=400)[0].decode()
+    assert run.returncode == 0, output
+    records = [r for _, r in sorted(validate.read_results(out).items())]
+    # Records hold the agent after each episode: transfer follows the one identification game.
+    assert [r["phase"] for r in records] == ["learn"] * 3 and records[0]["env_steps"] == 0
+    assert 0 < records[1]["env_steps"] < records[2]["env_steps"] and records[2]["updates"] > 0
 
 
 def test_overhead_measures_three_ways(hfo_root, small_library, tmp_path):
