@@ -32,7 +32,9 @@ def bench(session: nox.Session) -> None:
 
 @nox.session
 def demo(session: nox.Session) -> None:
-    """Draw one surrogate episode per teammate style into runs/demo/ (a minute on 2 cores)."""
+    """The paper's protocol at the demo preset into runs/demo/ (under 10 minutes on 2 cores);
+    a previous demo run there is replaced."""
     session.install("-e", ".")
-    for style in ("agent2d", "aut", "gliders", "helios", "receptivity"):
-        session.run("otlpp", "render", "--style", style, "--out", f"runs/demo/{style}.gif")
+    session.run(
+        "otlpp", "reproduce", "--preset", "demo", "--out", "runs/demo", "--force", *session.posargs
+    )

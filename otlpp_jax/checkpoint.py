@@ -107,13 +107,15 @@ def task_meta(config, version):
     }
 
 
-def write(directory, step, state, meta, *, what, overwrite=False):
+def write(directory, step, state, meta, *, what, overwrite=False, max_to_keep=None):
     """Save `state` (StandardSave) and `meta` (JsonSave) as step `step` under `directory`.
 
-    An existing step raises ValueError unless `overwrite`, which replaces it.
+    An existing step raises ValueError unless `overwrite`, which replaces it; with
+    `max_to_keep`, older steps beyond that many are deleted after the save.
     """
     path = pathlib.Path(directory).absolute()
-    with ocp.CheckpointManager(path) as manager:
+    options = ocp.CheckpointManagerOptions(max_to_keep=max_to_keep)
+    with ocp.CheckpointManager(path, options=options) as manager:
         if step in manager.all_steps():
             if not overwrite:
                 raise ValueError(

@@ -45,6 +45,39 @@ def _render(args):
     print(f"{status.name} after {states.pos.shape[0]} steps -> {path}")
 
 
+def _reproduce(args):
+    """The paper's protocol on the surrogate into a run directory (see experiments.reproduce)."""
+    from otlpp_jax.experiments import config as config_lib
+
+    try:
+        overrides = config_lib.load_overrides(args.config) if args.config else {}
+        overrides = config_lib.merge(overrides, config_lib.parse_overrides(args.set))
+        if args.seeds is not None:
+            overrides["seeds"] = args.seeds
+        if args.unseen is not None:
+            overrides["unseen"] = args.unseen
+        if args.teammates is not None:
+            overrides["teammates"] = args.teammates.split(",")
+        config = config_lib.resolve(args.preset, overrides)
+        if args.resume and args.force:
+            raise ValueError("pass --resume or --force, not both")
+    except ValueError as error:
+        raise SystemExit(f"otlpp reproduce: {error}") from error
+
+    from otlpp_jax.experiments import reproduce, sharding
+
+    sharding.initialize()
+    try:
+        run = reproduce.run(config, args.out, resume=args.resume, force=args.force)
+    except ValueError as error:
+        raise SystemExit(f"otlpp reproduce: {error}") from error
+    except KeyboardInterrupt as interrupt:
+        raise SystemExit(
+            f"interrupted; continue with: otlpp reproduce ... --out {args.out} --resume"
+        ) from interrupt
+    print(f"report: {run / 'report.md'}")
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(prog="otlpp", description=__doc__)
     commands = parser.add_subparsers(dest="command", required=True)
@@ -64,6 +97,22 @@ def main(argv=None):
     from hfo_bridge.cli import add_commands as add_hfo_commands
 
     add_hfo_commands(commands)
+
+    study = commands.add_parser(
+        "reproduce", help="the paper's protocol on the surrogate: library, OTLPP, report"
+    )
+    study.add_argument("--preset", default="demo", help="demo, quick or paper (default demo)")
+    study.add_argument("--seeds", type=int, help="runs per method and teammate")
+    study.add_argument("--unseen", type=int, help="extra random teammates (surrogate.random_style)")
+    study.add_argument("--teammates", help="comma-separated library styles (default all five)")
+    study.add_argument("--config", help="a JSON file of config overrides")
+    study.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE", help="override (dqn.x=...)"
+    )
+    study.add_argument("--out", required=True, help="the run directory")
+    study.add_argument("--resume", action="store_true", help="continue the run in --out")
+    study.add_argument("--force", action="store_true", help="discard the run in --out")
+    study.set_defaults(run=_reproduce)
 
     args = parser.parse_args(argv)
     args.run(args)

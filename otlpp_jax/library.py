@@ -47,6 +47,19 @@ def make(params, team_models, names):
     )
 
 
+def select(library, names):
+    """The entries of `library` named `names`, in that order (e.g. leave-one-out libraries)."""
+    missing = [name for name in names if name not in library.names]
+    if missing or not names:
+        raise ValueError(f"cannot select {list(names)}: the library holds {list(library.names)}")
+    index = jnp.asarray([library.names.index(name) for name in names])
+    return Library(
+        params=jax.tree.map(lambda x: x[index], library.params),
+        team_models=jax.tree.map(lambda x: x[index], library.team_models),
+        names=tuple(names),
+    )
+
+
 def _meta(library, config):
     return {
         **checkpoint.task_meta(config, FORMAT_VERSION),

@@ -261,8 +261,9 @@ class EvalResult:
 
 
 def make_evaluate(env, env_params, num_games=200, num_envs=25):
-    """`evaluate(key, params) -> EvalResult`: the goal fraction of greedy `params` over exactly
-    `num_games` games (the paper scores snapshots over 200), jitted.
+    """`evaluate(key, params, env_params=env_params) -> EvalResult`: the goal fraction of greedy
+    `params` over exactly `num_games` games (the paper scores snapshots over 200), jitted; pass
+    `env_params` to score another teammate with the same compilation.
 
     `num_envs` envs play in parallel (vmapped); env i plays a fixed quota of games
     (`num_games` split as evenly as possible) and only its first quota games count, so short
@@ -280,7 +281,7 @@ def make_evaluate(env, env_params, num_games=200, num_envs=25):
     step = jax.vmap(env.step, in_axes=(0, 0, 0, None))
 
     @jax.jit
-    def evaluate(key, params):
+    def evaluate(key, params, env_params=env_params):
         reset_key, key = jax.random.split(key)
         obs, env_state = reset(jax.random.split(reset_key, num_envs), env_params)
         zeros = jnp.zeros((num_envs,), jnp.int32)

@@ -151,12 +151,15 @@ class OTLPPOutput:
     transferred_params: tuple
 
 
-def make_train(config: OTLPPConfig, env, env_params, library: Library, prior=None):
-    """`train(key, env_params=env_params, library=library) -> OTLPPOutput` (Fig. 3).
+def make_start(config: OTLPPConfig, env, env_params, library: Library, prior=None):
+    """`start(key, env_params=env_params, library=library, prior=prior) -> (loop.LoopState,
+    Identification)`: OTLPP up to its learning phase (Fig. 3 lines 1-18): identify, transfer,
+    a fresh episode.
 
-    Bad configs and libraries (empty, wrong feature dimension or network shape) raise
-    ValueError here, before tracing. Under `jax.jit`, pass `library` as an argument (a
-    closed-over library is baked into the program as constants).
+    The returned carry is a "dqn"-actor learner starting from the transferred params
+    (`state.train_state.params`: the learning curve's snapshot 0); `loop.scan` of
+    `loop.make_step(config.learner, ...)` continues it, in one scan or in chunks. Bad configs
+    and libraries (empty, wrong feature dimension or network shape) raise ValueError here.
     """
     if not isinstance(config, OTLPPConfig):
         raise ValueError(f"config must be an OTLPPConfig; got {type(config).__name__}")
@@ -165,7 +168,6 @@ def make_train(config: OTLPPConfig, env, env_params, library: Library, prior=Non
     prior = beliefs_lib.uniform(len(library)) if prior is None else jax.numpy.asarray(prior)
     if prior.shape != (len(library),):
         raise ValueError(f"prior has shape {prior.shape}; the library has {len(library)} entries")
-    learner = config.learner
 
     def identified(state):
         stop = state.games >= config.identify_games
@@ -175,7 +177,7 @@ def make_train(config: OTLPPConfig, env, env_params, library: Library, prior=Non
             stop |= state.step >= config.identify_max_steps
         return stop
 
-    def train(key, env_params=env_params, library=library):
+    def start(key, env_params=env_params, library=library, prior=prior):
         identify_key, init_key, learn_key = jax.random.split(key, 3)
         identify_step = loop.make_step(
             config.dqn,
@@ -196,17 +198,33 @@ def make_train(config: OTLPPConfig, env, env_params, library: Library, prior=Non
             games=state.games,
             goals=state.goals,
         )
-
-        fresh = dqn.init_params(init_key, learner)
+        fresh = dqn.init_params(init_key, config.learner)
         params = transfer.transfer_knowledge(library.policy(chosen), fresh, config.num_layers)
-        learned = loop.train_dqn(
-            learn_key, learner, env, env_params, config.total_timesteps, params=params
-        )
+        learner = loop.init_learner(learn_key, config.learner, env, env_params, params=params)
+        return learner, identification
+
+    return start
+
+
+def make_train(config: OTLPPConfig, env, env_params, library: Library, prior=None):
+    """`train(key, env_params=env_params, library=library) -> OTLPPOutput` (Fig. 3): `make_start`,
+    then `config.total_timesteps` env steps of DQN learning in one scan.
+
+    Bad configs and libraries raise ValueError here, before tracing. Under `jax.jit`, pass
+    `library` as an argument (a closed-over library is baked into the program as constants).
+    """
+    start = make_start(config, env, env_params, library, prior)
+
+    def train(key, env_params=env_params, library=library):
+        state, identification = start(key, env_params, library)
+        transferred = state.train_state.params
+        step = loop.make_step(config.learner, env, env_params, actor="dqn")
+        state, metrics = loop.scan(step, state, config.total_timesteps)
         return OTLPPOutput(
-            train_state=learned.train_state,
-            metrics=learned.metrics,
+            train_state=state.train_state,
+            metrics=metrics,
             identification=identification,
-            transferred_params=params,
+            transferred_params=transferred,
         )
 
     return train

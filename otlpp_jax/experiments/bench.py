@@ -21,7 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import surrogate
-from otlpp_jax import beliefs, dqn, replay, task, team_model
+from otlpp_jax import beliefs, dqn, loop, replay, task, team_model
 
 BENCHMARKS = []
 
@@ -311,6 +311,63 @@ def surrogate_steps(ctx):
                 "method": f"jitted lax.scan of {num_steps} vmapped steps, donated state, "
                 f"uniform random actions over the 11, auto-reset inside; median of "
                 f"{run_ctx.repeats} repeats interleaved with the baseline",
+            }
+        )
+    return figures
+
+
+LEARNING_STEPS = 100  # scanned env steps per call of the end-to-end subject
+
+
+def _learning(num_seeds, num_steps):
+    """(jitted scan of `num_steps` learning steps, Python loop over the jitted one-step
+    function, one call each): the paper's DQN learning with agent2d, an update every step."""
+    env, params = surrogate.make("agent2d")
+    config = dqn.DQNConfig(learning_starts=dqn.DQNConfig().batch_size)
+    step = loop.make_step(config, env, params, actor="dqn")
+    keys = jax.random.split(jax.random.key(0), num_seeds)
+    init = jax.jit(jax.vmap(lambda key: loop.init_learner(key, config, env, params)))
+    one = jax.jit(jax.vmap(lambda state: step(state)[0]), donate_argnums=0)
+    many = jax.jit(jax.vmap(lambda state: loop.scan(step, state, num_steps)[0]), donate_argnums=0)
+    warm = init(keys)
+    for _ in range(config.learning_starts):
+        warm = one(warm)
+    cells = {"scan": [jax.tree.map(jnp.copy, warm)], "python": [warm]}
+
+    def scanned():
+        cells["scan"][0] = many(cells["scan"][0])
+        return cells["scan"][0].step
+
+    def python_loop():
+        for _ in range(num_steps):
+            cells["python"][0] = one(cells["python"][0])
+        return cells["python"][0].step
+
+    return scanned, python_loop
+
+
+@benchmark
+def end_to_end_learning(ctx):
+    """Env steps with learning updates per second: the jitted loop (`loop.scan` of the one
+    shared step) vs a plain Python loop calling the same jitted step, for 1 and 8 seeds."""
+    figures = []
+    for num_seeds in (1, 8):
+        scanned, python_loop = _learning(num_seeds, LEARNING_STEPS)
+        subject_s, baseline_s, ratio = ctx.paired(scanned, python_loop)
+        figures.append(
+            {
+                "name": f"end_to_end_learning_{num_seeds}_seed" + ("s" if num_seeds > 1 else ""),
+                "seeds": num_seeds,
+                "config": "paper DQN (12 -> 3x512 -> 11, batch 64), agent2d, update every step",
+                "env_steps_per_s": num_seeds * LEARNING_STEPS / subject_s,
+                "ratio_to_python_loop": ratio,
+                "baseline": {
+                    "name": "Python loop over the jitted (vmapped) one-step function",
+                    "env_steps_per_s": num_seeds * LEARNING_STEPS / baseline_s,
+                },
+                "method": f"jitted, vmapped lax.scan of {LEARNING_STEPS} steps (act, env step, "
+                f"replay add, sample, Adam update), donated carry, replay past learning_starts; "
+                f"median of {ctx.repeats} repeats interleaved with the baseline",
             }
         )
     return figures

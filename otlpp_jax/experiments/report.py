@@ -1,0 +1,270 @@
+"""`report.md` and figures of a run directory, built from its files alone (re-runnable).
+
+The main table has the paper's shape (teammate x {PLASTIC-Policy, OTLPP}, plus from-scratch),
+each cell the mean and standard deviation over seeds of a run's average snapshot goal
+fraction, with the paper's published numbers beside ours. Figures: learning curves with a
+one-standard-deviation band per method (one panel per teammate, like the paper's results
+figure), the cross-play matrix as a heatmap, belief trajectories during identification.
+"""
+
+import json
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from otlpp_jax.experiments import run_dir as run_dir_lib
+from otlpp_jax.experiments.config import PAPER_RESULTS
+
+LABELS = {"plastic": "PLASTIC-Policy", "otlpp": "OTLPP", "scratch": "from scratch"}
+COLOURS = {"plastic": "tab:blue", "otlpp": "tab:red", "scratch": "tab:green"}
+FIGURES = ("learning_curves.png", "cross_play.png", "beliefs.png")
+
+
+def load(run):
+    """(metrics, cross-play, identification rows, belief trajectories) of a run directory."""
+    tables = [json.loads((run / f"{name}.json").read_text()) for name in ("metrics", "cross_play")]
+    identified = json.loads((run / "identification.json").read_text())
+    with np.load(run / "beliefs.npz") as data:
+        trajectories = {name: data[name] for name in data.files if name != "names"}
+    return *tables, identified, trajectories
+
+
+def curves(metrics, method, teammate):
+    """(steps, goal fractions of shape (seeds, snapshots)) of one method with one teammate."""
+    rows = [r for r in metrics if r["method"] == method and r["teammate"] == teammate]
+    steps = sorted({r["step"] for r in rows})
+    seeds = sorted({r["seed"] for r in rows})
+    table = np.full((len(seeds), len(steps)), np.nan)
+    for r in rows:
+        table[seeds.index(r["seed"]), steps.index(r["step"])] = r["goal_fraction"]
+    return np.asarray(steps), table
+
+
+def mean_std(values):
+    values = np.asarray(values, dtype=float)
+    return f"{values.mean():.2f} ± {values.std():.2f}"
+
+
+def checks(config, metrics, crossed, identified):
+    """The issue's three headline checks, as (text, passed) pairs."""
+    teammates = list(config.teammates)
+    in_library = [r for r in identified if r["case"] == "in_library"]
+    correct = sum(r["correct"] for r in in_library)
+    accuracy = correct / len(in_library)
+    matrix = cross_matrix(crossed, teammates)
+    diagonal = sum(int(np.argmax(matrix[:, j]) == j) for j in range(len(teammates)))
+    lines = [
+        (
+            f"Identification (teammate in the library): {correct}/{len(in_library)} runs "
+            f"({accuracy:.0%}) pick the right entry when OTLPP would stop identifying "
+            f"({config.identify_games} games). Target: at least 90%.",
+            accuracy >= 0.9,
+        ),
+        (
+            f"Cross-play: the best policy for a teammate is the one trained with it for "
+            f"{diagonal}/{len(teammates)} teammates. Target: at least 4 of 5.",
+            diagonal >= len(teammates) - 1,
+        ),
+    ]
+    for snapshot in (0, 1):
+        wins = 0
+        for teammate in teammates:
+            _, otlpp = curves(metrics, "otlpp", teammate)
+            _, scratch = curves(metrics, "scratch", teammate)
+            wins += int(np.mean(otlpp[:, snapshot]) > np.mean(scratch[:, snapshot]))
+        step = snapshot * config.snapshot_every
+        what = "right after transfer" if snapshot == 0 else "the first snapshot after learning"
+        lines.append(
+            (
+                f"Jump-start at step {step} ({what}): OTLPP's mean snapshot beats the "
+                f"from-scratch DQN's for {wins}/{len(teammates)} teammates. "
+                "Target: at least 4 of 5.",
+                wins >= len(teammates) - 1,
+            )
+        )
+    return lines
+
+
+def cross_matrix(crossed, teammates):
+    """matrix[i, j]: goal fraction of the policy trained with teammate i, playing with j."""
+    matrix = np.zeros((len(teammates), len(teammates)))
+    for r in crossed:
+        matrix[teammates.index(r["policy"]), teammates.index(r["teammate"])] = r["goal_fraction"]
+    return matrix
+
+
+def write(config, run):
+    """Write `report.md` and `figures/*.png` into the run directory `run` (a RunDir)."""
+    metrics, crossed, identified, trajectories = load(run)
+    teammates = list(config.teammates)
+    everyone = list(dict.fromkeys(r["teammate"] for r in metrics))
+    figures = run / "figures"
+    figures.mkdir(exist_ok=True)
+    plot_learning_curves(metrics, everyone, figures / FIGURES[0])
+    plot_cross_play(cross_matrix(crossed, teammates), teammates, figures / FIGURES[1])
+    plot_beliefs(trajectories, teammates, figures / FIGURES[2])
+
+    lines = [
+        f"# OTLPP on the surrogate: `{config.preset}` preset",
+        "",
+        f"{config.seeds} seeds per method and teammate; library entries trained for "
+        f"{config.library_timesteps:,} steps; each method runs {config.learn_timesteps:,} steps "
+        f"with a snapshot every {config.snapshot_every:,} scored over {config.eval_games} greedy "
+        f"games; DQN hidden layers {list(config.dqn.hidden_sizes)}. Full config: `config.json`.",
+        "",
+        "## Checks",
+        "",
+    ]
+    lines += [
+        f"- [{'x' if ok else ' '}] {text}"
+        for text, ok in checks(config, metrics, crossed, identified)
+    ]
+    lines += [
+        "",
+        "## Goal fraction by teammate (the paper's table)",
+        "",
+        "Mean ± standard deviation over seeds of each run's average snapshot goal fraction "
+        "(its entry left out of the library). The paper's numbers are averages over 100,000 "
+        "episodes in real HFO, for reference, not for equality.",
+        "",
+        "| teammate | PLASTIC-Policy | OTLPP | from scratch | paper PLASTIC-Policy | paper OTLPP |",
+        "|---|---|---|---|---|---|",
+    ]
+    for teammate in everyone:
+        cells = [mean_std(np.nanmean(curves(metrics, m, teammate)[1], axis=1)) for m in LABELS]
+        paper = PAPER_RESULTS.get(teammate, {})
+        published = [f"{paper[m]:.2f}" if m in paper else "—" for m in ("plastic", "otlpp")]
+        lines.append(f"| {teammate} | " + " | ".join(cells + published) + " |")
+    lines += [
+        "",
+        "## Final snapshot",
+        "",
+        "| teammate | " + " | ".join(LABELS.values()) + " |",
+        "|---" * (len(LABELS) + 1) + "|",
+    ]
+    for teammate in everyone:
+        cells = [mean_std(curves(metrics, m, teammate)[1][:, -1]) for m in LABELS]
+        lines.append(f"| {teammate} | " + " | ".join(cells) + " |")
+    lines += ["", "## Learning curves", "", f"![learning curves](figures/{FIGURES[0]})", ""]
+    lines += cross_play_section(crossed, teammates)
+    lines += identification_section(config, identified, teammates)
+    run_dir_lib.write_text(run / "report.md", "\n".join(lines) + "\n")
+
+
+def cross_play_section(crossed, teammates):
+    matrix = cross_matrix(crossed, teammates)
+    lines = [
+        "## Cross-play",
+        "",
+        "Goal fraction of the library policy trained with the row's teammate, playing greedily "
+        "with the column's; the best policy for each teammate is in bold.",
+        "",
+        "| policy \\ teammate | " + " | ".join(teammates) + " |",
+        "|---" * (len(teammates) + 1) + "|",
+    ]
+    best = matrix.argmax(axis=0)
+    for i, policy in enumerate(teammates):
+        cells = [
+            f"**{matrix[i, j]:.2f}**" if best[j] == i else f"{matrix[i, j]:.2f}"
+            for j in range(len(teammates))
+        ]
+        lines.append(f"| {policy} | " + " | ".join(cells) + " |")
+    return lines + ["", f"![cross-play](figures/{FIGURES[1]})", ""]
+
+
+def identification_section(config, identified, teammates):
+    lines = [
+        "## Identification",
+        "",
+        f"PLASTIC-Policy with all {len(teammates)} entries, {config.identification_steps:,} "
+        f"steps per seed: the entry picked when OTLPP would stop ({config.identify_games} "
+        "games), and after how many steps the pick settles on the truth for good.",
+        "",
+        "| teammate | right picks | median steps to settle | mean final belief in truth |",
+        "|---|---|---|---|",
+    ]
+    for teammate in teammates:
+        rows = [r for r in identified if r["case"] == "in_library" and r["teammate"] == teammate]
+        settled = [r["steps_to_settle"] for r in rows if r["steps_to_settle"] is not None]
+        median = (
+            f"{np.median(settled):.0f} ({len(settled)}/{len(rows)} settle)" if settled else "never"
+        )
+        final = np.mean([r["final_belief_in_truth"] for r in rows])
+        right = sum(r["correct"] for r in rows)
+        lines.append(f"| {teammate} | {right}/{len(rows)} | {median} | {final:.2f} |")
+    lines += [
+        "",
+        "Entries OTLPP picked when the teammate was left out of the library (or unseen):",
+        "",
+        "| teammate | picks (count over seeds) | mean identification steps |",
+        "|---|---|---|",
+    ]
+    for teammate in dict.fromkeys(r["teammate"] for r in identified if r["case"] != "in_library"):
+        rows = [r for r in identified if r["case"] != "in_library" and r["teammate"] == teammate]
+        picks = {}
+        for r in rows:
+            picks[r["picked"]] = picks.get(r["picked"], 0) + 1
+        shown = ", ".join(f"{name} {count}" for name, count in sorted(picks.items()))
+        steps = np.mean([r["identify_steps"] for r in rows])
+        lines.append(f"| {teammate} | {shown} | {steps:.0f} |")
+    return lines + ["", f"![beliefs](figures/{FIGURES[2]})", ""]
+
+
+def panels(count, width=3.2, height=2.6):
+    """A Figure with `count` panels in rows of at most 5, and the flat list of axes."""
+    columns = min(count, 5)
+    rows = -(-count // columns)
+    figure = Figure(figsize=(width * columns, height * rows), layout="constrained")
+    axes = np.atleast_1d(figure.subplots(rows, columns, squeeze=False)).ravel()
+    for ax in axes[count:]:
+        ax.set_visible(False)
+    return figure, axes[:count]
+
+
+def plot_learning_curves(metrics, teammates, path):
+    """One panel per teammate: each method's mean goal fraction with a one-std band."""
+    figure, axes = panels(len(teammates))
+    for ax, teammate in zip(axes, teammates, strict=True):
+        for method, label in LABELS.items():
+            steps, table = curves(metrics, method, teammate)
+            mean, std = np.nanmean(table, axis=0), np.nanstd(table, axis=0)
+            ax.plot(steps, mean, color=COLOURS[method], label=label)
+            ax.fill_between(steps, mean - std, mean + std, color=COLOURS[method], alpha=0.2)
+        ax.set_title(teammate)
+        ax.set_xlabel("env steps")
+        ax.set_ylim(0.0, 1.0)
+    axes[0].set_ylabel("goal fraction")
+    axes[0].legend(fontsize="small")
+    figure.savefig(path, dpi=110)
+
+
+def plot_cross_play(matrix, teammates, path):
+    figure = Figure(figsize=(5.2, 4.4), layout="constrained")
+    ax = figure.subplots()
+    image = ax.imshow(matrix, vmin=0.0, vmax=max(1e-6, matrix.max()), cmap="viridis")
+    for i in range(len(teammates)):
+        for j in range(len(teammates)):
+            ax.text(j, i, f"{matrix[i, j]:.2f}", ha="center", va="center", color="w", fontsize=8)
+    ax.set_xticks(range(len(teammates)), teammates, rotation=30)
+    ax.set_yticks(range(len(teammates)), teammates)
+    ax.set_xlabel("teammate")
+    ax.set_ylabel("policy trained with")
+    figure.colorbar(image, ax=ax, label="goal fraction")
+    figure.savefig(path, dpi=110)
+
+
+def plot_beliefs(trajectories, teammates, path):
+    """One panel per teammate: mean belief in each library entry over the identification."""
+    figure, axes = panels(len(teammates))
+    for ax, teammate in zip(axes, teammates, strict=True):
+        beliefs = trajectories[teammate]
+        steps = np.arange(1, beliefs.shape[1] + 1)
+        for k, name in enumerate(teammates):
+            mean = beliefs[:, :, k].mean(axis=0)
+            ax.plot(steps, mean, label=name, linewidth=2.5 if name == teammate else 1.0)
+        ax.set_title(f"teammate: {teammate}")
+        ax.set_xlabel("steps")
+        ax.set_ylim(0.0, 1.0)
+    axes[0].set_ylabel("mean belief")
+    axes[0].legend(fontsize="small")
+    figure.savefig(path, dpi=110)

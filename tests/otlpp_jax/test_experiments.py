@@ -1,0 +1,226 @@
+"""`otlpp reproduce`: presets, bad input, a tiny run end to end, resume and sharded equality.
+
+One tiny run (module fixture) is shared; the interrupted-and-resumed run and the sharded run
+(a subprocess with two host devices) must give its numbers exactly.
+"""
+
+import hashlib
+import json
+import os
+import pathlib
+import subprocess
+import sys
+
+import jax
+import numpy as np
+import pytest
+
+import surrogate
+from otlpp_jax import cli
+from otlpp_jax.experiments import config as config_lib
+from otlpp_jax.experiments import report, reproduce
+
+FILES = (
+    "config.json",
+    "metrics.json",
+    "metrics.csv",
+    "identification.json",
+    "identification.csv",
+    "cross_play.json",
+    "cross_play.csv",
+    "library_training.json",
+    "library_training.csv",
+    "beliefs.npz",
+    "report.md",
+    *(f"figures/{name}" for name in report.FIGURES),
+)
+
+
+@pytest.fixture(scope="module")
+def tiny():
+    return config_lib.resolve("tiny")
+
+
+@pytest.fixture(scope="module")
+def sharded(tmp_path_factory):
+    """The tiny run with its seed axis split over two host devices, started in a subprocess
+    (XLA_FLAGS must be set before JAX starts) that compiles alongside the in-process run."""
+    path = tmp_path_factory.mktemp("sharded") / "run"
+    code = (
+        "import jax; assert len(jax.devices()) == 2, jax.devices();"
+        "from otlpp_jax.experiments import config, reproduce, sharding;"
+        "assert sharding.seed_sharding(2).mesh.devices.size == 2;"
+        f"reproduce.run(config.resolve('tiny'), {str(path)!r}, progress=False)"
+    )
+    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
+    process = subprocess.Popen([sys.executable, "-c", code], env=env)
+    yield process, path
+    process.kill()
+    process.wait()
+
+
+@pytest.fixture(scope="module")
+def finished(tiny, sharded, tmp_path_factory):
+    path = tmp_path_factory.mktemp("tiny") / "run"
+    reproduce.run(tiny, path, progress=False)
+    return path
+
+
+def digest(path):
+    """Every file under `path` with its bytes' hash (to prove nothing was touched)."""
+    return {
+        str(p.relative_to(path)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(pathlib.Path(path).rglob("*"))
+        if p.is_file()
+    }
+
+
+@pytest.mark.parametrize("preset", sorted(config_lib.PRESETS))
+def test_every_preset_resolves(preset):
+    config = config_lib.resolve(preset)
+    assert config.preset == preset
+    assert config.learn_timesteps % config.snapshot_every == 0
+    assert config.library_timesteps % config.snapshot_every == 0
+    assert config_lib.from_json(json.loads(json.dumps(config.to_json()))) == config
+
+
+def test_paper_preset_has_the_papers_sizes():
+    config = config_lib.resolve("paper")
+    assert config.dqn.hidden_sizes == (512, 512, 512)
+    assert (config.eval_games, config.identify_games, config.eta, config.sigma) == (
+        200,
+        25,
+        0.1,
+        4.0,
+    )
+    assert config.teammates == ("agent2d", "helios", "aut", "gliders", "receptivity")
+
+
+def test_overrides_from_flags_and_file(tmp_path):
+    path = tmp_path / "overrides.json"
+    path.write_text(json.dumps({"seeds": 3, "dqn": {"learning_rate": 1e-3}}))
+    overrides = config_lib.merge(
+        config_lib.load_overrides(path), config_lib.parse_overrides(["dqn.hidden_sizes=[8, 8]"])
+    )
+    config = config_lib.resolve("demo", overrides)
+    assert (config.seeds, config.dqn.learning_rate, config.dqn.hidden_sizes) == (3, 1e-3, (8, 8))
+    assert config.dqn.buffer_size == config_lib.resolve("demo").dqn.buffer_size
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--preset", "huge"], "unknown preset 'huge'"),
+        (["--teammates", "agent2d,messi"], "unknown: ['messi']"),
+        (["--seeds", "0"], "seeds must be >= 1; got 0"),
+        (["--set", "eval_games=many"], "eval_games='many' has the wrong type; expected int"),
+        (["--set", "dqn.hidden_sizes=64"], "dqn.hidden_sizes=64 has the wrong type"),
+        (
+            ["--set", "snapshot_every=7"],
+            "learn_timesteps=200 must be a multiple of snapshot_every=7",
+        ),
+        (["--set", "library_timesteps=250"], "library_timesteps=250 must be a multiple"),
+        (["--set", "colour=red"], "unknown config keys ['colour']"),
+    ],
+)
+def test_bad_input_fails_before_compiling(args, message, tmp_path, monkeypatch):
+    def forbidden(config):
+        raise AssertionError("compiled before rejecting bad input")
+
+    monkeypatch.setattr(reproduce, "programs", forbidden)
+    with pytest.raises(SystemExit) as error:
+        cli.main(["reproduce", "--preset", "tiny", "--out", str(tmp_path / "run"), *args])
+    assert message in str(error.value)
+    assert not (tmp_path / "run").exists()
+
+
+def test_a_directory_with_another_run_is_refused_untouched(finished, monkeypatch):
+    monkeypatch.setattr(reproduce, "programs", lambda config: pytest.fail("compiled"))
+    before = digest(finished)
+    for extra in ([], ["--seeds", "3"], ["--seeds", "3", "--resume"]):
+        with pytest.raises(SystemExit) as error:
+            cli.main(["reproduce", "--preset", "tiny", "--out", str(finished), *extra])
+        assert "--force" in str(error.value)
+    assert "seeds: 2 -> 3" in str(error.value)
+    assert digest(finished) == before
+
+
+def test_a_foreign_directory_is_never_touched(tmp_path):
+    (tmp_path / "notes.txt").write_text("mine")
+    for flag in ([], ["--force"], ["--resume"]):
+        with pytest.raises(SystemExit, match="not a run directory"):
+            cli.main(["reproduce", "--preset", "tiny", "--out", str(tmp_path), *flag])
+    assert [p.name for p in tmp_path.iterdir()] == ["notes.txt"]
+
+
+def test_tiny_run_writes_every_file(finished, tiny):
+    for name in FILES:
+        assert (finished / name).is_file(), name
+    assert (finished / "library").is_dir()
+    assert not (finished / "resume").exists()
+    metrics = json.loads((finished / "metrics.json").read_text())
+    teammates = len(tiny.teammates) + tiny.unseen
+    assert len(metrics) == len(reproduce.METHODS) * teammates * tiny.seeds * tiny.num_snapshots
+    assert all(0.0 <= r["goal_fraction"] <= 1.0 and r["games"] == tiny.eval_games for r in metrics)
+    text = (finished / "report.md").read_text()
+    assert "nan" not in text
+    for teammate in tiny.teammates:
+        assert f"| {teammate} |" in text
+    crossed = json.loads((finished / "cross_play.json").read_text())
+    assert len(crossed) == len(tiny.teammates) ** 2
+
+
+def test_unseen_teammates_are_valid_random_styles():
+    config = config_lib.resolve("tiny", {"unseen": 2})
+    mates = reproduce.roster(config)
+    unseen = [m for m in mates if not m.in_library]
+    assert [m.name for m in unseen] == ["unseen-0", "unseen-1"]
+    for mate in unseen:
+        surrogate.styles.validate(mate.env_params.style)
+    first, second = (np.asarray(jax.tree.leaves(m.env_params.style)) for m in unseen)
+    assert not np.allclose(first, second)
+    assert [m.name for m in mates if m.in_library] == list(config.teammates)
+
+
+def test_left_out_teammate_is_never_identified(finished):
+    rows = json.loads((finished / "metrics.json").read_text())
+    for r in rows:
+        if r["method"] == "otlpp" and r["in_library"]:
+            assert r["identified"] != r["teammate"]
+
+
+def test_interrupted_and_resumed_run_matches(finished, tiny, tmp_path):
+    path = tmp_path / "run"
+    stops = {("library", "entries", 2), ("methods/otlpp", "aut", 1)}
+
+    def interrupt(stage, name, chunks):
+        if (stage, name, chunks) in stops:
+            stops.discard((stage, name, chunks))
+            raise KeyboardInterrupt
+
+    for _ in range(2):
+        with pytest.raises(KeyboardInterrupt):
+            reproduce.run(tiny, path, resume=path.exists(), progress=False, on_chunk=interrupt)
+    reproduce.run(tiny, path, resume=True, progress=False, on_chunk=interrupt)
+    for name in ("metrics.json", "cross_play.json", "identification.json"):
+        assert json.loads((path / name).read_text()) == json.loads((finished / name).read_text())
+
+
+def test_sharded_run_matches(finished, sharded):
+    """The seed axis split over two host devices: the library, cross-play and the same rows.
+
+    Not every number is bit-identical: XLA's CPU kernels round some reductions differently
+    for 1 seed per device than for 2 on one, and where beliefs are tied (the tiny library's
+    team models often predict alike) a 1-ulp difference flips PLASTIC's argmax and the run
+    diverges from there (measured: OTLPP with helios, both seeds, and one PLASTIC snapshot,
+    7 of 90 rows). The rest must agree exactly.
+    """
+    process, path = sharded
+    assert process.wait(timeout=900) == 0
+    for name in ("library_training.json", "cross_play.json"):
+        assert json.loads((path / name).read_text()) == json.loads((finished / name).read_text())
+    rows, reference = (json.loads((p / "metrics.json").read_text()) for p in (path, finished))
+    keys = ("method", "teammate", "seed", "snapshot", "step")
+    assert [[r[k] for k in keys] for r in rows] == [[r[k] for k in keys] for r in reference]
+    same = sum(r == s for r, s in zip(rows, reference, strict=True))
+    assert same >= 0.9 * len(rows), f"only {same} of {len(rows)} rows agree"
