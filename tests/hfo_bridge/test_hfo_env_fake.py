@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 import scipy.stats
-from conftest import FakeHFO, FakeServer
+from hfo_fakes import FakeHFO, FakeServer
 
 from hfo_bridge import agents, validate
 from hfo_bridge.env import HFO_ACTIONS, HFOEnv, ServerDown, check_action
