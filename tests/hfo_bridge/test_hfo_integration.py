@@ -173,3 +173,15 @@ def test_overhead_measures_three_ways(hfo_root, small_library, tmp_path):
     assert all(rate > 0 for rate in result["cycles_per_second"].values())
     assert result["bridge_overhead"] < 1 and result["overhead_with_policy"] < 1
     assert list(tmp_path.glob("server-*.json")) == []  # every server stopped
+
+
+def test_ray_local_cluster_fans_out_episodes(hfo_root, small_library, tmp_path):
+    pytest.importorskip("ray")
+    out = tmp_path / "run"
+    run = _validate(hfo_root, small_library, out, 12, "--ray-address", "local")
+    output = run.communicate(timeout=400)[0].decode()
+    assert run.returncode == 0, output
+    assert sorted(validate.read_results(out)) == list(range(12))
+    assert len(_ports(out)) >= 2  # a server per task of up to 10 episodes (more on restarts)
+    for port in _ports(out):
+        assert _processes_on(port) == []
