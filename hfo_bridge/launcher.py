@@ -145,10 +145,12 @@ class Server:
 
     @property
     def team_name(self):
+        """The agent's team: HFO names it after the offense team."""
         return TEAMMATES[self.teammate]
 
     @property
     def config_dir(self):
+        """The base team's formations, which HFO's agent client reads."""
         return str(self.root / "bin" / "teams" / "base" / "config" / "formations-dt")
 
     def command(self):
@@ -227,12 +229,10 @@ class Server:
         )
 
     def log_tail(self, lines=20):
+        """The last `lines` lines of the server's output (for error messages)."""
         if self.log_path is None or not self.log_path.exists():
             return ""
         return "\n".join(self.log_path.read_text(errors="replace").splitlines()[-lines:])
-
-    def alive(self):
-        return self.process is not None and self.process.poll() is None
 
     def stop(self, grace=2.0):
         """End the whole process group (TERM, then KILL) and remove the temporary directory."""
