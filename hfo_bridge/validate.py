@@ -174,7 +174,9 @@ def run_episodes(
                 if server is None:
                     server, env = connect(spec, port, spec["seed"] + restarts, in_process)
                 record, key = play_episode(env, agent, key)
-            except ServerDown as error:
+            except (ServerDown, launcher.HFOError) as error:
+                # A server that died, or failed to start (bin/HFO's trainer can time out
+                # on a loaded machine): start another.
                 if in_process:
                     env = None  # the client is unusable; the server is stopped below
                     raise
@@ -182,7 +184,7 @@ def run_episodes(
                 tail = server.log_tail() if server is not None else ""
                 if restarts > MAX_RESTARTS:
                     raise launcher.HFOError(
-                        f"the HFO server died {restarts} times ({error}); last output:\n{tail}"
+                        f"the HFO server failed {restarts} times ({error}); last output:\n{tail}"
                     ) from None
                 if env is not None:
                     env.close()
@@ -209,7 +211,8 @@ def _worker(spec, episodes, port):
     redirect_output(Path(spec["out"]) / "logs" / f"worker-{port}.log")
     try:
         run_episodes(spec, episodes, port=port, in_process=True)
-    except ServerDown:
+    except (ServerDown, launcher.HFOError) as error:
+        print(f"server on port {port} failed: {error}", file=sys.stderr)
         sys.exit(SERVER_DIED)
 
 
@@ -243,7 +246,10 @@ def run_workers(spec, remaining, workers, port=None):
                     del procs[port]
                     continue
                 if tries >= MAX_RESTARTS:
-                    raise launcher.HFOError(f"worker on port {port} failed {tries + 1} times")
+                    raise launcher.HFOError(
+                        f"worker on port {port} failed {tries + 1} times; see "
+                        f"{Path(spec['out']) / 'logs' / f'worker-{port}.log'}"
+                    )
                 new = context.Process(target=_worker, args=(spec, missing, port))
                 new.start()
                 procs[port] = (new, missing, tries + 1)
