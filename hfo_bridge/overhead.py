@@ -74,23 +74,32 @@ def _replay_into(conn, server, commands):
     env.step()
 
 
+TRIES = 3  # a side whose server fails to start (a loaded machine) is run again
+
+
 def _in_child(target, log_dir, *args):
     """Run `target(conn, *args)` in a fresh process (HFO's client connects once per
-    process) and return what it sends; its server (noted in `log_dir`) is reaped if the
-    child died without stopping it."""
+    process) and return what it sends, trying again if the child dies first; its server
+    (noted in `log_dir`) is reaped if the child died without stopping it."""
     context = multiprocessing.get_context("spawn")
-    parent, child = context.Pipe()
-    process = context.Process(target=target, args=(child, *args))
-    process.start()
-    child.close()
-    try:
-        return parent.recv()
-    finally:
-        process.join(timeout=30)
-        if process.is_alive():
-            process.kill()
-        for note in Path(log_dir).glob("server-*.json"):
-            launcher.reap(note.parent, int(note.stem.split("-")[1]))
+    for attempt in range(TRIES):
+        parent, child = context.Pipe()
+        process = context.Process(target=target, args=(child, *args))
+        process.start()
+        child.close()
+        try:
+            return parent.recv()
+        except EOFError:
+            if attempt == TRIES - 1:
+                raise launcher.HFOError(
+                    f"{target.__name__} failed {TRIES} times; see the logs in {log_dir}"
+                ) from None
+        finally:
+            process.join(timeout=30)
+            if process.is_alive():
+                process.kill()
+            for note in Path(log_dir).glob("server-*.json"):
+                launcher.reap(note.parent, int(note.stem.split("-")[1]))
 
 
 def measure(hfo_root, library_dir, episodes, rounds, log_dir):
