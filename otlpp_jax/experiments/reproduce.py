@@ -213,11 +213,16 @@ class Unit:
     times; after the start and after every chunk, `score(carry, index, summary)` makes rows
     and an orbax checkpoint of (carry, rows) is written under `resume/<stage>/<name>`."""
 
-    def __init__(self, run, stage, name, start, chunk, score, num_chunks, sharding=None):
+    def __init__(self, run, stage, name, start, chunk, score, num_chunks, sharding):
         self.run, self.stage, self.name = run, stage, name
         self.start, self.chunk, self.score = start, chunk, score
         self.num_chunks, self.sharding = num_chunks, sharding
         self.resume_path = run / "resume" / stage / name
+
+    def place(self, carry):
+        """`carry` laid out as a restored one is (jit may hand back an equivalent but unequal
+        sharding, and a program compiles anew for every distinct input sharding)."""
+        return jax.device_put(carry, self.sharding)
 
     def restore(self):
         """(carry, rows, chunks done) from the latest checkpoint, or None."""
@@ -247,7 +252,7 @@ class Unit:
             return rows, None
         restored = self.restore()
         if restored is None:
-            carry = self.start()
+            carry = self.place(self.start())
             rows, done = self.score(carry, 0, None), 0
             self.save(carry, rows, done)
         else:
@@ -255,6 +260,7 @@ class Unit:
             progress.update(steps_per_chunk * done)
         for index in range(done, self.num_chunks):
             carry, summary = self.chunk(carry)
+            carry = self.place(carry)
             rows = rows + self.score(carry, index + 1, summary)
             self.save(carry, rows, index + 1)
             progress.update(steps_per_chunk)
