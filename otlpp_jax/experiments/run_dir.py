@@ -14,8 +14,6 @@ import os
 import pathlib
 import shutil
 
-from otlpp_jax.experiments import config as config_lib
-
 CONFIG = "config.json"
 
 
@@ -121,8 +119,3 @@ def differences(saved, wanted, prefix=""):
         elif a != b:
             changes.append(f"{prefix}{key}: {a!r} -> {b!r}")
     return ", ".join(c for c in changes if c)
-
-
-def load_config(path):
-    """The ExperimentConfig of the run at `path`."""
-    return config_lib.from_json(json.loads((pathlib.Path(path) / CONFIG).read_text()))
