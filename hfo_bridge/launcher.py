@@ -78,6 +78,22 @@ def load_hfo_module(root):
     return module
 
 
+def connect_client(server):
+    """HFO's own client (`hfo.HFOEnvironment`) in this process, connected to the started
+    `server` as the agent, with the high-level feature set."""
+    hfo = load_hfo_module(server.root)
+    env = hfo.HFOEnvironment()
+    env.connectToServer(
+        hfo.HIGH_LEVEL_FEATURE_SET,
+        server.config_dir,
+        server.port,
+        "localhost",
+        server.team_name,
+        False,
+    )
+    return env
+
+
 def port_free(port):
     """True when UDP `port` on localhost can be bound (rcssserver's sockets are UDP)."""
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:

@@ -37,17 +37,7 @@ class LocalLink:
         """Connect HFO's client in this process to a started `launcher.Server`."""
         from hfo_bridge import launcher
 
-        hfo = launcher.load_hfo_module(server.root)
-        env = hfo.HFOEnvironment()
-        env.connectToServer(
-            hfo.HIGH_LEVEL_FEATURE_SET,
-            server.config_dir,
-            server.port,
-            "localhost",
-            server.team_name,
-            False,
-        )
-        return cls(env)
+        return cls(launcher.connect_client(server))
 
     def features(self):
         return np.array(self.hfo.getState(), dtype=np.float32)

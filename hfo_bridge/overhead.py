@@ -54,23 +54,14 @@ def _replay(conn, root, commands, log_dir):
 
 def _replay_into(conn, server, commands):
     """The timed replay: raw act, getState and step, one command per cycle."""
-    hfo = launcher.load_hfo_module(server.root)
-    env = hfo.HFOEnvironment()
-    env.connectToServer(
-        hfo.HIGH_LEVEL_FEATURE_SET,
-        server.config_dir,
-        server.port,
-        "localhost",
-        server.team_name,
-        False,
-    )
+    env = launcher.connect_client(server)
     start = time.perf_counter()
     for command, params in commands:
         env.act(command, *params)
         env.getState()
         env.step()
     conn.send(time.perf_counter() - start)
-    env.act(hfo.QUIT)
+    env.act(launcher.load_hfo_module(server.root).QUIT)
     env.step()
 
 

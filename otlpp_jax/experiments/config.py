@@ -46,17 +46,17 @@ class ExperimentConfig:
     preset: str = "paper"
     teammates: tuple[str, ...] = TEAMMATES
     unseen: int = 0
-    seeds: int = 10
+    seeds: int = 10  # the paper does not say how many runs its curves average
     seed: int = 0
     library_timesteps: int = 500_000
     team_model_size: int | None = None
-    learn_timesteps: int = 500_000
-    snapshot_every: int = 25_000
+    learn_timesteps: int = 500_000  # the paper's figure has no step axis; 500k as for the library
+    snapshot_every: int = 25_000  # not stated either: 21 snapshots per run
     eval_games: int = 200
     eval_envs: int = 25
     identify_games: int = 25
     belief_threshold: float | None = None
-    identification_steps: int = 5_000
+    identification_steps: int = 5_000  # not in the paper (an added study): about 25 games
     eta: float = beliefs.ETA
     sigma: float = beliefs.SIGMA
     dqn: DQNConfig = DQNConfig()
@@ -141,8 +141,8 @@ PRESETS = {
         "team_model_size": 5_000,
         "learn_timesteps": 5_000,
         "snapshot_every": 2_500,
-        "eval_games": 40,
-        "eval_envs": 20,
+        "eval_games": 40,  # not the paper's 200: evaluation is the demo's largest cost
+        "eval_envs": 20,  # 40 games as 2 per env
         "identify_games": 5,
         "identification_steps": 1_000,
         "unseen": 1,

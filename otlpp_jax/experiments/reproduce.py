@@ -92,7 +92,7 @@ class Programs:
             sigma=config.sigma,
         )
         learner, chunk = self.otlpp_config.learner, config.snapshot_every
-        example = as_arrays(surrogate.make(TEAMMATES[0])[1])
+        self.example = example = as_arrays(surrogate.make(TEAMMATES[0])[1])
 
         def learn(state, env_params, record=False):
             step = loop.make_step(learner, ENV, env_params, actor="dqn", record=record)
@@ -100,8 +100,8 @@ class Programs:
             data = (metrics.obs, metrics.next_obs) if record else ()
             return state, summarize(metrics), data
 
-        def act(state, env_params, library):
-            step = loop.make_step(
+        def plastic_step(env_params, library):
+            return loop.make_step(
                 config.dqn,
                 ENV,
                 env_params,
@@ -110,23 +110,17 @@ class Programs:
                 eta=config.eta,
                 sigma=config.sigma,
             )
-            state, metrics = loop.scan(step, state, chunk)
+
+        def act(state, env_params, library):
+            state, metrics = loop.scan(plastic_step(env_params, library), state, chunk)
             return state, summarize(metrics), ()
 
         def act_start(key, env_params, library):
             return loop.init(key, ENV, env_params, beliefs=beliefs_lib.uniform(len(library)))
 
         def trajectory(key, env_params, library):
-            step = loop.make_step(
-                config.dqn,
-                ENV,
-                env_params,
-                actor="plastic",
-                library=library,
-                eta=config.eta,
-                sigma=config.sigma,
-            )
             state = act_start(key, env_params, library)
+            step = plastic_step(env_params, library)
             _, metrics = loop.scan(step, state, config.identification_steps)
             return metrics.beliefs, metrics.done
 
@@ -154,7 +148,7 @@ class Programs:
         per library size (the library is checked eagerly, then passed as an argument)."""
         size = len(library)
         if size not in self._otlpp_start:
-            start = otlpp.make_start(self.otlpp_config, ENV, library_env_params(), library)
+            start = otlpp.make_start(self.otlpp_config, ENV, self.example, library)
             self._otlpp_start[size] = jax.jit(jax.vmap(start, in_axes=(0, None, None)))
         return self._otlpp_start[size]
 
@@ -163,10 +157,6 @@ def anonymous(library):
     """`library` with its names replaced by positions: names are static pytree data, so
     passing two libraries of one size but other names to a program would compile it twice."""
     return library.replace(names=tuple(str(i) for i in range(len(library))))
-
-
-def library_env_params():
-    return as_arrays(surrogate.make(TEAMMATES[0])[1])
 
 
 @functools.lru_cache(maxsize=4)
