@@ -7,7 +7,9 @@ wait on a compilation). They use the core's own jitted pieces: `dqn.greedy`,
 `dqn.act`, `beliefs.update_beliefs`, the replay buffer and `dqn.update` (the gate and the
 update as in `otlpp_jax.loop`), and `transfer.transfer_knowledge` for OTLPP. HFO gives no true
 final state of a trial, so beliefs skip the pair that ends one, and the learner stores it
-with the next trial's first state (terminal transitions do not bootstrap).
+with the next trial's first state (terminal transitions do not bootstrap). The learners'
+`state()` is every array they carry between steps, so that a run can checkpoint them and a
+resumed run `restore` them (validation's --resume).
 """
 
 import functools
@@ -148,6 +150,8 @@ class PlasticAgent:
 class LearnerAgent:
     """Online DQN (epsilon-greedy, replay, `dqn.update`) from `params` or a fresh init."""
 
+    phase = "learn"
+
     def __init__(self, key, config, params=None):
         init_key, self.key = jax.random.split(key)
         self.config = config
@@ -191,6 +195,27 @@ class LearnerAgent:
     def summary(self):
         return {"env_steps": self.step, "updates": int(self.train_state.update_step)}
 
+    def state(self):
+        """What the learner carries between steps: train state (params, target params, Adam
+        state), replay buffer, exploration key and step counter."""
+        return {
+            "train_state": self.train_state,
+            "buffer_state": self.buffer_state,
+            "key": jax.random.key_data(self.key),
+            "step": jnp.int32(self.step),
+        }
+
+    def state_shape(self, phase):
+        """The abstract tree of `state()` (a restore's target)."""
+        return jax.eval_shape(self.state)
+
+    def restore(self, state):
+        """Continue from a `state()` saved earlier."""
+        self.train_state, self.buffer_state = state["train_state"], state["buffer_state"]
+        self.key = jax.random.wrap_key_data(state["key"])
+        self.step = int(state["step"])
+        return self
+
 
 class OTLPPAgent:
     """OTLPP (Fig. 3): PLASTIC-Policy for `identify_games` trials, then transfer the
@@ -217,16 +242,43 @@ class OTLPPAgent:
         )
         self.games += int(done)
         if self.learner is None and self.games >= self.identify_games:
-            chosen = int(np.argmax(np.asarray(self.plastic.beliefs)))
-            init_key, learn_key = jax.random.split(self.key)
-            fresh = dqn.init_params(init_key, self.config)
-            params = transfer.transfer_knowledge(
-                self.library.policy(chosen), fresh, self.num_layers
-            )
-            self.learner = LearnerAgent(learn_key, self.config, params)
+            self.learner = self._transfer()
+
+    def _transfer(self):
+        """A learner from the argmax-belief policy's layers (Fig. 2)."""
+        chosen = int(np.argmax(np.asarray(self.plastic.beliefs)))
+        init_key, learn_key = jax.random.split(self.key)
+        fresh = dqn.init_params(init_key, self.config)
+        params = transfer.transfer_knowledge(self.library.policy(chosen), fresh, self.num_layers)
+        return LearnerAgent(learn_key, self.config, params)
+
+    @property
+    def phase(self):
+        return "identify" if self.learner is None else "learn"
+
+    def state(self):
+        """Beliefs and games played; the learner's state once identification is over."""
+        state = {"beliefs": jnp.asarray(self.plastic.beliefs), "games": jnp.int32(self.games)}
+        if self.learner is not None:
+            state["learner"] = self.learner.state()
+        return state
+
+    def state_shape(self, phase):
+        """The abstract tree of `state()` in `phase` ("identify" or "learn")."""
+        shape = jax.eval_shape(self.state)
+        if phase == "learn" and "learner" not in shape:
+            shape["learner"] = jax.eval_shape(lambda: LearnerAgent(self.key, self.config).state())
+        return shape
+
+    def restore(self, state):
+        """Continue from a `state()` saved earlier."""
+        self.plastic.beliefs, self.games = state["beliefs"], int(state["games"])
+        if "learner" in state:
+            self.learner = LearnerAgent(self.key, self.config).restore(state["learner"])
+        return self
 
     def summary(self):
-        phase = {"phase": "learn" if self.learner else "identify"}
+        phase = {"phase": self.phase}
         return {
             **phase,
             **self.plastic.summary(),

@@ -97,6 +97,9 @@ def add_commands(commands):
     run.add_argument("--port", type=int, default=None, help="server port P (uses P..P+2)")
     run.add_argument("--seed", type=int, default=0)
     run.add_argument("--identify-games", type=int, default=25, help="OTLPP's identification")
+    run.add_argument(
+        "--checkpoint-every", type=int, default=10, help="episodes between learner checkpoints"
+    )
     run.set_defaults(run=_validate)
 
     cal = commands.add_parser("calibrate", help="fixed policies: surrogate vs real HFO")

@@ -8,9 +8,10 @@ episode is played again; an episode is counted once (by its index) however often
 Fixed policies and PLASTIC play in worker processes with HFO's client in-process (no process
 hop per cycle; a worker whose server died is started again, PLASTIC's beliefs restored from
 the results); `--workers K` runs K of them on distinct ports. Learners (OTLPP, from scratch)
-play from this process with the client in a child, so their state survives a server death.
-`--ray-address` fans the episodes out to a Ray cluster (the `cluster` extra), one server per
-task.
+play from this process with the client in a child, so their state survives a server death,
+and checkpoint their whole state in `learner/` (orbax) every K episodes, so that `--resume`
+continues the learner where it was. `--ray-address` fans the episodes out to a Ray cluster
+(the `cluster` extra), one server per task.
 """
 
 import json
@@ -28,12 +29,17 @@ import numpy as np
 from hfo_bridge import agents, launcher
 from hfo_bridge.env import HFOEnv, ServerDown
 from hfo_bridge.link import redirect_output
+from otlpp_jax import checkpoint, task
 from otlpp_jax import library as library_lib
-from otlpp_jax import task
 
 RESULTS = "results.jsonl"
 RUN = "run.json"
 REPORT = "report.md"
+LEARNER = "learner"  # the learner's checkpoints
+REPLACED = "results-replaced.jsonl"  # records set aside on resume: their episodes ran again
+CHECKPOINT_EVERY = 10  # episodes between learner checkpoints
+LEARNER_VERSION = 1
+LEARNERS = ("otlpp", "scratch")
 OUTCOMES = tuple(s.name for s in task.TERMINAL_STATUSES)
 MAX_RESTARTS = 20
 
@@ -97,17 +103,17 @@ def append_result(out, record):
 
 
 def make_agent(spec, library, config, resumed):
-    """The agent of `spec["method"]`, resuming PLASTIC beliefs from the last record."""
+    """The agent of `spec["method"]` in its initial state, PLASTIC's beliefs resumed from the
+    last record (learners resume from their checkpoint: `restore_learner`)."""
     key = jax.random.key(spec["seed"])
     method = spec["method"]
-    beliefs = resumed.get("beliefs") if resumed else None
     if method == "policy":
         index = library.names.index(spec["policy"]) if spec.get("policy") else 0
         return agents.PolicyAgent(library.policy(index))
     if method == "plastic":
-        return agents.PlasticAgent(library, beliefs=beliefs)
+        return agents.PlasticAgent(library, beliefs=resumed.get("beliefs") if resumed else None)
     if method == "otlpp":
-        return agents.OTLPPAgent(key, library, config, spec["identify_games"], beliefs=beliefs)
+        return agents.OTLPPAgent(key, library, config, spec["identify_games"])
     return agents.LearnerAgent(key, config)
 
 
@@ -152,10 +158,19 @@ def launch(spec, port, seed, in_process=False):
 
 
 def run_episodes(
-    spec, episodes, port=None, agent=None, on_record=None, connect=launch, in_process=False
+    spec,
+    episodes,
+    port=None,
+    agent=None,
+    on_record=None,
+    connect=launch,
+    in_process=False,
+    key=None,
+    after_record=None,
 ):
     """Play `episodes` (indices) on one server, replacing it (and the agent's process)
-    whenever it dies; each finished episode goes to the results file (or `on_record`).
+    whenever it dies; each finished episode goes to the results file (or `on_record`), then
+    to `after_record(record, key)` with the loop's key (`key`, or one from the seed).
     Returns the number of restarts. With `in_process` (HFO's client in this process) a
     server death ends the call with ServerDown instead: the caller must start afresh."""
     out = Path(spec["out"])
@@ -165,7 +180,7 @@ def run_episodes(
         agent = make_agent(spec, library, config, done[max(done)] if done else None)
     agent.warmup()
     on_record = on_record or (lambda record: append_result(out, record))
-    key = jax.random.key(spec["seed"] + 1)
+    key = jax.random.key(spec["seed"] + 1) if key is None else key
     pending = list(episodes)
     restarts, server, env = 0, None, None
     try:
@@ -194,12 +209,115 @@ def run_episodes(
                 continue
             record.update(episode=pending.pop(0), port=server.port, **agent.summary())
             on_record(record)
+            if after_record is not None:
+                after_record(record, key)
     finally:
         if env is not None:
             env.close()
         if server is not None:
             server.stop()
     return restarts
+
+
+def save_learner(out, agent, key, episodes, config):
+    """Checkpoint `agent` (a learner) and the loop's `key` after its first `episodes`
+    episodes (all recorded); orbax writes a temporary folder and renames it when complete."""
+    state = {"agent": agent.state(), "key": jax.random.key_data(key)}
+    meta = {
+        **checkpoint.task_meta(config, LEARNER_VERSION),
+        "episodes": episodes,
+        "phase": agent.phase,
+    }
+    checkpoint.write(
+        Path(out) / LEARNER, episodes, state, meta, what="learner", overwrite=True, max_to_keep=1
+    )
+
+
+def restore_learner(out, agent, config):
+    """(loop key, episodes done) of the latest learner checkpoint in run `out`, restored into
+    `agent`; RunError, changing nothing, when it is missing or damaged."""
+    path = Path(out) / LEARNER
+    if not path.exists():
+        raise RunError(
+            f"--resume: {out} holds recorded episodes but no learner checkpoint ({path}); "
+            "the learner cannot continue: start a new run in another --out"
+        )
+
+    def abstract(meta, where):
+        checkpoint.check_meta(
+            meta,
+            config,
+            where,
+            what="learner",
+            version=LEARNER_VERSION,
+            fields=checkpoint.TRAIN_STATE_FIELDS,
+        )
+        key_shape = jax.eval_shape(jax.random.key_data, jax.random.key(0))
+        return {"agent": agent.state_shape(meta["phase"]), "key": key_shape}
+
+    try:
+        state, meta = checkpoint.read(path, None, what="learner", abstract=abstract)
+    except ValueError as error:
+        raise RunError(
+            f"--resume: {error}; nothing in {out} was changed (start a new run in another --out "
+            "to learn afresh)"
+        ) from error
+    agent.restore(state["agent"])
+    return jax.random.wrap_key_data(state["key"]), meta["episodes"]
+
+
+def set_aside(out, first):
+    """Move the records of episodes from `first` on (and torn lines) out of the results file
+    into REPLACED: the learner that played them was not checkpointed, so they run again."""
+    path = Path(out) / RESULTS
+    if not path.exists():
+        return
+    keep, stale = [], []
+    for line in path.read_text().splitlines():
+        try:
+            kept = json.loads(line)["episode"] < first
+        except json.JSONDecodeError:
+            kept = False
+        (keep if kept else stale).append(line + "\n")
+    if not stale:
+        return
+    with open(Path(out) / REPLACED, "a") as replaced:
+        replaced.writelines(stale)
+        replaced.flush()
+        os.fsync(replaced.fileno())
+    temporary = path.with_suffix(".tmp")
+    with open(temporary, "w") as results:
+        results.writelines(keep)
+        results.flush()
+        os.fsync(results.fileno())
+    os.replace(temporary, path)
+
+
+def run_learner(spec, port=None, connect=launch, checkpoint_every=CHECKPOINT_EVERY):
+    """Play a learner's episodes in order from this process (it outlives servers),
+    checkpointing it at the start, every `checkpoint_every` episodes and at the end; a run
+    with recorded episodes continues from its latest checkpoint, the episodes recorded after
+    it set aside and played again (a checkpoint per episode would cost more than the
+    episode: the replay buffer is tens of MB)."""
+    out = Path(spec["out"])
+    library, config = load_library(spec["library"])
+    agent = make_agent(spec, library, config, None)
+    if read_results(out):
+        key, first = restore_learner(out, agent, config)
+    else:
+        key, first = jax.random.key(spec["seed"] + 1), 0
+        save_learner(out, agent, key, first, config)
+    set_aside(out, first)
+
+    def after_record(record, key):
+        done = record["episode"] + 1
+        if done % checkpoint_every == 0 or done == spec["episodes"]:
+            save_learner(out, agent, key, done, config)
+
+    episodes = range(first, spec["episodes"])
+    return run_episodes(
+        spec, episodes, port, agent, connect=connect, key=key, after_record=after_record
+    )
 
 
 SERVER_DIED = 3  # a worker's exit code after its server died
@@ -301,10 +419,13 @@ def prepare(args):
         raise RunError(f"--episodes must be positive, got {args.episodes}")
     if args.workers < 1:
         raise RunError(f"--workers must be >= 1, got {args.workers}")
-    if args.workers > 1 and args.method in ("otlpp", "scratch"):
+    if args.method in LEARNERS and (args.workers > 1 or args.ray_address):
         raise RunError(
-            f"--method {args.method} learns online from one stream of episodes: use --workers 1"
+            f"--method {args.method} learns online from one stream of episodes: use --workers 1 "
+            "and no --ray-address"
         )
+    if args.checkpoint_every < 1:
+        raise RunError(f"--checkpoint-every must be >= 1, got {args.checkpoint_every}")
     if args.port is not None:
         launcher.check_ports(args.port)
     library, _ = load_library(args.library)
@@ -389,8 +510,8 @@ def validate(args):
     if remaining:
         if args.ray_address:
             run_ray(spec, remaining, args.ray_address)
-        elif args.method in ("otlpp", "scratch"):
-            run_episodes(spec, remaining, port=args.port)  # the learner outlives servers
+        elif args.method in LEARNERS:
+            run_learner(spec, port=args.port, checkpoint_every=args.checkpoint_every)
         else:
             run_workers(spec, remaining, args.workers, port=args.port)
     records = [r for i, r in sorted(read_results(spec["out"]).items()) if i < spec["episodes"]]

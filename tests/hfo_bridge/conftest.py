@@ -1,11 +1,14 @@
-"""Fixtures for the bridge tests: the recorded real-HFO trace, and the real install when
-HFO_ROOT is set (the fakes for faults CI cannot stage are in `hfo_fakes.py`)."""
+"""Fixtures for the bridge tests: the recorded real-HFO trace, a tiny library, and the real
+install when HFO_ROOT is set (the fakes for faults CI cannot stage are in `hfo_fakes.py`)."""
 
 import os
 from pathlib import Path
 
+import jax
 import numpy as np
 import pytest
+
+from otlpp_jax import dqn, library, task, team_model
 
 TRACE_PATH = Path(__file__).parent / "data" / "trace.npz"
 
@@ -24,3 +27,18 @@ def hfo_root():
     if not root:
         pytest.skip("HFO_ROOT is not set: no real HFO install to test against")
     return root
+
+
+@pytest.fixture(scope="session")
+def small_library(tmp_path_factory):
+    """A tiny (untrained) library of this task's dimensions."""
+    config = dqn.DQNConfig(hidden_sizes=(16,), learning_starts=1, buffer_size=8)
+    states = jax.numpy.zeros((4, task.NUM_FEATURES))
+    lib = library.make(
+        [dqn.init_params(jax.random.key(0), config)],
+        [team_model.fit(states, states)],
+        ["untrained"],
+    )
+    path = tmp_path_factory.mktemp("lib") / "library"
+    library.save(path, lib, config)
+    return path

@@ -10,12 +10,11 @@ import sys
 import time
 from pathlib import Path
 
-import jax
 import pytest
 
 from hfo_bridge import launcher, validate
 from hfo_bridge.env import HFOEnv
-from otlpp_jax import dqn, library, task, team_model
+from otlpp_jax import task
 
 pytestmark = pytest.mark.hfo
 A = task.Action
@@ -69,21 +68,6 @@ def test_agent_plays_with_each_teammate_and_everything_is_released(
     assert not launcher.group_alive(pgid)
     _assert_released(port, workdir)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["logs"]  # nothing stray in cwd
-
-
-@pytest.fixture(scope="module")
-def small_library(tmp_path_factory):
-    """A tiny (untrained) library of this task's dimensions."""
-    config = dqn.DQNConfig(hidden_sizes=(16,), learning_starts=1, buffer_size=8)
-    states = jax.numpy.zeros((4, task.NUM_FEATURES))
-    lib = library.make(
-        [dqn.init_params(jax.random.key(0), config)],
-        [team_model.fit(states, states)],
-        ["untrained"],
-    )
-    path = tmp_path_factory.mktemp("lib") / "library"
-    library.save(path, lib, config)
-    return path
 
 
 def _validate(hfo_root, lib, out, episodes, *extra, method="policy"):
@@ -152,15 +136,31 @@ def test_resume_and_workers(hfo_root, small_library, tmp_path):
         assert _processes_on(port) == []
 
 
-def test_otlpp_learns_online_in_real_hfo(hfo_root, small_library, tmp_path):
+def test_otlpp_learns_online_in_real_hfo_and_resumes_where_it_stopped(
+    hfo_root, small_library, tmp_path
+):
     out = tmp_path / "run"
-    run = _validate(hfo_root, small_library, out, 3, "--identify-games", "1", method="otlpp")
-    output = run.communicate(timeout=400)[0].decode()
-    assert run.returncode == 0, output
+    args = ("--identify-games", "1", "--checkpoint-every", "2")
+    run = _validate(hfo_root, small_library, out, 10, *args, method="otlpp")
+    deadline = time.monotonic() + 240
+    while len(validate.read_results(out)) < 3:
+        assert run.poll() is None and time.monotonic() < deadline
+        time.sleep(0.2)
+    run.send_signal(signal.SIGTERM)  # the run stops (its server too) mid-way
+    run.communicate(timeout=60)
+    stopped = len(validate.read_results(out))
+    resumed = _validate(hfo_root, small_library, out, 10, *args, "--resume", method="otlpp")
+    output = resumed.communicate(timeout=400)[0].decode()
+    assert resumed.returncode == 0, output
     records = [r for _, r in sorted(validate.read_results(out).items())]
-    # Records hold the agent after each episode: transfer follows the one identification game.
-    assert [r["phase"] for r in records] == ["learn"] * 3 and records[0]["env_steps"] == 0
-    assert 0 < records[1]["env_steps"] < records[2]["env_steps"] and records[2]["updates"] > 0
+    # Records hold the agent after each episode: transfer follows the one identification game,
+    # and the resumed learner goes on from its checkpoint (its step counter never restarts).
+    assert len(records) == 10 and stopped < 10
+    assert [r["phase"] for r in records] == ["learn"] * 10 and records[0]["env_steps"] == 0
+    steps = [r["env_steps"] for r in records]
+    assert steps == sorted(set(steps)) and records[-1]["updates"] > records[2]["updates"] > 0
+    for port in _ports(out):
+        assert _processes_on(port) == []
 
 
 def test_overhead_measures_three_ways(hfo_root, small_library, tmp_path):
