@@ -26,15 +26,27 @@ METHODS = ("policy", "plastic", "otlpp", "scratch")
 
 def numpy_greedy(params):
     """`dqn.greedy` over `params` as a NumPy function of one observation: at batch 1 a JAX
-    dispatch costs more than the matmuls, and every microsecond here delays the server."""
-    layers = [(np.asarray(layer["kernel"]), np.asarray(layer["bias"])) for layer in params]
+    dispatch costs more than the matmuls, and every microsecond here delays the server. Each
+    layer writes (matmul, bias, ReLU) in place into its own preallocated float32 buffer, so a
+    decision allocates nothing (one function per process: the buffers are shared)."""
+    layers = [
+        (np.asarray(layer["kernel"], np.float32), np.asarray(layer["bias"], np.float32))
+        for layer in params
+    ]
+    outputs = [np.empty(bias.shape, np.float32) for _, bias in layers]
+    hidden = list(zip(layers[:-1], outputs[:-1], strict=True))
+    (last_kernel, last_bias), logits = layers[-1], outputs[-1]
 
     def greedy(obs):
         x = np.asarray(obs, np.float32)
-        for kernel, bias in layers[:-1]:
-            x = np.maximum(x @ kernel + bias, 0.0)
-        kernel, bias = layers[-1]
-        return int(np.argmax(x @ kernel + bias))
+        for (kernel, bias), out in hidden:
+            np.matmul(x, kernel, out=out)
+            np.add(out, bias, out=out)
+            np.maximum(out, 0.0, out=out)
+            x = out
+        np.matmul(x, last_kernel, out=logits)
+        np.add(logits, last_bias, out=logits)
+        return int(logits.argmax())
 
     return greedy
 

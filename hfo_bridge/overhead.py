@@ -5,13 +5,16 @@ through the bridge (no policy); `raw_precomputed`, the same HFO commands sent st
 `hfo.HFOEnvironment` (no bridge, no policy).
 
 `python -m hfo_bridge.overhead --hfo-root PATH --library DIR --episodes 60 --rounds 4`
-prints and returns the rates and both overheads (bridge alone, bridge plus policy).
+prints and returns the rates, both overheads (bridge alone, bridge plus policy) and the live
+policy's own time per decision in the running game (features and forward pass, timed around
+`act`), which tells the policy's share from the noise of a loaded machine.
 """
 
 import argparse
 import json
 import multiprocessing
 import os
+import statistics
 import time
 from pathlib import Path
 
@@ -22,17 +25,20 @@ from hfo_bridge.link import redirect_output
 
 def _bridge(conn, root, library_dir, episodes, log_dir, actions=None):
     """Child: play through the bridge, `episodes` trials of the library's first policy or
-    the precomputed task `actions`; send (cycles, seconds, HFO commands, task actions)."""
+    the precomputed task `actions`; send (cycles, seconds, HFO commands, task actions,
+    seconds spent deciding)."""
     redirect_output(Path(log_dir) / "overhead-bridge.log")
     library, _ = validate.load_library(library_dir)
     policy = agents.PolicyAgent(library.policy(0))
-    commands, taken, cycles, seconds = [], [], 0, 0.0
+    commands, taken, cycles, seconds, deciding = [], [], 0, 0.0, 0.0
     with launcher.Server(root, "base", log_dir=log_dir, note=True) as server:
         env = HFOEnv.connect(server, in_process=True)
         games, start = 0, time.perf_counter()
         while games < episodes if actions is None else len(taken) < len(actions):
             if actions is None:
+                decision = time.perf_counter()
                 action = policy.act(env.observe(), env.features)
+                deciding += time.perf_counter() - decision
             else:
                 action = actions[len(taken)]
             _, _, terminated, truncated, info = env.step(action)
@@ -42,7 +48,7 @@ def _bridge(conn, root, library_dir, episodes, log_dir, actions=None):
             cycles += info["cycles"]
         seconds = time.perf_counter() - start
         env.close()
-    conn.send((cycles, seconds, commands, taken))
+    conn.send((cycles, seconds, commands, taken, deciding))
 
 
 def _replay(conn, root, commands, log_dir):
@@ -93,8 +99,14 @@ def _in_child(target, log_dir, *args):
                 launcher.reap(note.parent, int(note.stem.split("-")[1]))
 
 
+def _rate(way):
+    return way["cycles"] / way["seconds"]
+
+
 def measure(hfo_root, library_dir, episodes, rounds, log_dir):
-    """Cycles per second of each way, per round and in total; the overheads vs raw HFO."""
+    """Cycles per second of each way, per round and in total; the overheads vs raw HFO,
+    pooled and as the median of the rounds' (the ways of a round run back to back, so a
+    round's ratio drifts less with the machine's other load)."""
     root = launcher.check_root(hfo_root)
     validate.load_library(library_dir)
     Path(log_dir).mkdir(parents=True, exist_ok=True)
@@ -106,7 +118,12 @@ def measure(hfo_root, library_dir, episodes, rounds, log_dir):
         raw_seconds = _in_child(_replay, logs, root, live[2], logs)
         rounds_out.append(
             {
-                "live": {"cycles": live[0], "seconds": live[1]},
+                "live": {
+                    "cycles": live[0],
+                    "seconds": live[1],
+                    "decisions": len(live[3]),
+                    "policy_seconds": live[4],
+                },
                 "bridge_precomputed": {"cycles": bridge[0], "seconds": bridge[1]},
                 "raw_precomputed": {"cycles": live[0], "seconds": raw_seconds},
             }
@@ -117,11 +134,23 @@ def measure(hfo_root, library_dir, episodes, rounds, log_dir):
         for name in ("live", "bridge_precomputed", "raw_precomputed")
     }
     raw = totals["raw_precomputed"]
+
+    def round_overhead(way):
+        return statistics.median(
+            1.0 - _rate(r[way]) / _rate(r["raw_precomputed"]) for r in rounds_out
+        )
+
+    live = [r["live"] for r in rounds_out]
+    policy_seconds = sum(r["policy_seconds"] for r in live)
     return {
         "rounds": rounds_out,
         "cycles_per_second": totals,
         "bridge_overhead": 1.0 - totals["bridge_precomputed"] / raw,
         "overhead_with_policy": 1.0 - totals["live"] / raw,
+        "bridge_overhead_median_round": round_overhead("bridge_precomputed"),
+        "overhead_with_policy_median_round": round_overhead("live"),
+        "policy_us_per_decision": 1e6 * policy_seconds / sum(r["decisions"] for r in live),
+        "policy_share_of_live": policy_seconds / sum(r["seconds"] for r in live),
     }
 
 

@@ -297,8 +297,8 @@ def run_learner(spec, port=None, connect=launch, checkpoint_every=CHECKPOINT_EVE
     """Play a learner's episodes in order from this process (it outlives servers),
     checkpointing it at the start, every `checkpoint_every` episodes and at the end; a run
     with recorded episodes continues from its latest checkpoint, the episodes recorded after
-    it set aside and played again (a checkpoint per episode would cost more than the
-    episode: the replay buffer is tens of MB)."""
+    it set aside and played again (a checkpoint per episode would cost about as much as
+    the episode: a save of the paper's replay buffer takes 0.1-0.3 s)."""
     out = Path(spec["out"])
     library, config = load_library(spec["library"])
     agent = make_agent(spec, library, config, None)

@@ -169,6 +169,8 @@ def test_overhead_measures_three_ways(hfo_root, small_library, tmp_path):
     result = overhead.measure(hfo_root, small_library, episodes=2, rounds=1, log_dir=tmp_path)
     (round_,) = result["rounds"]
     assert round_["live"]["cycles"] == round_["raw_precomputed"]["cycles"] > 0
+    assert 0 < round_["live"]["policy_seconds"] < round_["live"]["seconds"]
+    assert result["policy_us_per_decision"] > 0 and 0 < result["policy_share_of_live"] < 1
     assert round_["bridge_precomputed"]["cycles"] > 0
     assert all(rate > 0 for rate in result["cycles_per_second"].values())
     assert result["bridge_overhead"] < 1 and result["overhead_with_policy"] < 1
