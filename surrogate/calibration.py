@@ -120,14 +120,21 @@ POLICIES = {"noop": noop_policy, "scripted": scripted_policy, "random": random_p
 
 @functools.partial(jax.jit, static_argnames=("env", "policy", "num_episodes", "max_steps"))
 def _play(key, env, params, policy, num_episodes, max_steps):
-    """One episode per env: status and length (cycles, steps) of each."""
-    reset_keys = jax.random.split(key, num_episodes + 1)
-    key, reset_keys = reset_keys[0], reset_keys[1:]
-    _, states = jax.vmap(env.reset, in_axes=(0, None))(reset_keys, params)
+    """One episode per env: status and length (cycles, steps) of each. Steps until every env
+    has finished (or `max_steps`), so the batch costs its longest episode, not `max_steps`."""
+    reset_key, key = jax.random.split(key)
+    _, states = jax.vmap(env.reset, in_axes=(0, None))(
+        jax.random.split(reset_key, num_episodes), params
+    )
     features = jax.vmap(lambda s: observe(s)[1])(states)
 
-    def body(carry, step_key):
-        states, features, status, cycles, steps = carry
+    def running(carry):
+        step, _, _, _, status, _, _ = carry
+        return (step < max_steps) & jnp.any(status == task.Status.IN_GAME)
+
+    def body(carry):
+        step, key, states, features, status, cycles, steps = carry
+        key, step_key = jax.random.split(key)
         policy_keys, env_keys = jnp.split(jax.random.split(step_key, 2 * num_episodes), 2)
         actions = jax.vmap(policy)(policy_keys, features)
         _, states, _, _, _, info = jax.vmap(env.step, in_axes=(0, 0, 0, None))(
@@ -137,11 +144,11 @@ def _play(key, env, params, policy, num_episodes, max_steps):
         status = jnp.where(first_end, info["status"], status)
         cycles = jnp.where(first_end, info["episode_cycles"], cycles)
         steps = jnp.where(first_end, info["episode_steps"], steps)
-        return (states, info["hfo_features"], status, cycles, steps), None
+        return step + 1, key, states, info["hfo_features"], status, cycles, steps
 
     zeros = jnp.zeros(num_episodes, jnp.int32)
-    carry = (states, features, zeros, zeros, zeros)
-    (_, _, status, cycles, steps), _ = jax.lax.scan(body, carry, jax.random.split(key, max_steps))
+    carry = (jnp.int32(0), key, states, features, zeros, zeros, zeros)
+    *_, status, cycles, steps = jax.lax.while_loop(running, body, carry)
     return status, cycles, steps
 
 
