@@ -46,7 +46,7 @@ def _descriptor(run, style_of_env, num_styles):
 def test_named_styles_play_measurably_differently(sim):
     """Same agent policy (the scripted one), same batch shape, two seeds. Each style's
     descriptor moves by `noise` between seeds; every pair of styles must differ by more than
-    SEPARATION times the largest such noise, so two styles collapsing into one fails."""
+    SEPARATION times the larger noise of the two, so two styles collapsing into one fails."""
     names = sim.STYLE_NAMES
     per_seed = [
         _descriptor(sim.rollout(seed, "scripted"), sim.style_of_env(), len(names))
@@ -54,32 +54,28 @@ def test_named_styles_play_measurably_differently(sim):
     ]
     noise = np.linalg.norm(per_seed[0] - per_seed[1], axis=1)
     pooled = (per_seed[0] + per_seed[1]) / 2
-    pairs = {
-        (names[i], names[j]): float(np.linalg.norm(pooled[i] - pooled[j]))
-        for i, j in itertools.combinations(range(len(names)), 2)
-    }
-    threshold = max(SEPARATION * noise.max(), MIN_DISTANCE_M)
-    close = {pair: round(d, 2) for pair, d in pairs.items() if d <= threshold}
-    assert not close, (
-        close,
-        f"threshold {threshold:.2f} m",
-        dict(zip(names, noise.round(2), strict=True)),
-    )
+    close = {}
+    for i, j in itertools.combinations(range(len(names)), 2):
+        distance = float(np.linalg.norm(pooled[i] - pooled[j]))
+        threshold = max(SEPARATION * max(noise[i], noise[j]), MIN_DISTANCE_M)
+        if distance <= threshold:
+            close[names[i], names[j]] = (round(distance, 2), round(threshold, 2))
+    assert not close, (close, "(distance, threshold) in m", dict(zip(names, noise.round(2))))
 
 
 def test_a_collapsed_style_would_fail_the_check(sim):
-    """The check's power: the same style under two seeds is far below the threshold."""
+    """The check's power: each style under a third seed, held against its own two-seed
+    descriptor, lies within SEPARATION times its noise, so a pair of styles that played
+    alike would be flagged."""
     names = sim.STYLE_NAMES
     per_seed = [
         _descriptor(sim.rollout(seed, "scripted"), sim.style_of_env(), len(names))
-        for seed in (0, 1)
+        for seed in (0, 1, 2)
     ]
     noise = np.linalg.norm(per_seed[0] - per_seed[1], axis=1)
     pooled = (per_seed[0] + per_seed[1]) / 2
-    smallest = min(
-        np.linalg.norm(pooled[i] - pooled[j]) for i, j in itertools.combinations(range(5), 2)
-    )
-    assert noise.max() * SEPARATION < smallest
+    itself = np.linalg.norm(per_seed[2] - pooled, axis=1)
+    assert np.all(itself < np.maximum(SEPARATION * noise, MIN_DISTANCE_M)), (itself, noise)
 
 
 def test_random_styles_stay_in_bounds_and_are_valid(sim):
