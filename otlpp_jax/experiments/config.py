@@ -117,11 +117,12 @@ PRESETS = {
     "paper": {},
     # The same qualitative picture on 2 CPU cores in under an hour (sizes measured in issue 4:
     # a 64x64 DQN learns ~4,200 seed-steps/s for 5 vmapped seeds; greedy evaluation, 75-430
-    # steps a game, is the largest cost, hence 100 games at 4 snapshots).
+    # steps a game, is the largest cost, hence 100 games at 4 snapshots). Team models keep
+    # 20,000 of the 100,000 pairs: 5,000 identified 20/25 runs right, 20,000 24/25.
     "quick": {
         "seeds": 5,
         "library_timesteps": 100_000,
-        "team_model_size": 5_000,
+        "team_model_size": 20_000,
         "learn_timesteps": 30_000,
         "snapshot_every": 10_000,
         "eval_games": 100,

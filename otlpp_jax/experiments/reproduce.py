@@ -377,6 +377,12 @@ def cross_play(config, run, progs, library, seed_sharding):
     return rows
 
 
+def per_seed(key, seeds):
+    """One key per seed, `fold_in(key, seed)`: seed s gets the same key however many seeds
+    the run has, so a sweep can be extended with more seeds."""
+    return jax.vmap(jax.random.fold_in, in_axes=(None, 0))(key, jnp.arange(seeds))
+
+
 def stack(trees):
     """Pytrees stacked on a new leading axis."""
     return jax.tree.map(lambda *xs: jnp.stack(xs), *trees)
@@ -398,7 +404,7 @@ def identification(config, run, progs, library, seed_sharding, progress):
         npz = run / "units" / "identification" / f"{mate.name}.npz"
         if rows is None:
             keys = sharding.shard(
-                jax.random.split(jax.random.fold_in(root, index), config.seeds), seed_sharding
+                per_seed(jax.random.fold_in(root, index), config.seeds), seed_sharding
             )
             beliefs, done = progs.trajectory(
                 keys,
@@ -457,7 +463,7 @@ def run_methods(config, run, progs, library, seed_sharding, progress, on_chunk):
             run_key, eval_key = jax.random.split(
                 jax.random.fold_in(jax.random.fold_in(root, m), target)
             )
-            keys = sharding.shard(jax.random.split(run_key, config.seeds), seed_sharding)
+            keys = sharding.shard(per_seed(run_key, config.seeds), seed_sharding)
             unit = method_unit(
                 config,
                 run,
@@ -523,7 +529,7 @@ def method_unit(
         else:
             params = state.train_state.params
         eval_keys = sharding.shard(
-            jax.random.split(jax.random.fold_in(eval_key, index), config.seeds), seed_sharding
+            per_seed(jax.random.fold_in(eval_key, index), config.seeds), seed_sharding
         )
         result = progs.evaluate(eval_keys, params, seed_params)
         rows = []

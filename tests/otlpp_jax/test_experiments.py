@@ -1,7 +1,7 @@
 """`otlpp reproduce`: presets, bad input, a tiny run end to end, resume and sharded equality.
 
 One tiny run (module fixture) is shared; the interrupted-and-resumed run and the sharded run
-(a subprocess with two host devices) must give its numbers exactly.
+(a subprocess with two host devices and twice the seeds) must give its numbers exactly.
 """
 
 import hashlib
@@ -43,14 +43,15 @@ def tiny():
 
 @pytest.fixture(scope="module")
 def sharded(tmp_path_factory):
-    """The tiny run with its seed axis split over two host devices, started in a subprocess
-    (XLA_FLAGS must be set before JAX starts) that compiles alongside the in-process run."""
+    """The tiny run with 4 seeds split over two host devices (2 a device, as many as the
+    2-seed run holds on its one device), started in a subprocess (XLA_FLAGS must be set
+    before JAX starts) that compiles alongside the in-process run."""
     path = tmp_path_factory.mktemp("sharded") / "run"
     code = (
         "import jax; assert len(jax.devices()) == 2, jax.devices();"
         "from otlpp_jax.experiments import config, reproduce, sharding;"
-        "assert sharding.seed_sharding(2).mesh.devices.size == 2;"
-        f"reproduce.run(config.resolve('tiny'), {str(path)!r}, progress=False)"
+        "assert sharding.seed_sharding(4).mesh.devices.size == 2;"
+        f"reproduce.run(config.resolve('tiny', {{'seeds': 4}}), {str(path)!r}, progress=False)"
     )
     env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
     process = subprocess.Popen([sys.executable, "-c", code], env=env)
@@ -182,6 +183,14 @@ def test_unseen_teammates_are_valid_random_styles():
     assert [m.name for m in mates if m.in_library] == list(config.teammates)
 
 
+def test_seed_keys_do_not_depend_on_the_seed_count():
+    """Extending a sweep from 2 to 5 seeds keeps the first two seeds' keys."""
+    key = jax.random.key(7)
+    two, five = (jax.random.key_data(reproduce.per_seed(key, n)) for n in (2, 5))
+    np.testing.assert_array_equal(two, five[:2])
+    assert len({tuple(k) for k in np.asarray(five).reshape(5, -1).tolist()}) == 5
+
+
 def test_left_out_teammate_is_never_identified(finished):
     rows = json.loads((finished / "metrics.json").read_text())
     for r in rows:
@@ -207,20 +216,30 @@ def test_interrupted_and_resumed_run_matches(finished, tiny, tmp_path):
 
 
 def test_sharded_run_matches(finished, sharded):
-    """The seed axis split over two host devices: the library, cross-play and the same rows.
+    """Seeds 0 and 1 of a 4-seed run sharded over two devices against the 2-seed run on one
+    device (seed keys are `fold_in(key, seed)`, so extending a sweep keeps its seeds).
 
-    Not every number is bit-identical: XLA's CPU kernels round some reductions differently
-    for 1 seed per device than for 2 on one, and where beliefs are tied (the tiny library's
-    team models often predict alike) a 1-ulp difference flips PLASTIC's argmax and the run
-    diverges from there (measured: OTLPP with helios, both seeds, and one PLASTIC snapshot,
-    7 of 90 rows). The rest must agree exactly.
+    The library is trained on one device in both: exactly equal. The rest agree to the last
+    bit of float32, not always to the bit: the partitioned program rounds a few operations
+    differently (measured: the same seeds, 2 a device, differ by 1 ulp in a belief after
+    about 40 steps, on one device at any seed count they do not), and where the tiny run's
+    values are tied (beliefs, an untrained net's Q-values) one ulp flips an argmax and that
+    game goes another way (measured: 1 of 25 cross-play cells, 3 of 90 metrics rows).
     """
     process, path = sharded
     assert process.wait(timeout=900) == 0
-    for name in ("library_training.json", "cross_play.json"):
-        assert json.loads((path / name).read_text()) == json.loads((finished / name).read_text())
-    rows, reference = (json.loads((p / "metrics.json").read_text()) for p in (path, finished))
-    keys = ("method", "teammate", "seed", "snapshot", "step")
-    assert [[r[k] for k in keys] for r in rows] == [[r[k] for k in keys] for r in reference]
-    same = sum(r == s for r, s in zip(rows, reference, strict=True))
-    assert same >= 0.9 * len(rows), f"only {same} of {len(rows)} rows agree"
+    name = "library_training.json"
+    assert json.loads((path / name).read_text()) == json.loads((finished / name).read_text())
+    with np.load(path / "beliefs.npz") as sharded_beliefs, np.load(finished / "beliefs.npz") as one:
+        for mate in (name for name in one.files if name != "names"):
+            assert sharded_beliefs[mate].shape[0] == 4
+            np.testing.assert_allclose(sharded_beliefs[mate][:2], one[mate], rtol=0, atol=1e-6)
+    for name, keys in (
+        ("cross_play.json", ("policy", "teammate")),
+        ("metrics.json", ("method", "teammate", "seed", "snapshot", "step")),
+    ):
+        rows, reference = (json.loads((p / name).read_text()) for p in (path, finished))
+        rows = [r for r in rows if r.get("seed", 0) < 2]
+        assert [[r[k] for k in keys] for r in rows] == [[r[k] for k in keys] for r in reference]
+        same = sum(r == s for r, s in zip(rows, reference, strict=True))
+        assert same >= 0.9 * len(rows), f"{name}: only {same} of {len(rows)} rows agree"
