@@ -193,13 +193,21 @@ def test_plastic_converges_to_the_generating_style(plastic_run, env_params, styl
 def test_otlpp_vmapped_seeds_equal_each_seed_alone(
     otlpp_single, otlpp_batch, seed_keys, library, env_params
 ):
-    """Every action, reward, status, belief and the transfer are identical; the learner's
-    floats (params, Adam moments, TD loss) agree to float32 rounding, because XLA's CPU
-    kernels for a batched matmul may round differently from the unbatched one."""
+    """Every action, reward, status, the chosen entry and the transfer are identical; the
+    floats agree to float32 rounding (params, Adam moments, TD loss), because XLA's CPU
+    kernels for a batched computation may round differently from the unbatched one. Beliefs
+    get a wider bound: measured 1.2e-5 apart at the end of identification (a product over
+    hundreds of steps; a near-tie in the nearest-neighbour search is the likely amplifier)."""
     for i in range(2):
         alone = otlpp_single(seed_keys[i], env_params[STYLES[0]], library)
         batched = jax.tree.map(lambda x, i=i: x[i], otlpp_batch)
-        assert tree_equal(alone.identification, batched.identification)
+        assert tree_equal(
+            alone.identification.replace(beliefs=None),
+            batched.identification.replace(beliefs=None),
+        )
+        np.testing.assert_allclose(
+            alone.identification.beliefs, batched.identification.beliefs, rtol=0, atol=1e-4
+        )
         assert tree_equal(alone.transferred_params, batched.transferred_params)
         assert tree_equal(alone.metrics.replace(loss=None), batched.metrics.replace(loss=None))
         for x, y in zip(

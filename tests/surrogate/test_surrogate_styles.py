@@ -60,7 +60,8 @@ def test_named_styles_play_measurably_differently(sim):
         threshold = max(SEPARATION * max(noise[i], noise[j]), MIN_DISTANCE_M)
         if distance <= threshold:
             close[names[i], names[j]] = (round(distance, 2), round(threshold, 2))
-    assert not close, (close, "(distance, threshold) in m", dict(zip(names, noise.round(2))))
+    noise_by_style = dict(zip(names, noise.round(2), strict=True))
+    assert not close, (close, "(distance, threshold) in m", noise_by_style)
 
 
 def test_a_collapsed_style_would_fail_the_check(sim):
