@@ -233,10 +233,10 @@ class OTLPPAgent:
     """OTLPP (Fig. 3): PLASTIC-Policy for `identify_games` trials, then transfer the
     identified policy's layers into a learner and keep learning online."""
 
-    def __init__(self, key, library, config, identify_games=25, num_layers=None, beliefs=None):
+    def __init__(self, key, library, config, identify_games=25, num_layers=None):
         self.key, self.library, self.config = key, library, config
         self.identify_games, self.num_layers = identify_games, num_layers
-        self.plastic = PlasticAgent(library, beliefs=beliefs)
+        self.plastic = PlasticAgent(library)
         self.learner = None
         self.games = 0
 

@@ -20,7 +20,7 @@ from pathlib import Path
 
 from hfo_bridge import agents, launcher, validate
 from hfo_bridge.env import HFOEnv
-from hfo_bridge.link import redirect_output
+from hfo_bridge.link import QUIT, redirect_output
 
 
 def _bridge(conn, root, library_dir, episodes, log_dir, actions=None):
@@ -67,7 +67,7 @@ def _replay_into(conn, server, commands):
         env.getState()
         env.step()
     conn.send(time.perf_counter() - start)
-    env.act(launcher.load_hfo_module(server.root).QUIT)
+    env.act(QUIT)
     env.step()
 
 
