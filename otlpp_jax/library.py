@@ -54,7 +54,7 @@ def select(library, names):
         raise ValueError(f"cannot select {list(names)}: the library holds {list(library.names)}")
     index = jnp.asarray([library.names.index(name) for name in names])
     return Library(
-        params=jax.tree.map(lambda x: x[index], library.params),
+        params=library.policy(index),
         team_models=jax.tree.map(lambda x: x[index], library.team_models),
         names=tuple(names),
     )

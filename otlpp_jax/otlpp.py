@@ -20,7 +20,7 @@ import jax
 from flax import struct
 
 from otlpp_jax import beliefs as beliefs_lib
-from otlpp_jax import dqn, loop, transfer
+from otlpp_jax import dqn, loop, plastic, transfer
 from otlpp_jax.dqn import DQNConfig
 from otlpp_jax.library import Library
 from otlpp_jax.plastic import (
@@ -179,15 +179,7 @@ def make_start(config: OTLPPConfig, env, env_params, library: Library, prior=Non
 
     def start(key, env_params=env_params, library=library, prior=prior):
         identify_key, init_key, learn_key = jax.random.split(key, 3)
-        identify_step = loop.make_step(
-            config.dqn,
-            env,
-            env_params,
-            actor="plastic",
-            library=library,
-            eta=config.eta,
-            sigma=config.sigma,
-        )
+        identify_step = plastic.make_step(config, env, env_params, library)
         state = loop.init(identify_key, env, env_params, beliefs=prior)
         state = loop.run_until(identify_step, state, identified)
         chosen = beliefs_lib.select_policy(state.beliefs)

@@ -203,6 +203,22 @@ class PlasticOutput:
     metrics: loop.StepMetrics
 
 
+def make_step(config, env, env_params, library: Library, record=False):
+    """One PLASTIC-Policy env step (Fig. 1: act with the most likely entry, update the beliefs),
+    `loop.make_step`'s plastic actor; `config` is any config holding `dqn`, `eta` and `sigma`
+    (PlasticConfig, OTLPPConfig, the experiments' ExperimentConfig)."""
+    return loop.make_step(
+        config.dqn,
+        env,
+        env_params,
+        actor="plastic",
+        library=library,
+        eta=config.eta,
+        sigma=config.sigma,
+        record=record,
+    )
+
+
 def make_plastic(
     config: PlasticConfig, env, env_params, library: Library, prior=None, record=False
 ):
@@ -222,16 +238,7 @@ def make_plastic(
         raise ValueError(f"prior has shape {prior.shape}; the library has {len(library)} entries")
 
     def run(key, env_params=env_params, library=library):
-        step = loop.make_step(
-            config.dqn,
-            env,
-            env_params,
-            actor="plastic",
-            library=library,
-            eta=config.eta,
-            sigma=config.sigma,
-            record=record,
-        )
+        step = make_step(config, env, env_params, library, record=record)
         state = loop.init(key, env, env_params, beliefs=prior)
         state, metrics = loop.scan(step, state, config.total_timesteps)
         return PlasticOutput(beliefs=state.beliefs, metrics=metrics)

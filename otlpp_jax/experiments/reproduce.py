@@ -100,19 +100,9 @@ class Programs:
             data = (metrics.obs, metrics.next_obs) if record else ()
             return state, summarize(metrics), data
 
-        def plastic_step(env_params, library):
-            return loop.make_step(
-                config.dqn,
-                ENV,
-                env_params,
-                actor="plastic",
-                library=library,
-                eta=config.eta,
-                sigma=config.sigma,
-            )
-
         def act(state, env_params, library):
-            state, metrics = loop.scan(plastic_step(env_params, library), state, chunk)
+            step = plastic.make_step(config, ENV, env_params, library)
+            state, metrics = loop.scan(step, state, chunk)
             return state, summarize(metrics), ()
 
         def act_start(key, env_params, library):
@@ -120,7 +110,7 @@ class Programs:
 
         def trajectory(key, env_params, library):
             state = act_start(key, env_params, library)
-            step = plastic_step(env_params, library)
+            step = plastic.make_step(config, ENV, env_params, library)
             _, metrics = loop.scan(step, state, config.identification_steps)
             return metrics.beliefs, metrics.done
 
@@ -360,7 +350,7 @@ def cross_play(config, run, progs, library, seed_sharding):
         batch = cells[start : start + config.seeds]
         slots = [start + min(k, len(batch) - 1) for k in range(config.seeds)]
         policies = jnp.asarray([cells[slot][0] for slot in slots])
-        params = jax.tree.map(lambda x, policies=policies: x[policies], library.params)
+        params = library.policy(policies)
         env_params = stack([mates[cells[slot][1]].env_params for slot in slots])
         slot_keys = keys[jnp.asarray(slots)]
         result = progs.evaluate(*sharding.shard((slot_keys, params, env_params), seed_sharding))
@@ -525,7 +515,7 @@ def method_unit(
         state, identified = carry
         if method == "plastic":
             chosen = jax.vmap(beliefs_lib.select_policy)(state.beliefs)
-            params = jax.tree.map(lambda x: x[chosen], known.params)
+            params = known.policy(chosen)
         else:
             params = state.train_state.params
         eval_keys = sharding.shard(
