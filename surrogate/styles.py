@@ -21,6 +21,7 @@ class TeammateStyle:
     shot_safety: float  # ...and defenders miss the shot's path by at least this many cycles
     pass_tendency: float  # chance per decision with the ball of passing to an open agent
     pass_opening: float  # smallest pass opening angle it passes through
+    pass_lead: float  # passes only when the agent is more than this much nearer the goal
     dribble_distance: float  # how far ahead it kicks the ball when dribbling
     dribble_angle: float  # how far its dribble line turns from the goal toward the wing
     dribble_safety: float  # metres of room it wants from defenders before dribbling somewhere
@@ -37,6 +38,7 @@ STYLE_BOUNDS = {
     "shot_safety": (-3.0, 3.0),
     "pass_tendency": (0.0, 1.0),
     "pass_opening": (0.0, 0.75),
+    "pass_lead": (-10.0, 20.0),
     "dribble_distance": (1.0, 10.0),
     "dribble_angle": (0.0, 1.2),
     "dribble_safety": (0.0, 5.0),
@@ -56,6 +58,7 @@ STYLES = {
         shot_safety=-0.5,
         pass_tendency=0.08,
         pass_opening=0.3,
+        pass_lead=-8.0,
         dribble_distance=3.0,
         dribble_angle=0.3,
         dribble_safety=1.5,
@@ -65,20 +68,22 @@ STYLES = {
         intercept_margin=-3.0,
         run_power=80.0,
     ),
-    # A finisher: chases every loose ball, shoots from 30 m through the smallest gap, never
-    # passes, and waits high and central; the agent's job is to stay out of its way.
+    # A finisher that feeds runs: waits 12 m ahead in the middle, leaves loose balls to the
+    # agent unless it is 5 m nearer, barely dribbles, shoots from 26 m through any gap, and
+    # passes half the time, but only to an agent more than 4 m nearer the goal than it is.
     "helios": TeammateStyle(
-        shoot_range=30.0,
-        shot_safety=-1.5,
-        pass_tendency=0.0,
-        pass_opening=0.3,
-        dribble_distance=2.0,
+        shoot_range=26.0,
+        shot_safety=-3.0,
+        pass_tendency=0.5,
+        pass_opening=0.1,
+        pass_lead=4.0,
+        dribble_distance=1.0,
         dribble_angle=0.1,
-        dribble_safety=1.5,
-        support_depth=14.0,
-        support_width=3.0,
+        dribble_safety=0.0,
+        support_depth=12.0,
+        support_width=0.0,
         marking_response=5.0,
-        intercept_margin=-5.0,
+        intercept_margin=5.0,
         run_power=100.0,
     ),
     # A trailing shooter: supports from well behind the ball, gives it back often and shoots
@@ -88,6 +93,7 @@ STYLES = {
         shot_safety=-2.5,
         pass_tendency=0.4,
         pass_opening=0.2,
+        pass_lead=-8.0,
         dribble_distance=7.0,
         dribble_angle=0.4,
         dribble_safety=1.0,
@@ -97,21 +103,23 @@ STYLES = {
         intercept_margin=-3.0,
         run_power=80.0,
     ),
-    # A winger: waits behind the ball out on the far wing, leaves loose balls the agent reaches
-    # sooner, never passes, runs the ball down the wing and shoots from 28 m.
+    # A weak winger: waits behind the ball out on the far wing, leaves loose balls to the
+    # agent unless it is 5 m nearer, never passes, never shoots and dribbles into the defence;
+    # whatever the agent gives it is lost, so the agent has to score alone.
     "gliders": TeammateStyle(
-        shoot_range=28.0,
-        shot_safety=-1.5,
+        shoot_range=8.0,
+        shot_safety=3.0,
         pass_tendency=0.0,
         pass_opening=0.3,
+        pass_lead=-8.0,
         dribble_distance=2.0,
-        dribble_angle=0.3,
-        dribble_safety=1.5,
+        dribble_angle=0.6,
+        dribble_safety=0.0,
         support_depth=-4.0,
         support_width=22.0,
         marking_response=2.0,
-        intercept_margin=1.0,
-        run_power=70.0,
+        intercept_margin=5.0,
+        run_power=100.0,
     ),
     # A runner into space: waits deep behind the defence, well away from its marker, and
     # gives the ball back a third of the time.
@@ -120,6 +128,7 @@ STYLES = {
         shot_safety=-1.0,
         pass_tendency=0.3,
         pass_opening=0.2,
+        pass_lead=-8.0,
         dribble_distance=5.0,
         dribble_angle=0.3,
         dribble_safety=1.5,

@@ -48,7 +48,7 @@ def teammate_command(key, state, style, intercept_points, reach_cycles, shot):
     agent_goal_distance = physics.norm(jnp.array(task.GOAL_CENTRE) - agent)
     passes = (
         (pass_open >= style.pass_opening)
-        & (agent_goal_distance < goal_distance + 8.0)
+        & (agent_goal_distance < goal_distance - style.pass_lead)
         & (jax.random.uniform(key) < style.pass_tendency)
     )
     dribble_target = controllers.dribble_target(
