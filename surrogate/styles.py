@@ -103,23 +103,22 @@ STYLES = {
         intercept_margin=-3.0,
         run_power=80.0,
     ),
-    # A weak winger: waits behind the ball out on the far wing, leaves loose balls to the
-    # agent unless it is 5 m nearer, never passes, never shoots and dribbles into the defence;
-    # whatever the agent gives it is lost, so the agent has to score alone.
+    # A winger: waits behind the ball out on the far wing, leaves loose balls the agent reaches
+    # sooner, never passes, runs the ball down the wing and shoots from 28 m.
     "gliders": TeammateStyle(
-        shoot_range=8.0,
-        shot_safety=3.0,
+        shoot_range=28.0,
+        shot_safety=-1.5,
         pass_tendency=0.0,
         pass_opening=0.3,
         pass_lead=-8.0,
         dribble_distance=2.0,
-        dribble_angle=0.6,
-        dribble_safety=0.0,
+        dribble_angle=0.3,
+        dribble_safety=1.5,
         support_depth=-4.0,
         support_width=22.0,
         marking_response=2.0,
-        intercept_margin=5.0,
-        run_power=100.0,
+        intercept_margin=1.0,
+        run_power=70.0,
     ),
     # A runner into space: waits deep behind the defence, well away from its marker, and
     # gives the ball back a third of the time.
