@@ -13,11 +13,12 @@
 Identification uses the paper's literal P(s' | m, s) (team_model: nearest recorded state over
 all 12 features, its recorded s'_hat, ProbFromNoise over the teammate's x, y in metres). On the
 surrogate it tells the five styles apart when the model data and the probing play come from a
-similar agent policy (thousands of transitions, a few hundred steps; agent2d/helios is the
-closest pair). A displacement variant ((s' - s) vs (s'_hat - s_hat)) was measured weaker in
-every setting, so it is not offered. Identification degrades when the agent policy that
-recorded a model's data differs much from the one probing (e.g. near-random LearnAbout...
-data, probed by a greedy policy): the nearest recorded states are then far from the probe's.
+similar agent policy (thousands of transitions, a few hundred steps; with the quick preset
+helios and receptivity settle slowest, a median 428 and 520 steps). A displacement variant
+((s' - s) vs (s'_hat - s_hat)) was measured weaker in every setting, so it is not offered.
+Identification degrades when the agent policy that recorded a model's data differs much from
+the one probing (e.g. near-random LearnAbout... data, probed by a greedy policy): the nearest
+recorded states are then far from the probe's.
 
 Entry points follow PureJaxRL: `make_*(config, env, env_params, ...) -> fn(key, ...)`, pure,
 jittable and vmappable over keys (seeds); env params (teammates) and the library may also be

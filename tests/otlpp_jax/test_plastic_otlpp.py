@@ -19,8 +19,8 @@ from otlpp_jax import library as library_lib
 
 # aut (a passer trailing the play) and gliders (a wide dribbler) put the teammate in clearly
 # different places: measured over 8 streams of 400 steps, the pair's beliefs reach 0.97-0.99
-# for the true style. agent2d and helios are the closest pair (0.53-0.83 after 400 steps),
-# too close to identify reliably within a few hundred steps.
+# for the true style. agent2d and the earlier helios (before it fed forward runs) were the
+# closest pair (0.53-0.83 after 400 steps), too close to identify within a few hundred steps.
 STYLES = ("aut", "gliders")
 LAPT_STEPS = 600
 PROBE_STEPS = 600
