@@ -53,11 +53,7 @@ def select(library, names):
     if missing or not names:
         raise ValueError(f"cannot select {list(names)}: the library holds {list(library.names)}")
     index = jnp.asarray([library.names.index(name) for name in names])
-    return Library(
-        params=library.policy(index),
-        team_models=jax.tree.map(lambda x: x[index], library.team_models),
-        names=tuple(names),
-    )
+    return jax.tree.map(lambda x: x[index], library).replace(names=tuple(names))
 
 
 def _meta(library, config):

@@ -219,8 +219,8 @@ def test_sharded_run_matches(finished, sharded):
     """Seeds 0 and 1 of a 4-seed run sharded over two devices against the 2-seed run on one
     device (seed keys are `fold_in(key, seed)`, so extending a sweep keeps its seeds).
 
-    The library is trained on one device in both: exactly equal. The rest agree to the last
-    bit of float32, not always to the bit: the partitioned program rounds a few operations
+    The library is trained on one device in both: exactly equal. The rest agree to float32
+    rounding, not always to the bit: the partitioned program rounds a few operations
     differently (measured: the same seeds, 2 a device, differ by 1 ulp in a belief after
     about 40 steps, on one device at any seed count they do not), and where the tiny run's
     values are tied (beliefs, an untrained net's Q-values) one ulp flips an argmax and that
@@ -231,7 +231,7 @@ def test_sharded_run_matches(finished, sharded):
     name = "library_training.json"
     assert json.loads((path / name).read_text()) == json.loads((finished / name).read_text())
     with np.load(path / "beliefs.npz") as sharded_beliefs, np.load(finished / "beliefs.npz") as one:
-        for mate in (name for name in one.files if name != "names"):
+        for mate in (file for file in one.files if file != "names"):
             assert sharded_beliefs[mate].shape[0] == 4
             np.testing.assert_allclose(sharded_beliefs[mate][:2], one[mate], rtol=0, atol=1e-6)
     for name, keys in (
