@@ -86,11 +86,21 @@ def checks(config, metrics, crossed, identified):
 
 
 def cross_matrix(crossed, teammates):
-    """matrix[i, j]: goal fraction of the policy trained with teammate i, playing with j."""
+    """matrix[i, j]: goal fraction of the policy trained with teammate i, playing with j (the
+    reference policies' rows are left out)."""
     matrix = np.zeros((len(teammates), len(teammates)))
-    for r in crossed:
+    for r in (r for r in crossed if r["policy"] in teammates):
         matrix[teammates.index(r["policy"]), teammates.index(r["teammate"])] = r["goal_fraction"]
     return matrix
+
+
+def reference_rows(crossed, teammates):
+    """{fixed policy: goal fraction with each teammate}: the cross-play rows not learned."""
+    table = {}
+    for r in crossed:
+        if r["policy"] not in teammates:
+            table.setdefault(r["policy"], {})[r["teammate"]] = r["goal_fraction"]
+    return {policy: [row[t] for t in teammates] for policy, row in table.items()}
 
 
 def write(config, run):
@@ -169,6 +179,18 @@ def cross_play_section(crossed, teammates):
             for j in range(len(teammates))
         ]
         lines.append(f"| {policy} | " + " | ".join(cells) + " |")
+    references = reference_rows(crossed, teammates)
+    for policy, values in references.items():
+        lines.append(f"| *{policy}* | " + " | ".join(f"*{v:.2f}*" for v in values) + " |")
+    if references:
+        lines += [
+            "",
+            "In italics, not learned and not in the check: "
+            + ", ".join(f"`{p}`" for p in references)
+            + " (`surrogate.calibration`'s fixed policies: `noop` leaves the teammate to play "
+            "alone, `scripted` is an agent2d-like rule). Where no learned policy beats "
+            "`scripted` in a column, a rule that learns nothing partners that teammate as well.",
+        ]
     return lines + ["", f"![cross-play](figures/{FIGURES[1]})", ""]
 
 

@@ -4,7 +4,8 @@ Four stages, each made of units that finish once (a unit's rows land in `units/`
 skipped when a run resumes:
 
 1. `library`: LearnAboutPriorTeammate (Fig. 1) for each teammate, one seed -> `library/`;
-2. `cross_play`: every library policy, greedy, with every teammate (not in the paper);
+2. `cross_play`: every library policy, greedy, with every teammate (not in the paper), and
+   the fixed reference policies of `surrogate.calibration` with each;
 3. `identification`: PLASTIC-Policy with the full library, belief trajectories per seed;
 4. `methods`: for each teammate, its entry left out of the library (unseen teammates use all
    of it): PLASTIC-Policy, OTLPP (Fig. 3) and the from-scratch DQN, seeds on a vmapped (and
@@ -33,9 +34,13 @@ from otlpp_jax import library as library_lib
 from otlpp_jax.experiments import report, sharding
 from otlpp_jax.experiments import run_dir as run_dir_lib
 from otlpp_jax.experiments.config import TEAMMATES, ExperimentConfig
+from surrogate import calibration
 
 METHODS = ("plastic", "otlpp", "scratch")
 ENV = surrogate.HalfField2v2()
+# Fixed agent policies scored beside the library's in the cross-play table: the teammate
+# alone, and an agent2d-like rule that learns nothing (real HFO's figures: README).
+REFERENCE_POLICIES = ("noop", "scripted")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -338,7 +343,8 @@ def training_row(mate, step, summary):
 def cross_play(config, run, progs, library, seed_sharding):
     """Goal fraction of library policy i (greedy) with teammate j over `eval_games` games, for
     every i, j; the cells are packed `seeds` at a time into the methods' evaluation program
-    (its batch slots carry their own teammate)."""
+    (its batch slots carry their own teammate). Then each REFERENCE_POLICIES row: how much a
+    policy that learns nothing gets with each teammate, the yardstick for the learned rows."""
     rows = run.finished("cross_play", "matrix")
     if rows is not None:
         return rows
@@ -361,6 +367,19 @@ def cross_play(config, run, progs, library, seed_sharding):
                     "teammate": mates[j].name,
                     "goal_fraction": float(result.goal_fraction[k]),
                     "games": int(result.games[k]),
+                }
+            )
+    for policy in REFERENCE_POLICIES:
+        for mate in mates:
+            result = calibration.outcomes(
+                ENV, mate.env_params, policy, num_episodes=config.eval_games, seed=config.seed
+            )
+            rows.append(
+                {
+                    "policy": policy,
+                    "teammate": mate.name,
+                    "goal_fraction": result["goal"],
+                    "games": result["episodes"],
                 }
             )
     run.finish("cross_play", "matrix", rows)

@@ -19,6 +19,7 @@ import surrogate
 from otlpp_jax import cli
 from otlpp_jax.experiments import config as config_lib
 from otlpp_jax.experiments import report, reproduce
+from surrogate import calibration
 
 FILES = (
     "config.json",
@@ -168,7 +169,33 @@ def test_tiny_run_writes_every_file(finished, tiny):
     for teammate in tiny.teammates:
         assert f"| {teammate} |" in text
     crossed = json.loads((finished / "cross_play.json").read_text())
-    assert len(crossed) == len(tiny.teammates) ** 2
+    references = len(reproduce.REFERENCE_POLICIES)
+    assert len(crossed) == len(tiny.teammates) * (len(tiny.teammates) + references)
+
+
+def test_cross_play_scores_the_fixed_reference_policies(finished, tiny):
+    """Each reference row is `calibration.outcomes` of that fixed policy with that teammate,
+    shown in the report and kept out of the learned matrix and its diagonal check."""
+    crossed = json.loads((finished / "cross_play.json").read_text())
+    teammates = list(tiny.teammates)
+    for policy in reproduce.REFERENCE_POLICIES:
+        rows = {r["teammate"]: r for r in crossed if r["policy"] == policy}
+        assert sorted(rows) == sorted(teammates)
+        mate = teammates[-1]
+        expected = calibration.outcomes(
+            reproduce.ENV,
+            surrogate.make(mate)[1],
+            policy,
+            num_episodes=tiny.eval_games,
+            seed=tiny.seed,
+        )
+        assert rows[mate]["goal_fraction"] == expected["goal"]
+        assert rows[mate]["games"] == tiny.eval_games
+    text = (finished / "report.md").read_text()
+    assert "| *scripted* |" in text and "| *noop* |" in text
+    learned = [r for r in crossed if r["policy"] in teammates]
+    matrix = report.cross_matrix(crossed, teammates)
+    assert matrix.sum() == pytest.approx(sum(r["goal_fraction"] for r in learned))
 
 
 def test_unseen_teammates_are_valid_random_styles():
