@@ -117,17 +117,19 @@ PRESETS = {
     "paper": {},
     # The same qualitative picture on 2 CPU cores in under an hour (sizes measured in issue 4:
     # a 64x64 DQN learns ~4,200 seed-steps/s for 5 vmapped seeds; greedy evaluation, 75-430
-    # steps a game, is the largest cost, hence 100 games at 4 snapshots). Team models keep
-    # 20,000 of the 100,000 pairs: 5,000 identified 20/25 runs right, 20,000 24/25.
+    # steps a game, is the largest cost, hence 100 games at 4 snapshots). The library is
+    # cheap (5 entries in one vmapped scan: 1M steps each in 15 minutes), and its entries
+    # specialise only with long training: at 100,000 steps the entries of self-sufficient
+    # teammates learn nearly nothing and the cross-play diagonal held 2/5, at 1M 4/5. Team
+    # models keep 50,000 of the 1M pairs; identification takes the paper's 25 games (with
+    # 1M-step entries, 10 games identified 21/25 runs right, 25 games 24/25).
     "quick": {
         "seeds": 5,
-        "library_timesteps": 100_000,
-        "team_model_size": 20_000,
+        "library_timesteps": 1_000_000,
+        "team_model_size": 50_000,
         "learn_timesteps": 30_000,
         "snapshot_every": 10_000,
         "eval_games": 100,
-        "identify_games": 10,
-        "identification_steps": 2_500,
         "dqn": {
             "hidden_sizes": (64, 64),
             "learning_starts": 1_000,
