@@ -120,7 +120,7 @@ PRESETS = {
     # steps a game, is the largest cost, hence 100 games at 4 snapshots). The library is
     # cheap (5 entries in one vmapped scan: 1M steps each in 15 minutes), and its entries
     # specialise only with long training: at 100,000 steps the entries of self-sufficient
-    # teammates learn nearly nothing and the cross-play diagonal held 2/5, at 1M 4/5. Team
+    # teammates learn nearly nothing (cross-play diagonal 2/5), at 1M 4/5 (seed 1: 2/5). Team
     # models keep 50,000 of the 1M pairs; identification takes the paper's 25 games (with
     # 1M-step entries, 10 games identified 21/25 runs right, 25 games 24/25).
     "quick": {
