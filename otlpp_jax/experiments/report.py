@@ -185,11 +185,10 @@ def cross_play_section(crossed, teammates):
     if references:
         lines += [
             "",
-            "In italics, not learned and not in the check: "
-            + ", ".join(f"`{p}`" for p in references)
-            + " (`surrogate.calibration`'s fixed policies: `noop` leaves the teammate to play "
-            "alone, `scripted` is an agent2d-like rule). Where no learned policy beats "
-            "`scripted` in a column, a rule that learns nothing partners that teammate as well.",
+            "In italics, not learned and not in the check: `surrogate.calibration`'s fixed "
+            "policies (`noop` leaves the teammate to play alone, `scripted` is an agent2d-like "
+            "rule). Where no learned policy beats `scripted` in a column, a rule that learns "
+            "nothing partners that teammate as well.",
         ]
     return lines + ["", f"![cross-play](figures/{FIGURES[1]})", ""]
 

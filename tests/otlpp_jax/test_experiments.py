@@ -184,7 +184,7 @@ def test_cross_play_scores_the_fixed_reference_policies(finished, tiny):
         mate = teammates[-1]
         expected = calibration.outcomes(
             reproduce.ENV,
-            surrogate.make(mate)[1],
+            reproduce.as_arrays(surrogate.make(mate)[1]),
             policy,
             num_episodes=tiny.eval_games,
             seed=tiny.seed,
