@@ -10,6 +10,7 @@ figure), the cross-play matrix as a heatmap, belief trajectories during identifi
 import json
 
 import numpy as np
+import scipy.stats
 from matplotlib.figure import Figure
 
 from otlpp_jax.experiments import run_dir as run_dir_lib
@@ -45,6 +46,40 @@ def mean_std(values):
     return f"{values.mean():.2f} ± {values.std():.2f}"
 
 
+def welch_p(a, b):
+    """Two-sided p-value of Welch's t-test that `a` and `b` (values over seeds) share a mean;
+    nan when neither varies."""
+    if np.ptp(a) == 0 and np.ptp(b) == 0:
+        return float("nan")
+    return float(scipy.stats.ttest_ind(a, b, equal_var=False).pvalue)
+
+
+def p_text(p):
+    return "—" if np.isnan(p) else f"{p:.3f}"
+
+
+def jump_start(metrics, teammate, snapshot):
+    """(OTLPP's, from-scratch's goal fractions over seeds, Welch p) at snapshot index `snapshot`."""
+    otlpp = curves(metrics, "otlpp", teammate)[1][:, snapshot]
+    scratch = curves(metrics, "scratch", teammate)[1][:, snapshot]
+    return otlpp, scratch, welch_p(otlpp, scratch)
+
+
+def clear_wins(crossed, teammates):
+    """Columns whose best learned policy is the diagonal's by more than two standard errors of
+    the difference from the runner-up (binomial noise of each cell's games)."""
+    games = {(r["policy"], r["teammate"]): r["games"] for r in crossed}
+    matrix = cross_matrix(crossed, teammates)
+    wins = 0
+    for j, teammate in enumerate(teammates):
+        first, second = np.argsort(matrix[:, j])[::-1][:2]
+        p1, p2 = matrix[first, j], matrix[second, j]
+        n1, n2 = games[teammates[first], teammate], games[teammates[second], teammate]
+        error = np.sqrt(p1 * (1 - p1) / n1 + p2 * (1 - p2) / n2)
+        wins += int(first == j and p1 - p2 > 2 * error)
+    return wins
+
+
 def checks(config, metrics, crossed, identified):
     """The issue's three headline checks, as (text, passed) pairs."""
     teammates = list(config.teammates)
@@ -62,23 +97,22 @@ def checks(config, metrics, crossed, identified):
         ),
         (
             f"Cross-play: the best policy for a teammate is the one trained with it for "
-            f"{diagonal}/{len(teammates)} teammates. Target: at least 4 of 5.",
+            f"{diagonal}/{len(teammates)} teammates ({clear_wins(crossed, teammates)} by more "
+            "than two binomial standard errors). Target: at least 4 of 5.",
             diagonal >= len(teammates) - 1,
         ),
     ]
     for snapshot in (0, 1):
-        wins = 0
-        for teammate in teammates:
-            _, otlpp = curves(metrics, "otlpp", teammate)
-            _, scratch = curves(metrics, "scratch", teammate)
-            wins += int(np.mean(otlpp[:, snapshot]) > np.mean(scratch[:, snapshot]))
+        compared = [jump_start(metrics, teammate, snapshot) for teammate in teammates]
+        wins = sum(int(otlpp.mean() > scratch.mean()) for otlpp, scratch, _ in compared)
+        significant = sum(int(p < 0.05) for *_, p in compared)
         step = snapshot * config.snapshot_every
         what = "right after transfer" if snapshot == 0 else "the first snapshot after learning"
         lines.append(
             (
                 f"Jump-start at step {step} ({what}): OTLPP's mean snapshot beats the "
-                f"from-scratch DQN's for {wins}/{len(teammates)} teammates. "
-                "Target: at least 4 of 5.",
+                f"from-scratch DQN's for {wins}/{len(teammates)} teammates ({significant} of "
+                "the differences with Welch's p < 0.05 over seeds). Target: at least 4 of 5.",
                 wins >= len(teammates) - 1,
             )
         )
@@ -156,9 +190,33 @@ def write(config, run):
         cells = [mean_std(curves(metrics, m, teammate)[1][:, -1]) for m in LABELS]
         lines.append(f"| {teammate} | " + " | ".join(cells) + " |")
     lines += ["", "## Learning curves", "", f"![learning curves](figures/{FIGURES[0]})", ""]
+    lines += jump_start_section(config, metrics, everyone)
     lines += cross_play_section(crossed, teammates)
     lines += identification_section(config, identified, teammates)
     run_dir_lib.write_text(run / "report.md", "\n".join(lines) + "\n")
+
+
+def jump_start_section(config, metrics, teammates):
+    lines = [
+        "## Jump-start",
+        "",
+        "OTLPP and the from-scratch DQN at the first two snapshots: mean ± standard deviation "
+        "over seeds, and the two-sided p-value of Welch's t-test (— where neither varies). At "
+        "step 0 the from-scratch DQN is its untrained network, whose greedy play is a draw of "
+        "its initial weights: single seeds range from nearly nothing to better than the "
+        "teammate alone, so few seeds tell small differences from noise.",
+        "",
+        "| teammate | step | OTLPP | from scratch | p |",
+        "|---|---|---|---|---|",
+    ]
+    for teammate in teammates:
+        for snapshot in (0, 1):
+            otlpp, scratch, p = jump_start(metrics, teammate, snapshot)
+            lines.append(
+                f"| {teammate} | {snapshot * config.snapshot_every:,} | {mean_std(otlpp)} | "
+                f"{mean_std(scratch)} | {p_text(p)} |"
+            )
+    return lines + [""]
 
 
 def cross_play_section(crossed, teammates):

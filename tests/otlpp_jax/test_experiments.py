@@ -14,6 +14,7 @@ import sys
 import jax
 import numpy as np
 import pytest
+import scipy.stats
 
 import surrogate
 from otlpp_jax import cli
@@ -196,6 +197,37 @@ def test_cross_play_scores_the_fixed_reference_policies(finished, tiny):
     learned = [r for r in crossed if r["policy"] in teammates]
     matrix = report.cross_matrix(crossed, teammates)
     assert matrix.sum() == pytest.approx(sum(r["goal_fraction"] for r in learned))
+
+
+def test_jump_start_p_value_is_welchs_t_test():
+    """The jump-start's p-value against Welch's two-sided t-test written out by hand."""
+    otlpp, scratch = [0.30, 0.35, 0.50], [0.05, 0.40, 0.10, 0.20]
+    metrics = [
+        {"method": method, "teammate": "aut", "seed": seed, "step": step, "goal_fraction": value}
+        for method, values in (("otlpp", otlpp), ("scratch", scratch))
+        for seed, value in enumerate(values)
+        for step in (0, 10)
+    ]
+    got_otlpp, got_scratch, p = report.jump_start(metrics, "aut", 0)
+    np.testing.assert_array_equal(got_otlpp, otlpp)
+    np.testing.assert_array_equal(got_scratch, scratch)
+    a, b = np.var(otlpp, ddof=1) / len(otlpp), np.var(scratch, ddof=1) / len(scratch)
+    t = (np.mean(otlpp) - np.mean(scratch)) / np.sqrt(a + b)
+    df = (a + b) ** 2 / (a**2 / (len(otlpp) - 1) + b**2 / (len(scratch) - 1))
+    assert p == pytest.approx(2 * scipy.stats.t.sf(abs(t), df), rel=1e-9)
+    assert np.isnan(report.welch_p([0.2, 0.2], [0.2, 0.2]))
+
+
+@pytest.mark.parametrize("games, clear", [(100, 1), (1000, 2)])
+def test_clear_cross_play_wins_beat_two_binomial_standard_errors(games, clear):
+    """Column a: 0.60 vs 0.50 is inside two standard errors over 100 games, outside over 1000;
+    column b: 0.80 vs 0.20 is clear either way."""
+    values = {("a", "a"): 0.6, ("b", "a"): 0.5, ("a", "b"): 0.2, ("b", "b"): 0.8}
+    crossed = [
+        {"policy": policy, "teammate": mate, "goal_fraction": value, "games": games}
+        for (policy, mate), value in values.items()
+    ]
+    assert report.clear_wins(crossed, ["a", "b"]) == clear
 
 
 def test_unseen_teammates_are_valid_random_styles():
