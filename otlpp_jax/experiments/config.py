@@ -122,9 +122,12 @@ PRESETS = {
     # specialise only with long training: at 100,000 steps the entries of self-sufficient
     # teammates learn nearly nothing (cross-play diagonal 2/5), at 1M 4/5 (seed 1: 2/5). Team
     # models keep 50,000 of the 1M pairs; identification takes the paper's 25 games (with
-    # 1M-step entries, 10 games identified 21/25 runs right, 25 games 24/25).
+    # 1M-step entries, 10 games identified 21/25 runs right, 25 games 24/25). 10 seeds (58
+    # minutes, 5 take 37): at step 0 the from-scratch DQN is its untrained network, whose
+    # greedy score varies by 0.15 sd between initialisations, so 5 seeds left the jump-start
+    # check a draw (3/5; 10 seeds: 5/5).
     "quick": {
-        "seeds": 5,
+        "seeds": 10,
         "library_timesteps": 1_000_000,
         "team_model_size": 50_000,
         "learn_timesteps": 30_000,
