@@ -19,6 +19,7 @@ from otlpp_jax.experiments.config import PAPER_RESULTS
 LABELS = {"plastic": "PLASTIC-Policy", "otlpp": "OTLPP", "scratch": "from scratch"}
 COLOURS = {"plastic": "tab:blue", "otlpp": "tab:red", "scratch": "tab:green"}
 FIGURES = ("learning_curves.png", "cross_play.png", "beliefs.png")
+JUMP_START_SNAPSHOTS = (0, 1)  # right after transfer, and after the first stretch of learning
 
 
 def load(run):
@@ -48,8 +49,8 @@ def mean_std(values):
 
 def welch_p(a, b):
     """Two-sided p-value of Welch's t-test that `a` and `b` (values over seeds) share a mean;
-    nan when neither varies."""
-    if np.ptp(a) == 0 and np.ptp(b) == 0:
+    nan for a single seed or when neither varies."""
+    if min(len(a), len(b)) < 2 or (np.ptp(a) == 0 and np.ptp(b) == 0):
         return float("nan")
     return float(scipy.stats.ttest_ind(a, b, equal_var=False).pvalue)
 
@@ -102,7 +103,7 @@ def checks(config, metrics, crossed, identified):
             diagonal >= len(teammates) - 1,
         ),
     ]
-    for snapshot in (0, 1):
+    for snapshot in JUMP_START_SNAPSHOTS:
         compared = [jump_start(metrics, teammate, snapshot) for teammate in teammates]
         wins = sum(int(otlpp.mean() > scratch.mean()) for otlpp, scratch, _ in compared)
         significant = sum(int(p < 0.05) for *_, p in compared)
@@ -210,7 +211,7 @@ def jump_start_section(config, metrics, teammates):
         "|---|---|---|---|---|",
     ]
     for teammate in teammates:
-        for snapshot in (0, 1):
+        for snapshot in JUMP_START_SNAPSHOTS:
             otlpp, scratch, p = jump_start(metrics, teammate, snapshot)
             lines.append(
                 f"| {teammate} | {snapshot * config.snapshot_every:,} | {mean_std(otlpp)} | "

@@ -216,6 +216,7 @@ def test_jump_start_p_value_is_welchs_t_test():
     df = (a + b) ** 2 / (a**2 / (len(otlpp) - 1) + b**2 / (len(scratch) - 1))
     assert p == pytest.approx(2 * scipy.stats.t.sf(abs(t), df), rel=1e-9)
     assert np.isnan(report.welch_p([0.2, 0.2], [0.2, 0.2]))
+    assert np.isnan(report.welch_p([0.3], [0.1, 0.2]))
 
 
 @pytest.mark.parametrize("games, clear", [(100, 1), (1000, 2)])
