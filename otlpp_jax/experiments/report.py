@@ -66,19 +66,23 @@ def jump_start(metrics, teammate, snapshot):
     return otlpp, scratch, welch_p(otlpp, scratch)
 
 
-def clear_wins(crossed, teammates):
-    """Columns whose best learned policy is the diagonal's by more than two standard errors of
-    the difference from the runner-up (binomial noise of each cell's games)."""
+def diagonal_wins(crossed, teammates):
+    """(columns whose best learned policy is the one trained with that teammate, how many of
+    those lead the runner-up by more than two standard errors of the difference: the binomial
+    noise of each cell's games)."""
     games = {(r["policy"], r["teammate"]): r["games"] for r in crossed}
     matrix = cross_matrix(crossed, teammates)
-    wins = 0
+    wins = clear = 0
     for j, teammate in enumerate(teammates):
-        first, second = np.argsort(matrix[:, j])[::-1][:2]
-        p1, p2 = matrix[first, j], matrix[second, j]
-        n1, n2 = games[teammates[first], teammate], games[teammates[second], teammate]
-        error = np.sqrt(p1 * (1 - p1) / n1 + p2 * (1 - p2) / n2)
-        wins += int(first == j and p1 - p2 > 2 * error)
-    return wins
+        column = matrix[:, j]
+        if np.argmax(column) != j:
+            continue
+        second = int(np.argmax(np.where(np.arange(len(column)) == j, -np.inf, column)))
+        p1, p2 = column[j], column[second]
+        n1, n2 = games[teammate, teammate], games[teammates[second], teammate]
+        wins += 1
+        clear += int(p1 - p2 > 2 * np.sqrt(p1 * (1 - p1) / n1 + p2 * (1 - p2) / n2))
+    return wins, clear
 
 
 def checks(config, metrics, crossed, identified):
@@ -87,8 +91,7 @@ def checks(config, metrics, crossed, identified):
     in_library = [r for r in identified if r["case"] == "in_library"]
     correct = sum(r["correct"] for r in in_library)
     accuracy = correct / len(in_library)
-    matrix = cross_matrix(crossed, teammates)
-    diagonal = sum(int(np.argmax(matrix[:, j]) == j) for j in range(len(teammates)))
+    diagonal, clear = diagonal_wins(crossed, teammates)
     lines = [
         (
             f"Identification (teammate in the library): {correct}/{len(in_library)} runs "
@@ -98,7 +101,7 @@ def checks(config, metrics, crossed, identified):
         ),
         (
             f"Cross-play: the best policy for a teammate is the one trained with it for "
-            f"{diagonal}/{len(teammates)} teammates ({clear_wins(crossed, teammates)} by more "
+            f"{diagonal}/{len(teammates)} teammates ({clear} by more "
             "than two binomial standard errors). Target: at least 4 of 5.",
             diagonal >= len(teammates) - 1,
         ),

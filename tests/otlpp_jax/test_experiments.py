@@ -228,7 +228,7 @@ def test_clear_cross_play_wins_beat_two_binomial_standard_errors(games, clear):
         {"policy": policy, "teammate": mate, "goal_fraction": value, "games": games}
         for (policy, mate), value in values.items()
     ]
-    assert report.clear_wins(crossed, ["a", "b"]) == clear
+    assert report.diagonal_wins(crossed, ["a", "b"]) == (2, clear)
 
 
 def test_unseen_teammates_are_valid_random_styles():
