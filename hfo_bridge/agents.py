@@ -20,8 +20,13 @@ import numpy as np
 
 from otlpp_jax import beliefs as beliefs_lib
 from otlpp_jax import dqn, loop, replay, task, transfer
+from surrogate import team_view
 
 METHODS = ("policy", "plastic", "otlpp", "scratch")
+BALL_XY = (
+    task.SELECTED_FEATURE_NAMES.index("ball_x"),
+    task.SELECTED_FEATURE_NAMES.index("ball_y"),
+)
 
 
 def numpy_greedy(params):
@@ -105,6 +110,53 @@ class FunctionAgent:
 
     def summary(self):
         return {}
+
+
+class RecordingAgent:
+    """Any agent, recording per episode what `surrogate.fidelity` compares: the
+    `surrogate.team_view` sums of its in-trial transitions, how often each action was chosen,
+    and where the ball was when the trial ended (metres), all added to the episode's record."""
+
+    def __init__(self, agent):
+        self.agent = agent
+        self._reset()
+
+    def _reset(self):
+        self.states, self.next_states = [], []
+        self.actions = np.zeros(task.NUM_ACTIONS, np.int64)
+        self.end_ball = None
+
+    def act(self, obs, features):
+        return self.agent.act(obs, features)
+
+    def warmup(self):
+        self.agent.warmup()
+        obs = _dummy(task.NUM_FEATURES)
+        team_view.episode_sums([obs], [obs])
+
+    def observe(self, obs, action, reward, next_obs, terminated, truncated, done, key):
+        self.agent.observe(obs, action, reward, next_obs, terminated, truncated, done, key)
+        self.actions[int(action)] += 1
+        if done:
+            x, y = (np.asarray(obs)[i] for i in BALL_XY)
+            ball = (task.unnormalize(x, *task.X_RANGE), task.unnormalize(y, *task.Y_RANGE))
+            self.end_ball = [round(float(v), 3) for v in ball]
+        else:
+            self.states.append(np.asarray(obs, np.float32))
+            self.next_states.append(np.asarray(next_obs, np.float32))
+
+    def summary(self):
+        if self.states:
+            view = team_view.episode_sums(self.states, self.next_states)
+        else:
+            view = [0.0] * team_view.NUM_TERMS
+        record = {
+            "team_view": [round(v, 5) for v in view],
+            "actions": self.actions.tolist(),
+            "end_ball": self.end_ball,
+        }
+        self._reset()
+        return {**self.agent.summary(), **record}
 
 
 class PolicyAgent:

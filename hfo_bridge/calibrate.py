@@ -1,11 +1,35 @@
-"""Fixed agent policies in real HFO (`otlpp calibrate` plays the surrogate's calibration
-policies here and in the surrogate, so the surrogate's fidelity is a measured figure).
+"""Real-HFO references for the surrogate (`otlpp calibrate`): the fixed policies of
+`surrogate.calibration` played with each real teammate, written as the data file that
+`surrogate.fidelity` and the fit read.
 
-A policy maps (key, 24 HFO features) to a task action, as in `surrogate.calibration`.
+Each (teammate, policy) cell is a validation run of its own under `OUT/<teammate>-<policy>/`
+(one record per finished episode, servers replaced when they die, `--resume` continues), so a
+long measurement survives interruptions; the reference file pools the records when every cell
+is complete.
 """
 
+import datetime
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
 from hfo_bridge import agents, launcher
-from hfo_bridge.validate import run_episodes
+from hfo_bridge.validate import (
+    FIXED,
+    RunError,
+    open_run,
+    read_results,
+    run_episodes,
+    run_workers,
+    summarize,
+    wilson_interval,
+)
+from surrogate import calibration, fidelity, team_view
+
+OUTCOME_NAMES = {status.name: name for name, status in calibration.OUTCOMES.items()}
 
 
 def play_hfo(hfo_root, policy, episodes, teammate="base", seed=0, out="."):
@@ -17,6 +41,126 @@ def play_hfo(hfo_root, policy, episodes, teammate="base", seed=0, out="."):
         "out": str(out),
     }
     records = []
-    agent = agents.FunctionAgent(policy, seed)
+    agent = agents.RecordingAgent(agents.FunctionAgent(policy, seed))
     run_episodes(spec, range(episodes), agent=agent, on_record=records.append)
     return records
+
+
+def hfo_commit(root):
+    """The git commit of the HFO install at `root`, or "unknown" outside a git checkout."""
+    try:
+        result = subprocess.run(
+            ["git", "-C", str(root), "rev-parse", "HEAD"],
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return result.stdout.strip()
+
+
+def cell_spec(root, teammate, policy, episodes, seed, out):
+    """The validation-run spec of one (teammate, policy) cell."""
+    return {
+        "hfo_root": str(root),
+        "teammate": teammate,
+        "method": FIXED,
+        "policy": policy,
+        "episodes": episodes,
+        "seed": seed,
+        "out": str((Path(out) / f"{teammate}-{policy}").resolve()),
+    }
+
+
+def reference_cell(records, policy):
+    """One cell of the reference file from its episode records."""
+    summary = summarize(records)
+    counts = {name: 0 for name in OUTCOME_NAMES.values()}
+    for record in records:
+        counts[OUTCOME_NAMES[record["status"]]] += 1
+    n = len(records)
+    cycles = np.array([r["cycles"] for r in records], np.float64)
+    return {
+        "episodes": n,
+        **{name: count / n for name, count in counts.items()},
+        "ci95": {name: list(wilson_interval(count, n)) for name, count in counts.items()},
+        "cycles": float(cycles.mean()),
+        "cycles_sd": float(cycles.std(ddof=1)) if n > 1 else 0.0,
+        "steps": summary["steps_per_episode"],
+        "actions": np.sum([r["actions"] for r in records], axis=0).tolist(),
+        "team_view": np.sum([r["team_view"] for r in records], axis=0).round(3).tolist(),
+        "held_out": policy in calibration.HELD_OUT_POLICIES,
+    }
+
+
+def check_args(args):
+    """The cells' (teammates, policies), the counts and the HFO install, checked before any
+    server starts; returns the install's root."""
+    args.policies = args.policies or list(calibration.POLICIES)
+    for policy in args.policies:
+        calibration.check_policy(policy)
+    for teammate in args.teammates:
+        launcher.check_teammate(teammate)
+    if args.episodes <= 0:
+        raise RunError(f"--episodes must be positive, got {args.episodes}")
+    if args.workers < 1:
+        raise RunError(f"--workers must be >= 1, got {args.workers}")
+    root = launcher.check_root(args.hfo_root)
+    for teammate in args.teammates:
+        launcher.check_teammate(teammate, root)
+    launcher.load_hfo_module(root)
+    return root
+
+
+def calibrate(args):
+    """`otlpp calibrate`: play every missing episode of every cell, then write the reference
+    file (`OUT/hfo_reference.json`, and `--write-reference PATH` if given)."""
+    root = check_args(args)
+    out = Path(args.out)
+    specs = [
+        cell_spec(root, teammate, policy, args.episodes, args.seed, out)
+        for teammate in args.teammates
+        for policy in args.policies
+    ]
+    remaining = [open_run(spec, args.resume) for spec in specs]  # all refused before any plays
+    for spec, todo in zip(specs, remaining, strict=True):
+        if todo:
+            print(f"{spec['teammate']} x {spec['policy']}: {len(todo)} episodes", flush=True)
+            run_workers(spec, todo, args.workers)
+    reference = {
+        "meta": {
+            "command": "otlpp calibrate " + " ".join(sys.argv[2:]),
+            "hfo_commit": args.hfo_commit or hfo_commit(root),
+            "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d"),
+            "setting": "bin/HFO --fullstate, 1 agent + 1 NPC offense, base goalie + defender, "
+            "--untouched-time 100, --frames-per-trial 1000",
+            "team_view": {"contexts": team_view.CONTEXTS, "moves": team_view.MOVES},
+        },
+        "cells": {},
+    }
+    for spec in specs:
+        records = [r for i, r in sorted(read_results(spec["out"]).items()) if i < args.episodes]
+        cell = reference_cell(records, spec["policy"])
+        reference["cells"].setdefault(spec["teammate"], {})[spec["policy"]] = cell
+    text = json.dumps(reference, indent=1) + "\n"
+    (out / "hfo_reference.json").write_text(text)
+    if args.write_reference:
+        Path(args.write_reference).write_text(text)
+    print(fidelity_table(reference))
+    return reference
+
+
+def fidelity_table(reference):
+    """Markdown: the real outcome fractions and lengths of every cell."""
+    outcomes = list(calibration.OUTCOMES)
+    lines = [
+        "| teammate | policy | episodes | " + " | ".join(outcomes) + " | cycles |",
+        "|---" * (len(outcomes) + 4) + "|",
+    ]
+    for teammate, policy, cell in fidelity.cells(reference):
+        values = " | ".join(f"{cell[o]:.3f}" for o in outcomes)
+        lines.append(
+            f"| {teammate} | {policy} | {cell['episodes']} | {values} | {cell['cycles']:.1f} |"
+        )
+    return "\n".join(lines)

@@ -4,11 +4,10 @@ Every argument is checked (HFO install, teammate, library, ports, run directory)
 server starts; errors name the bad value and the valid ones.
 """
 
-import json
 import os
-from pathlib import Path
 
 from hfo_bridge import launcher
+from hfo_bridge.link import ChildStartError
 
 
 def _hfo_root(args):
@@ -22,62 +21,32 @@ def _validate(args):
     launcher.exit_on_sigterm()
     try:
         validate.validate(args)
-    except (launcher.HFOError, validate.RunError, ImportError) as error:
+    except (launcher.HFOError, validate.RunError, ChildStartError, ImportError) as error:
         raise SystemExit(f"otlpp validate: {error}") from error
 
 
 def _calibrate(args):
-    """The calibration policies in the surrogate and in real HFO, side by side."""
-    import surrogate
-    from hfo_bridge.calibrate import play_hfo
-    from hfo_bridge.validate import summarize
-    from surrogate import calibration
+    """The calibration policies with each real teammate, into the real-HFO reference file."""
+    from hfo_bridge import calibrate, validate
 
+    args.hfo_root = _hfo_root(args)
     launcher.exit_on_sigterm()
     try:
-        root = launcher.check_root(_hfo_root(args))
-        launcher.load_hfo_module(root)
-    except launcher.HFOError as error:
+        calibrate.calibrate(args)
+    except (launcher.HFOError, validate.RunError, ChildStartError, ValueError) as error:
         raise SystemExit(f"otlpp calibrate: {error}") from error
-    policies = args.policies or list(calibration.POLICIES)
-    unknown = [p for p in policies if p not in calibration.POLICIES]
-    if unknown:
-        raise SystemExit(f"unknown --policies {unknown}; valid: {sorted(calibration.POLICIES)}")
-    if args.episodes <= 0:
-        raise SystemExit(f"--episodes must be positive, got {args.episodes}")
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    env, params = surrogate.make("agent2d")
-    names = {status.name: name for name, status in calibration.OUTCOMES.items()}
-    outcomes = list(calibration.OUTCOMES)
-    lines = [
-        "| agent policy | source | episodes | " + " | ".join(outcomes) + " | cycles/episode |",
-        "|---" * (len(outcomes) + 4) + "|",
-    ]
-    rows = {}
-    for name in policies:
-        records = play_hfo(root, calibration.POLICIES[name], args.episodes, seed=args.seed, out=out)
-        real = summarize(records)
-        rows[name] = {
-            "real HFO": {
-                **{names[k]: v for k, v in real["outcomes"].items()},
-                "episodes": real["episodes"],
-                "cycles": real["cycles_per_episode"],
-                "steps": real["steps_per_episode"],
-            },
-            "surrogate": calibration.outcomes(
-                env, params, name, num_episodes=args.episodes, seed=args.seed
-            ),
-        }
-        for source, row in rows[name].items():
-            cells = " | ".join(f"{row[o]:.2f}" for o in outcomes)
-            lines.append(
-                f"| {name} | {source} | {row['episodes']} | {cells} | {row['cycles']:.0f} |"
-            )
-    text = "\n".join(lines) + "\n"
-    (out / "calibration.md").write_text(text)
-    (out / "calibration.json").write_text(json.dumps(rows, indent=2) + "\n")
-    print(text)
+
+
+def _policy_fidelity(args):
+    """A surrogate-learned library in real HFO beside the surrogate, and identification."""
+    from hfo_bridge import policy_fidelity, validate
+
+    args.hfo_root = _hfo_root(args)
+    launcher.exit_on_sigterm()
+    try:
+        policy_fidelity.run(args)
+    except (launcher.HFOError, validate.RunError, ChildStartError, ValueError) as error:
+        raise SystemExit(f"otlpp policy-fidelity: {error}") from error
 
 
 def add_commands(commands):
@@ -102,10 +71,38 @@ def add_commands(commands):
     )
     run.set_defaults(run=_validate)
 
-    cal = commands.add_parser("calibrate", help="fixed policies: surrogate vs real HFO")
+    cal = commands.add_parser(
+        "calibrate", help="fixed policies in real HFO: the surrogate's reference data"
+    )
     cal.add_argument("--hfo-root", default=None, help=hfo_help)
-    cal.add_argument("--policies", nargs="*", default=None, help="noop, scripted, random")
-    cal.add_argument("--episodes", type=int, default=200)
+    cal.add_argument("--teammates", nargs="+", default=["base", "helios"], help="base, helios")
+    cal.add_argument(
+        "--policies", nargs="+", default=None, help="of surrogate.calibration.POLICIES (all)"
+    )
+    cal.add_argument("--episodes", type=int, default=1000, help="per teammate and policy")
+    cal.add_argument("--workers", type=int, default=2, help="servers at once")
     cal.add_argument("--seed", type=int, default=0)
-    cal.add_argument("--out", default="runs/calibrate")
+    cal.add_argument("--out", default="runs/calibrate", help="run directory (a run per cell)")
+    cal.add_argument("--resume", action="store_true", help="continue the runs in --out")
+    cal.add_argument("--write-reference", default=None, help="also write the reference here")
+    cal.add_argument("--hfo-commit", default=None, help="HFO's commit (default: git in root)")
     cal.set_defaults(run=_calibrate)
+
+    check = commands.add_parser(
+        "policy-fidelity", help="a surrogate-learned library in real HFO, and identification"
+    )
+    check.add_argument("--hfo-root", default=None, help=hfo_help)
+    check.add_argument("--library", required=True, help="a library learned on the surrogate")
+    check.add_argument("--teammates", nargs="+", default=["base", "helios"], help="base, helios")
+    check.add_argument("--entries", nargs="+", default=None, help="default: the counterparts")
+    check.add_argument("--episodes", type=int, default=300, help="real episodes a cell")
+    check.add_argument("--surrogate-episodes", type=int, default=2000)
+    check.add_argument("--identify-runs", type=int, default=10, help="PLASTIC runs a teammate")
+    check.add_argument("--identify-games", type=int, default=25, help="games a PLASTIC run")
+    check.add_argument("--workers", type=int, default=2, help="servers at once")
+    check.add_argument("--seed", type=int, default=0)
+    check.add_argument("--out", default="runs/policy_fidelity", help="run directory")
+    check.add_argument("--resume", action="store_true", help="continue the runs in --out")
+    check.add_argument("--write-data", default=None, help="also write the data file here")
+    check.add_argument("--hfo-commit", default=None, help="HFO's commit (default: git in root)")
+    check.set_defaults(run=_policy_fidelity)

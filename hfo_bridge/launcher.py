@@ -20,6 +20,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from hfo_bridge.link import check_not_bootstrapping
+
 TEAMMATES = {"base": "base_left", "helios": "HELIOS_left"}
 PORTS_PER_SERVER = 3  # the agent/player port P, the trainer's coach port P+1, olcoach P+2
 READY_LINE = "Waiting for player-controlled agent"
@@ -191,6 +193,7 @@ class Server:
 
     def start(self):
         """Launch the server and wait until it waits for the agent; HFOError on failure."""
+        check_not_bootstrapping()
         if self.process is not None:
             raise HFOError("server already started")
         if self.port is None:

@@ -26,6 +26,31 @@ class LinkDown(RuntimeError):
     """The server or the child process holding the agent is gone."""
 
 
+class ChildStartError(RuntimeError):
+    """A child process died while it started, before any of the bridge ran in it: not a
+    server fault, so nothing is retried."""
+
+
+def start_failure(code=None):
+    """The ChildStartError of a child that exited with `code` (None: is exiting) before it
+    started."""
+    how = "is failing" if code is None else f"exited (code {code})"
+    return ChildStartError(
+        f"a child process of the HFO bridge {how} while it started, before it "
+        "ran any of the bridge: with multiprocessing's spawn each child imports the main "
+        "module again, and it failed there (its error is printed above). A script that calls "
+        'hfo_bridge must keep that code under `if __name__ == "__main__":`; no server was '
+        "at fault"
+    )
+
+
+def check_not_bootstrapping():
+    """ChildStartError when called while a spawned child imports the main module (the script
+    has no `__main__` guard): stop before a server starts in the child."""
+    if getattr(multiprocessing.current_process(), "_inheriting", False):
+        raise start_failure()
+
+
 class LocalLink:
     """An HFOEnvironment-like object in this process."""
 
@@ -65,7 +90,9 @@ def redirect_output(log_path):
 
 
 def _serve(conn, server, log_path):
-    """Child process: connect an agent, then answer `run` requests until told to quit."""
+    """Child process: say it started, connect an agent, then answer `run` requests until
+    told to quit."""
+    conn.send(("started", None))
     redirect_output(log_path)
     link = LocalLink.connect(server)
     conn.send(("ready", link.features()))
@@ -102,14 +129,18 @@ class ProcessLink:
         )
         self.process.start()
         child.close()
+        self._receive(starting=True)
         _, self.initial = self._receive()
 
-    def _receive(self):
+    def _receive(self, starting=False):
         if not self.conn.poll(self.timeout):
             raise LinkDown(f"no answer from the HFO agent within {self.timeout:.0f} s")
         try:
             kind, payload = self.conn.recv()
         except (EOFError, OSError) as error:
+            if starting:
+                self.process.join(timeout=5)
+                raise start_failure(self.process.exitcode) from error
             raise LinkDown(f"the HFO agent process died ({error!r})") from error
         if kind == "down":
             raise LinkDown(payload)

@@ -28,7 +28,7 @@ import numpy as np
 
 from hfo_bridge import agents, launcher
 from hfo_bridge.env import HFOEnv, ServerDown
-from hfo_bridge.link import redirect_output
+from hfo_bridge.link import redirect_output, start_failure
 from otlpp_jax import checkpoint, task
 from otlpp_jax import library as library_lib
 
@@ -40,6 +40,7 @@ REPLACED = "results-replaced.jsonl"  # records set aside on resume: their episod
 CHECKPOINT_EVERY = 10  # episodes between learner checkpoints
 LEARNER_VERSION = 1
 LEARNERS = ("otlpp", "scratch")
+FIXED = "fixed"  # a `surrogate.calibration` policy, played by `otlpp calibrate`
 OUTCOMES = tuple(s.name for s in task.TERMINAL_STATUSES)
 MAX_RESTARTS = 20
 
@@ -104,17 +105,31 @@ def append_result(out, record):
 
 def make_agent(spec, library, config, resumed):
     """The agent of `spec["method"]` in its initial state, PLASTIC's beliefs resumed from the
-    last record (learners resume from their checkpoint: `restore_learner`)."""
+    last record (learners resume from their checkpoint: `restore_learner`). A fixed policy
+    records what the surrogate's fidelity compares (`agents.RecordingAgent`)."""
     key = jax.random.key(spec["seed"])
     method = spec["method"]
     if method == "policy":
         index = library.names.index(spec["policy"]) if spec.get("policy") else 0
-        return agents.PolicyAgent(library.policy(index))
+        return agents.RecordingAgent(agents.PolicyAgent(library.policy(index)))
     if method == "plastic":
         return agents.PlasticAgent(library, beliefs=resumed.get("beliefs") if resumed else None)
     if method == "otlpp":
         return agents.OTLPPAgent(key, library, config, spec["identify_games"])
     return agents.LearnerAgent(key, config)
+
+
+def agent_for(spec):
+    """The agent a worker plays `spec` with: a calibration policy (method FIXED), or
+    `make_agent` over the spec's library."""
+    if spec["method"] == FIXED:
+        from surrogate import calibration
+
+        policy = calibration.POLICIES[spec["policy"]]
+        return agents.RecordingAgent(agents.FunctionAgent(policy, spec["seed"]))
+    library, config = load_library(spec["library"])
+    done = read_results(spec["out"])
+    return make_agent(spec, library, config, done[max(done)] if done else None)
 
 
 def play_episode(env, agent, key):
@@ -175,9 +190,7 @@ def run_episodes(
     server death ends the call with ServerDown instead: the caller must start afresh."""
     out = Path(spec["out"])
     if agent is None:
-        library, config = load_library(spec["library"])
-        done = read_results(out)
-        agent = make_agent(spec, library, config, done[max(done)] if done else None)
+        agent = agent_for(spec)
     agent.warmup()
     on_record = on_record or (lambda record: append_result(out, record))
     key = jax.random.key(spec["seed"] + 1) if key is None else key
@@ -323,8 +336,10 @@ def run_learner(spec, port=None, connect=launch, checkpoint_every=CHECKPOINT_EVE
 SERVER_DIED = 3  # a worker's exit code after its server died
 
 
-def _worker(spec, episodes, port):
-    """One server and HFO's client in this process (no hop per cycle); ends after a death."""
+def _worker(started, spec, episodes, port):
+    """One server and HFO's client in this process (no hop per cycle); ends after a death.
+    Sets `started` first, so the parent can tell a child that failed while importing."""
+    started.set()
     launcher.exit_on_sigterm()  # the parent ends workers with SIGTERM: stop their servers
     redirect_output(Path(spec["out"]) / "logs" / f"worker-{port}.log")
     try:
@@ -348,16 +363,24 @@ def run_workers(spec, remaining, workers, port=None):
         used.update(range(free, free + launcher.PORTS_PER_SERVER))
         ports.append(free)
     procs = {}
+
+    def start(share, port, tries):
+        started = context.Event()
+        proc = context.Process(target=_worker, args=(started, spec, share, port))
+        proc.start()
+        procs[port] = (proc, started, share, tries)
+
     for share, port in zip(shares, ports, strict=True):
         if share:
-            procs[port] = (context.Process(target=_worker, args=(spec, share, port)), share, 0)
-            procs[port][0].start()
+            start(share, port, 0)
     try:
         while procs:
-            for port, (proc, share, tries) in list(procs.items()):
+            for port, (proc, started, share, tries) in list(procs.items()):
                 proc.join(timeout=0.5)
                 if proc.exitcode is None:
                     continue
+                if not started.is_set():
+                    raise start_failure(proc.exitcode)
                 launcher.reap(Path(spec["out"]) / "logs", port)
                 missing = [i for i in share if i not in read_results(spec["out"])]
                 if not missing:
@@ -368,11 +391,9 @@ def run_workers(spec, remaining, workers, port=None):
                         f"worker on port {port} failed {tries + 1} times; see "
                         f"{Path(spec['out']) / 'logs' / f'worker-{port}.log'}"
                     )
-                new = context.Process(target=_worker, args=(spec, missing, port))
-                new.start()
-                procs[port] = (new, missing, tries + 1)
+                start(missing, port, tries + 1)
     finally:
-        for port, (proc, _, _) in procs.items():
+        for port, (proc, *_) in procs.items():
             if proc.is_alive():
                 proc.terminate()
                 proc.join(timeout=10)
@@ -443,8 +464,15 @@ def prepare(args):
         "identify_games": args.identify_games,
         "out": str(out.resolve()),
     }
+    return spec, open_run(spec, args.resume)
+
+
+def open_run(spec, resume):
+    """Write `spec` as the run in `spec["out"]`, or check it against the run already there
+    (only with `resume`; only `episodes` may change); the episode indices still to play."""
+    out = Path(spec["out"])
     if (out / RUN).exists():
-        if not args.resume:
+        if not resume:
             raise RunError(f"{out} already holds a run; pass --resume to continue it")
         saved = json.loads((out / RUN).read_text())
         changed = {
@@ -452,12 +480,12 @@ def prepare(args):
         }
         if changed:
             raise RunError(f"--resume with different settings than {out / RUN}: {changed}")
-    elif args.resume:
+    elif resume:
         raise RunError(f"--resume: no run to continue in {out}")
     (out / "logs").mkdir(parents=True, exist_ok=True)
     (out / RUN).write_text(json.dumps(spec, indent=2) + "\n")
     done = read_results(out)
-    return spec, [i for i in range(args.episodes) if i not in done]
+    return [i for i in range(spec["episodes"]) if i not in done]
 
 
 def summarize(records, wall_seconds=None):

@@ -6,23 +6,55 @@ import sys
 
 
 def _fidelity(args):
-    """Print the surrogate-vs-real-HFO table (Markdown) for the agent2d style."""
-    import surrogate
-    from surrogate import calibration
+    """Print the surrogate-vs-real-HFO table (Markdown) of every cell of the reference file."""
+    from surrogate import fidelity
 
     if args.episodes <= 0:
         raise SystemExit(f"--episodes must be positive, got {args.episodes}")
-    env, params = surrogate.make("agent2d")
-    outcomes = list(calibration.OUTCOMES)
-    print("| agent policy | source | episodes | " + " | ".join(outcomes) + " | cycles/episode |")
-    print("|---" * (len(outcomes) + 4) + "|")
-    for policy, reference in calibration.HFO_REFERENCE.items():
-        measured = calibration.outcomes(
-            env, params, policy, num_episodes=args.episodes, seed=args.seed
-        )
-        for source, row in (("real HFO", reference), ("surrogate", measured)):
-            cells = " | ".join(f"{row[o]:.2f}" for o in outcomes)
-            print(f"| {policy} | {source} | {row['episodes']} | {cells} | {row['cycles']:.0f} |")
+    import json
+    from pathlib import Path
+
+    from surrogate import fitted
+
+    try:
+        reference = fidelity.load_reference(args.reference or fidelity.REFERENCE_PATH)
+    except ValueError as error:
+        raise SystemExit(f"otlpp fidelity: {error}") from error
+    if args.page:
+        fit = json.loads(fitted.FIT_PATH.read_text())
+        path = fidelity.POLICIES_PATH
+        policies = json.loads(path.read_text()) if path.exists() else None
+        Path(args.page).write_text(fidelity.page(reference, fit, policies))
+        print(f"wrote {args.page}")
+        return
+    rows = fidelity.measure(reference, args.episodes, args.seed)
+    print(fidelity.report(reference, {"surrogate": rows}), end="")
+
+
+def _fit(args):
+    """Fit the agent2d and helios styles and the defence to the real-HFO reference file."""
+    from surrogate import fidelity, fit, fitted
+
+    args.reference = args.reference or fidelity.REFERENCE_PATH
+    args.out = args.out or fitted.FIT_PATH
+    for name in ("generations", "population", "episodes", "check_episodes"):
+        if getattr(args, name) <= 0:
+            raise SystemExit(
+                f"--{name.replace('_', '-')} must be positive, got {getattr(args, name)}"
+            )
+    try:
+        fidelity.load_reference(args.reference)
+    except ValueError as error:
+        raise SystemExit(f"otlpp fit: {error}") from error
+    fit.run(
+        args.reference,
+        args.out,
+        args.generations,
+        args.population,
+        args.episodes,
+        args.check_episodes,
+        args.seed,
+    )
 
 
 def _render(args):
@@ -68,13 +100,18 @@ def _reproduce(args):
 
     sharding.initialize()
     try:
-        run = reproduce.run(config, args.out, resume=args.resume, force=args.force)
+        run = reproduce.run(
+            config, args.out, resume=args.resume, force=args.force, stop_after=args.stop_after
+        )
     except ValueError as error:
         raise SystemExit(f"otlpp reproduce: {error}") from error
     except KeyboardInterrupt as interrupt:
         raise SystemExit(
             f"interrupted; continue with: otlpp reproduce ... --out {args.out} --resume"
         ) from interrupt
+    if args.stop_after != "methods":
+        print(f"stopped after {args.stop_after}: {run}; continue with --resume")
+        return
     print(f"report: {run / 'report.md'}")
 
 
@@ -82,10 +119,22 @@ def main(argv=None):
     parser = argparse.ArgumentParser(prog="otlpp", description=__doc__)
     commands = parser.add_subparsers(dest="command", required=True)
 
-    fidelity = commands.add_parser("fidelity", help="surrogate vs real HFO outcome table")
-    fidelity.add_argument("--episodes", type=int, default=500)
+    fidelity = commands.add_parser("fidelity", help="surrogate vs real HFO, every reference cell")
+    fidelity.add_argument("--reference", default=None, help="real-HFO data file (committed)")
+    fidelity.add_argument("--episodes", type=int, default=2000, help="surrogate episodes a cell")
     fidelity.add_argument("--seed", type=int, default=0)
+    fidelity.add_argument("--page", default=None, help="write the docs page from the data files")
     fidelity.set_defaults(run=_fidelity)
+
+    fitting = commands.add_parser("fit", help="fit the surrogate to the real-HFO data file")
+    fitting.add_argument("--reference", default=None, help="real-HFO data file (committed)")
+    fitting.add_argument("--out", default=None, help="the fit file (the committed one)")
+    fitting.add_argument("--generations", type=int, default=12)
+    fitting.add_argument("--population", type=int, default=24)
+    fitting.add_argument("--episodes", type=int, default=96, help="per cell and candidate")
+    fitting.add_argument("--check-episodes", type=int, default=2000, help="before/after check")
+    fitting.add_argument("--seed", type=int, default=0)
+    fitting.set_defaults(run=_fit)
 
     draw = commands.add_parser("render", help="draw one surrogate episode (.gif, .png or a dir)")
     draw.add_argument("--style", default="agent2d")
@@ -112,6 +161,11 @@ def main(argv=None):
     study.add_argument("--out", required=True, help="the run directory")
     study.add_argument("--resume", action="store_true", help="continue the run in --out")
     study.add_argument("--force", action="store_true", help="discard the run in --out")
+    study.add_argument(
+        "--stop-after",
+        default="methods",
+        help="end after this stage: library, cross_play, identification or methods (all)",
+    )
     study.set_defaults(run=_reproduce)
 
     args = parser.parse_args(argv)

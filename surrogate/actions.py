@@ -5,23 +5,44 @@ env holds it for `task.NOOP_HOLD_STEPS` cycles).
 """
 
 import jax.numpy as jnp
+from flax import struct
 
 from otlpp_jax import task
-from surrogate import controllers, physics
+from surrogate import controllers, fitted, physics
 from surrogate.features import AGENT, OPPONENTS, TEAMMATE
 
 A = task.Action
-SHORT_DRIBBLE_DISTANCE = 3.0
-LONG_DRIBBLE_DISTANCE = 8.0
 PASS_END_SPEED = 1.5  # HFO's PASS: agent2d's forced pass arrives at 1.5 m/cycle
 MOVE_DISTANCE = 10.0
-DRIBBLE_SHOT_RANGE = 30.0
-DRIBBLE_SAFETY = 3.0  # metres of room HFO's dribble search keeps from defenders
 
 
-def agent_command(action, state, intercept_points, shot):
+@struct.dataclass
+class ActionParams:
+    """How HFO's high-level kick actions behave for the agent (agent2d's behaviours,
+    simplified); metres and cycles."""
+
+    short_dribble_distance: float = 3.0  # DRIBBLE pushes the ball this far ahead...
+    long_dribble_distance: float = 8.0  # ...DRIBBLE_TO the goal this far
+    dribble_safety: float = 3.0  # metres of room HFO's dribble search keeps from defenders
+    dribble_shot_range: float = 30.0  # DRIBBLE shoots first within this range of the goal...
+    dribble_shot_safety: float = 0.0  # ...when defenders miss the shot by this many cycles
+
+
+# Valid range of every ActionParams field (the box the fit searches).
+ACTION_BOUNDS = {
+    "short_dribble_distance": (0.5, 6.0),
+    "long_dribble_distance": (2.0, 15.0),
+    "dribble_safety": (0.0, 6.0),
+    "dribble_shot_range": (0.0, 35.0),
+    "dribble_shot_safety": (-3.0, 6.0),
+}
+# The agent's actions as in real HFO: as designed, with the committed fit.
+FITTED_ACTIONS = ActionParams().replace(**fitted.values().get("actions", {}))
+
+
+def agent_command(action, state, intercept_points, shot, params):
     """(turn, dash, kick velocity, kicks) of the agent for a resolved `action` (traced int);
-    `shot` is this cycle's `controllers.best_shot` (target, margin)."""
+    `shot` is this cycle's `controllers.best_shot` (target, margin), `params` ActionParams."""
     pos, ball = state.pos, state.ball_pos
     me, mate = pos[AGENT], pos[TEAMMATE]
     opponents = pos[jnp.array(OPPONENTS)]
@@ -29,21 +50,23 @@ def agent_command(action, state, intercept_points, shot):
 
     shot_target, shot_margin = shot
     shot = physics.unit(physics.heading(shot_target - ball)) * physics.BALL_SPEED_MAX
-    # HFO's DRIBBLE shoots first when a safe shot exists within 30 m (agent2d's doPreprocess).
-    # It also blasts the ball at the goal when a defender can kick it too (its force kick).
+    # HFO's DRIBBLE shoots first when a safe shot exists (agent2d's doPreprocess), and
+    # blasts the ball at the goal when a defender can kick it too (its force kick). Its
+    # DRIBBLE_TO (the long dribble) is agent2d's Body_Dribble alone: it never shoots.
     contested = jnp.any(physics.norm(opponents - ball) <= task.KICKABLE_AREA)
     dribble_shoots = contested | (
-        (physics.norm(jnp.array(task.GOAL_CENTRE) - me) < DRIBBLE_SHOT_RANGE) & (shot_margin >= 0.0)
+        (physics.norm(jnp.array(task.GOAL_CENTRE) - me) < params.dribble_shot_range)
+        & (shot_margin >= params.dribble_shot_safety)
     )
     short_target, long_target = (
-        controllers.dribble_target(me, ball, opponents, d, 0.0, DRIBBLE_SAFETY)
-        for d in (SHORT_DRIBBLE_DISTANCE, LONG_DRIBBLE_DISTANCE)
+        controllers.dribble_target(me, ball, opponents, d, 0.0, params.dribble_safety)
+        for d in (params.short_dribble_distance, params.long_dribble_distance)
     )
     kicks = jnp.stack(
         [
             shot,
             jnp.where(dribble_shoots, shot, controllers.dribble_kick(ball, short_target)),
-            jnp.where(dribble_shoots, shot, controllers.dribble_kick(ball, long_target)),
+            controllers.dribble_kick(ball, long_target),
             controllers.kick_velocity(ball, mate, PASS_END_SPEED),
         ]
     )

@@ -1,8 +1,8 @@
-"""Fixed agent policies for measuring the surrogate against real HFO (the README's table).
+"""Fixed agent policies for measuring the surrogate against real HFO (`surrogate.fidelity`).
 
-Each policy maps (key, hfo_features) to an action of `task.Action`; they are the closest
-equivalents, in the paper's 11 actions, of the HFO-action policies the real figures came from.
-`outcomes` plays one episode per env, vmapped, and returns outcome fractions and lengths.
+Each policy maps (key, hfo_features) to an action of `task.Action`, so the same policy plays
+in both simulators (`otlpp calibrate` plays them in real HFO). `outcomes` plays one episode per
+env, vmapped, and returns outcome fractions, lengths and what the team model sees.
 """
 
 import functools
@@ -12,6 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from otlpp_jax import task
+from surrogate import team_view
 from surrogate.env import observe
 
 A = task.Action
@@ -21,18 +22,8 @@ FORWARD_DEPTH = 3.0  # agent2d's centre forward waits this far ahead of the ball
 FORWARD_SPACING = 15.0  # ...and at least this far from its teammate,
 FORWARD_MAX_X = 45.0  # ...but no nearer the goal line than this (agent2d's formation)
 
-# Real HFO, --fullstate, base teammate and defenders (issue 2), the server's own counts.
-HFO_REFERENCE = {
-    "noop": dict(
-        episodes=100, goal=0.26, captured=0.46, out_of_bounds=0.16, out_of_time=0.12, cycles=84
-    ),
-    "scripted": dict(
-        episodes=500, goal=0.46, captured=0.45, out_of_bounds=0.08, out_of_time=0.01, cycles=90
-    ),
-    "random": dict(
-        episodes=200, goal=0.26, captured=0.66, out_of_bounds=0.09, out_of_time=0.00, cycles=70
-    ),
-}
+# Where an episode ends: the ball's x (metres) before the last step, in zones split here.
+END_ZONE_EDGES = (30.0, 40.0, 47.0)
 OUTCOMES = {
     "goal": task.Status.GOAL,
     "captured": task.Status.CAPTURED_BY_DEFENSE,
@@ -115,57 +106,160 @@ def random_policy(key, hfo):
     return jnp.where(has_ball(hfo), with_ball, without_ball).astype(jnp.int32)
 
 
-POLICIES = {"noop": noop_policy, "scripted": scripted_policy, "random": random_policy}
+def passer_policy(key, hfo):
+    """With the ball: SHOOT within 14 m of goal, else PASS half the time and LONG_DRIBBLE the
+    other half; without it HFO's MOVE (the teammate gets the ball often, the agent runs far)."""
+    dribble = jnp.where(jax.random.uniform(key) < 0.5, A.PASS, A.LONG_DRIBBLE)
+    with_ball = jnp.where(goal_distance(hfo) < SHOOT_DISTANCE, A.SHOOT, dribble)
+    return jnp.where(has_ball(hfo), with_ball, move(hfo)).astype(jnp.int32)
 
 
-@functools.partial(jax.jit, static_argnames=("env", "policy", "num_episodes", "max_steps"))
-def _play(key, env, params, policy, num_episodes, max_steps):
-    """One episode per env: status and length (cycles, steps) of each. Steps until every env
-    has finished (or `max_steps`), so the batch costs its longest episode, not `max_steps`."""
+def chaser_policy(key, hfo):
+    """Held out of the fit: with the ball SHOOT within 20 m, else SHORT_DRIBBLE; without it
+    GO_TO_BALL, whoever is nearer (the agent and teammate contest every loose ball)."""
+    with_ball = jnp.where(goal_distance(hfo) < 20.0, A.SHOOT, A.SHORT_DRIBBLE)
+    return jnp.where(has_ball(hfo), with_ball, A.GO_TO_BALL).astype(jnp.int32)
+
+
+POLICIES = {
+    "noop": noop_policy,
+    "scripted": scripted_policy,
+    "random": random_policy,
+    "passer": passer_policy,
+    "chaser": chaser_policy,
+}
+# Measured in real HFO but not fitted to: the check that the fit did not learn the fitted
+# policies by heart.
+HELD_OUT_POLICIES = ("chaser",)
+
+
+def end_zone(ball_x):
+    """Index of END_ZONE_EDGES' zone the ball's x (metres) lies in."""
+    return jnp.searchsorted(jnp.asarray(END_ZONE_EDGES), ball_x)
+
+
+@functools.partial(jax.jit, static_argnames=("env", "policy", "episodes_per_env", "max_steps"))
+def play(
+    key, env, params, policy, episode_ids, episodes_per_env=1, max_steps=None, policy_params=None
+):
+    """The first `episodes_per_env` episodes of every env, each env with its own `params`
+    (leaves with a leading env axis). Returns per env (leading axis) a dict: `outcomes`, how
+    many ended in each of OUTCOMES; `cycles` and `steps`, their total length; `team_view`,
+    the sums of their in-trial transitions; `actions`, how often each action was chosen;
+    `end_zones`, per outcome how many ended with the ball in each of END_ZONE_EDGES' zones.
+
+    `policy(key, hfo_features)` acts, or `policy(policy_params, key, hfo_features)` when
+    `policy_params` is given (a learned policy's weights, traced). Env i's randomness is drawn
+    from `fold_in(key, episode_ids[i])`, so envs that share an id see the same first start
+    and noise (common random numbers: the fit compares candidates on the same episodes).
+    Steps until every env has finished its episodes (or `max_steps`, default 1,000 an
+    episode), so the batch costs its slowest env: several episodes per env waste less of the
+    batch on waiting than one."""
+    act = policy if policy_params is None else functools.partial(policy, policy_params)
+    max_steps = max_steps or 1000 * episodes_per_env
     reset_key, key = jax.random.split(key)
-    _, states = jax.vmap(env.reset, in_axes=(0, None))(
-        jax.random.split(reset_key, num_episodes), params
-    )
-    features = jax.vmap(lambda s: observe(s)[1])(states)
+    keys_of = jax.vmap(jax.random.fold_in, in_axes=(None, 0))
+    _, states = jax.vmap(env.reset)(keys_of(reset_key, episode_ids), params)
+    num_envs = episode_ids.shape[0]
+    ends = jnp.asarray(list(OUTCOMES.values()))
 
     def running(carry):
-        step, _, _, _, status, _, _ = carry
-        return (step < max_steps) & jnp.any(status == task.Status.IN_GAME)
+        step, _, done, _ = carry
+        return (step < max_steps) & jnp.any(done < episodes_per_env)
 
     def body(carry):
-        step, key, states, features, status, cycles, steps = carry
-        key, step_key = jax.random.split(key)
-        policy_keys, env_keys = jnp.split(jax.random.split(step_key, 2 * num_episodes), 2)
-        actions = jax.vmap(policy)(policy_keys, features)
-        _, states, _, _, _, info = jax.vmap(env.step, in_axes=(0, 0, 0, None))(
-            env_keys, states, actions, params
+        step, states, done, totals = carry
+        features = jax.vmap(lambda s: observe(s)[1])(states)
+        env_keys = jax.vmap(jax.random.split)(keys_of(jax.random.fold_in(key, step), episode_ids))
+        actions = jax.vmap(act)(env_keys[:, 0], features)
+        _, states, _, _, _, info = jax.vmap(env.step)(env_keys[:, 1], states, actions, params)
+        counting = done < episodes_per_env
+        ended = counting & (info["status"] != task.Status.IN_GAME)
+        # As in real HFO, where a trial's last state is never seen: in-trial pairs only.
+        in_trial = counting & (info["status"] == task.Status.IN_GAME)
+        terms = team_view.terms(
+            task.select_features(features), task.select_features(info["hfo_features"])
         )
-        first_end = (status == task.Status.IN_GAME) & (info["status"] != task.Status.IN_GAME)
-        status = jnp.where(first_end, info["status"], status)
-        cycles = jnp.where(first_end, info["episode_cycles"], cycles)
-        steps = jnp.where(first_end, info["episode_steps"], steps)
-        return step + 1, key, states, info["hfo_features"], status, cycles, steps
+        outcome = ended[:, None] & (info["status"][:, None] == ends)
+        ball_x = task.unnormalize(features[:, task.FEATURE_INDEX["ball_x"]], *task.X_RANGE)
+        zone = jax.nn.one_hot(end_zone(ball_x), len(END_ZONE_EDGES) + 1, dtype=jnp.int32)
+        added = {
+            "outcomes": outcome,
+            "cycles": jnp.where(ended, info["episode_cycles"], 0),
+            "steps": jnp.where(ended, info["episode_steps"], 0),
+            "team_view": jnp.where(in_trial[:, None], terms, 0.0),
+            "actions": jax.nn.one_hot(actions, task.NUM_ACTIONS, dtype=jnp.int32)
+            * counting[:, None],
+            "end_zones": outcome[:, :, None] * zone[:, None, :],
+        }
+        totals = jax.tree.map(lambda t, a: t + a.astype(t.dtype), totals, added)
+        return step + 1, states, done + ended, totals
 
-    zeros = jnp.zeros(num_episodes, jnp.int32)
-    carry = (jnp.int32(0), key, states, features, zeros, zeros, zeros)
-    *_, status, cycles, steps = jax.lax.while_loop(running, body, carry)
-    return status, cycles, steps
+    zeros = jnp.zeros(num_envs, jnp.int32)
+    totals = {
+        "outcomes": jnp.zeros((num_envs, len(OUTCOMES)), jnp.int32),
+        "cycles": zeros,
+        "steps": zeros,
+        "team_view": jnp.zeros((num_envs, team_view.NUM_TERMS), jnp.float32),
+        "actions": jnp.zeros((num_envs, task.NUM_ACTIONS), jnp.int32),
+        "end_zones": jnp.zeros((num_envs, len(OUTCOMES), len(END_ZONE_EDGES) + 1), jnp.int32),
+    }
+    *_, totals = jax.lax.while_loop(running, body, (jnp.int32(0), states, zeros, totals))
+    return totals
 
 
-def outcomes(env, params, policy_name, num_episodes=400, seed=0, max_steps=1000):
-    """Outcome fractions and mean episode length (cycles and agent steps) for a named policy."""
+def broadcast(params, num_envs):
+    """`params` of one env repeated over a leading axis of `num_envs` envs."""
+    return jax.tree.map(
+        lambda x: jnp.broadcast_to(jnp.asarray(x), (num_envs, *jnp.shape(x))), params
+    )
+
+
+def check_policy(policy_name):
+    """ValueError naming the valid policies unless `policy_name` is one."""
     if policy_name not in POLICIES:
         raise ValueError(f"unknown policy {policy_name!r}; valid: {sorted(POLICIES)}")
-    status, cycles, steps = _play(
-        jax.random.key(seed), env, params, POLICIES[policy_name], num_episodes, max_steps
+
+
+def outcomes(
+    env, params, policy_name, num_episodes=400, seed=0, episodes_per_env=1, max_steps=None
+):
+    """The fidelity row (`summarize`) of a named policy over `num_episodes` episodes, played
+    `episodes_per_env` after another in each of `num_episodes / episodes_per_env` envs."""
+    check_policy(policy_name)
+    if num_episodes % episodes_per_env:
+        raise ValueError(
+            f"num_episodes={num_episodes} is not a multiple of episodes_per_env={episodes_per_env}"
+        )
+    num_envs = num_episodes // episodes_per_env
+    totals = play(
+        jax.random.key(seed),
+        env,
+        broadcast(params, num_envs),
+        POLICIES[policy_name],
+        jnp.arange(num_envs),
+        episodes_per_env,
+        max_steps,
     )
-    status, cycles, steps = np.asarray(status), np.asarray(cycles), np.asarray(steps)
-    finished = status != task.Status.IN_GAME
-    result = {name: float(np.mean(status[finished] == s)) for name, s in OUTCOMES.items()}
+    return summarize({name: np.asarray(x).sum(axis=0) for name, x in totals.items()})
+
+
+def summarize(totals):
+    """The fidelity row of pooled episodes (`play`'s totals summed over envs): outcome
+    fractions, mean cycles and steps, and the pooled team-view sums, action counts and end
+    zones."""
+    episodes = int(np.sum(totals["outcomes"]))
+    fractions = np.asarray(totals["outcomes"]) / max(episodes, 1)
+    result = {name: float(f) for name, f in zip(OUTCOMES, fractions, strict=True)}
     result.update(
-        episodes=int(finished.sum()),
-        unfinished=int((~finished).sum()),
-        cycles=float(cycles[finished].mean()),
-        steps=float(steps[finished].mean()),
+        episodes=episodes,
+        cycles=float(totals["cycles"]) / max(episodes, 1),
+        steps=float(totals["steps"]) / max(episodes, 1),
+        team_view=[float(v) for v in totals["team_view"]],
+        actions=[int(v) for v in totals["actions"]],
+        end_zones={
+            name: [int(v) for v in row]
+            for name, row in zip(OUTCOMES, totals["end_zones"], strict=True)
+        },
     )
     return result

@@ -10,7 +10,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from otlpp_jax import task
-from surrogate import controllers, physics, rules
+from surrogate import controllers, fitted, physics, rules
 from surrogate.features import AGENT, DEFENDER, GOALIE, TEAMMATE
 
 GOALIE_MAX_Y = task.GOAL_HALF_WIDTH - 0.5
@@ -29,6 +29,20 @@ class DefenseParams:
     goalie_line_x: float = 49.8  # the goalie guards on this line...
     goalie_pivot_x: float = 59.5  # ...where it meets the line from this point behind goal to ball
     goalie_slack: float = 2.0  # the goalie comes out unless attackers are this much faster
+
+
+# The defence real HFO's base goalie and defender play: as designed, with the committed fit.
+FITTED_DEFENSE = DefenseParams().replace(**fitted.values().get("defense", {}))
+# Valid range of every DefenseParams field (the box the fit searches).
+DEFENSE_BOUNDS = {
+    "block_fraction": (0.1, 0.8),
+    "block_max_x": (40.0, 52.0),
+    "press_cycles": (0.0, 10.0),
+    "chase_slack": (-3.0, 8.0),
+    "goalie_line_x": (47.0, 52.0),
+    "goalie_pivot_x": (53.0, 65.0),
+    "goalie_slack": (-3.0, 6.0),
+}
 
 
 def goalie_command(state, params, intercept_points, reach_cycles):

@@ -14,7 +14,7 @@ from flax import struct
 
 from otlpp_jax import task
 from surrogate import actions, controllers, defense, features, physics, rules, styles, teammate
-from surrogate.defense import DefenseParams
+from surrogate.defense import FITTED_DEFENSE, DefenseParams
 from surrogate.features import AGENT, DEFENDER, GOALIE
 
 NUM_PLAYERS = 4
@@ -24,10 +24,12 @@ MAX_CYCLES = 1000  # bin/HFO --frames-per-trial
 
 @struct.dataclass
 class EnvParams:
-    """Everything that varies between envs of one batch: the teammate and the rules."""
+    """Everything that varies between envs of one batch: the teammate, the defence, how the
+    agent's actions behave, and the rules."""
 
     style: styles.TeammateStyle
-    defense: DefenseParams = DefenseParams()
+    defense: DefenseParams = FITTED_DEFENSE
+    agent: actions.ActionParams = actions.FITTED_ACTIONS
     max_untouched: int = MAX_UNTOUCHED
     max_cycles: int = MAX_CYCLES
 
@@ -92,7 +94,7 @@ def _simulate_cycle(key, state, agent_action, params):
     shot = controllers.best_shot(
         state.ball_pos, state.pos[jnp.array([GOALIE, DEFENDER])], defense.REACH_RADII
     )
-    agent = actions.agent_command(agent_action, state, points, shot)
+    agent = actions.agent_command(agent_action, state, points, shot, params.agent)
     mate = teammate.teammate_command(pass_key, state, params.style, points, cycles, shot)
     goalie = defense.goalie_command(state, params.defense, points, cycles)
     defender = defense.defender_command(state, params.defense, points, cycles)
@@ -140,6 +142,13 @@ class HalfField2v2:
 
     num_actions = task.NUM_ACTIONS
     observation_shape = (task.NUM_FEATURES,)
+
+    # Stateless: every instance is the same env, so jit caches keyed on it are shared.
+    def __eq__(self, other):
+        return type(other) is type(self)
+
+    def __hash__(self):
+        return hash(type(self))
 
     def reset(self, key, params):
         """A new trial: (obs, state)."""

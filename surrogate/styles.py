@@ -12,6 +12,8 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from surrogate import fitted
+
 
 @struct.dataclass
 class TeammateStyle:
@@ -51,7 +53,8 @@ STYLE_BOUNDS = {
 FIELDS = tuple(f.name for f in dataclasses.fields(TeammateStyle))
 assert set(FIELDS) == set(STYLE_BOUNDS)
 
-STYLES = {
+# The styles as designed; `otlpp fit` moves agent2d's and helios' toward real HFO (STYLES).
+DESIGNED_STYLES = {
     # Balanced agent2d: shoots from middle range, dribbles toward goal, supports at an angle.
     "agent2d": TeammateStyle(
         shoot_range=20.0,
@@ -137,6 +140,12 @@ STYLES = {
         intercept_margin=-1.0,
         run_power=100.0,
     ),
+}
+
+
+# The named styles: as designed, with the committed fit's values (`surrogate.fidelity`).
+STYLES = {
+    name: style.replace(**fitted.values().get(name, {})) for name, style in DESIGNED_STYLES.items()
 }
 
 

@@ -588,22 +588,43 @@ def total_steps(config):
     )
 
 
-def run(config: ExperimentConfig, out, resume=False, force=False, progress=True, on_chunk=None):
+STAGES = ("library", "cross_play", "identification", "methods")
+
+
+def run(
+    config: ExperimentConfig,
+    out,
+    resume=False,
+    force=False,
+    progress=True,
+    on_chunk=None,
+    stop_after="methods",
+):
     """Run (or resume) the whole protocol into the directory `out`; returns its RunDir.
 
     Bad configs and run directories raise ValueError before anything is compiled. `on_chunk`
     (stage, unit, chunks done) is called after every checkpoint (tests interrupt with it).
+    `stop_after` a stage of STAGES ends the run there (e.g. "library": a library for the
+    bridge), to be continued with `resume`; the report is written after "methods" only.
     """
     if not isinstance(config, ExperimentConfig):
         raise ValueError(f"config must be an ExperimentConfig; got {type(config).__name__}")
+    if stop_after not in STAGES:
+        raise ValueError(f"unknown stage {stop_after!r} to stop after; valid: {', '.join(STAGES)}")
     run = run_dir_lib.prepare(out, config, resume=resume, force=force)
     seed_sharding = sharding.seed_sharding(config.seeds)
     progs = programs(config)
     bar = tqdm(total=total_steps(config), unit="step", unit_scale=True, disable=not progress)
     with bar:
         library = learn_library(config, run, progs, bar, on_chunk)
+        if stop_after == "library":
+            return run
         crossed = cross_play(config, run, progs, library, seed_sharding)
+        if stop_after == "cross_play":
+            return run
         trajectories = identification(config, run, progs, library, seed_sharding, bar)
+        if stop_after == "identification":
+            return run
         rows = run_methods(config, run, progs, library, seed_sharding, bar, on_chunk)
     shutil.rmtree(run / "resume", ignore_errors=True)
     write_results(config, run, rows, crossed, trajectories)

@@ -124,6 +124,7 @@ def test_overrides_from_flags_and_file(tmp_path):
         ),
         (["--set", "library_timesteps=250"], "library_timesteps=250 must be a multiple"),
         (["--set", "colour=red"], "unknown config keys ['colour']"),
+        (["--stop-after", "lunch"], "unknown stage 'lunch' to stop after; valid: library"),
     ],
 )
 def test_bad_input_fails_before_compiling(args, message, tmp_path, monkeypatch):
@@ -267,9 +268,13 @@ def test_interrupted_and_resumed_run_matches(finished, tiny, tmp_path):
             stops.discard((stage, name, chunks))
             raise KeyboardInterrupt
 
-    for _ in range(2):
-        with pytest.raises(KeyboardInterrupt):
-            reproduce.run(tiny, path, resume=path.exists(), progress=False, on_chunk=interrupt)
+    with pytest.raises(KeyboardInterrupt):
+        reproduce.run(tiny, path, progress=False, on_chunk=interrupt)
+    # A run stopped after a stage (the library, for the bridge) continues like any other.
+    reproduce.run(tiny, path, resume=True, progress=False, stop_after="library")
+    assert (path / "library").is_dir() and not (path / "report.md").exists()
+    with pytest.raises(KeyboardInterrupt):
+        reproduce.run(tiny, path, resume=True, progress=False, on_chunk=interrupt)
     reproduce.run(tiny, path, resume=True, progress=False, on_chunk=interrupt)
     for name in ("metrics.json", "cross_play.json", "identification.json"):
         assert json.loads((path / name).read_text()) == json.loads((finished / name).read_text())

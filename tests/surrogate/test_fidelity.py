@@ -1,34 +1,62 @@
-"""The surrogate against real HFO: outcome fractions and episode lengths of fixed policies.
+"""The surrogate against the committed real-HFO reference (`surrogate/data/hfo_reference.json`,
+written by `otlpp calibrate`): every cell, the held-out policies too, has each outcome fraction
+within 0.05 of real HFO and its mean episode length within 15% (`surrogate.fidelity`)."""
 
-Reference figures were measured on real HFO with --fullstate, base teammate and defenders
-(`surrogate.calibration.HFO_REFERENCE`); the surrogate's agent2d style must land within 0.10
-of each outcome fraction and within 30% of the episode length, row by row.
-"""
+import re
 
+import numpy as np
 import pytest
 
-import surrogate
-from surrogate import calibration
+from surrogate import calibration, fidelity
 
-TOLERANCE = 0.10
-LENGTH_TOLERANCE = 0.30
-NUM_EPISODES = 500
+REFERENCE = fidelity.load_reference()
+EPISODES = 1000  # surrogate episodes a cell: a standard error of at most 0.016 a fraction
+CELLS = [(teammate, policy) for teammate, policy, _ in fidelity.cells(REFERENCE)]
 
 
 @pytest.fixture(scope="module")
-def agent2d():
-    return surrogate.make("agent2d")
+def measured():
+    return fidelity.measure(REFERENCE, EPISODES, seed=0)
 
 
-@pytest.mark.parametrize("policy", sorted(calibration.HFO_REFERENCE))
-def test_outcomes_match_real_hfo(agent2d, policy):
-    env, params = agent2d
-    measured = calibration.outcomes(env, params, policy, num_episodes=NUM_EPISODES, seed=0)
-    reference = calibration.HFO_REFERENCE[policy]
-    assert measured["unfinished"] == 0
-    for outcome in calibration.OUTCOMES:
-        assert abs(measured[outcome] - reference[outcome]) <= TOLERANCE, (
-            f"{policy}: {outcome} {measured[outcome]:.2f} vs real HFO {reference[outcome]:.2f}"
-        )
-    ratio = measured["cycles"] / reference["cycles"]
-    assert abs(ratio - 1.0) <= LENGTH_TOLERANCE, f"{policy}: episode length ratio {ratio:.2f}"
+def test_reference_names_its_provenance_and_covers_the_cells():
+    meta = REFERENCE["meta"]
+    assert meta["command"].startswith("otlpp calibrate ")
+    assert re.fullmatch(r"[0-9a-f]{40}", meta["hfo_commit"])
+    assert re.fullmatch(r"\d{4}-\d{2}-\d{2}", meta["date"])
+    assert set(REFERENCE["cells"]) == set(fidelity.COUNTERPARTS)
+    for teammate, policies in REFERENCE["cells"].items():
+        fitted = [p for p, c in policies.items() if not c["held_out"]]
+        held_out = [p for p, c in policies.items() if c["held_out"]]
+        assert len(fitted) >= 4 and held_out, teammate
+        for policy, cell in policies.items():
+            assert cell["episodes"] >= 1000, (teammate, policy)
+            assert cell["held_out"] == (policy in calibration.HELD_OUT_POLICIES)
+            fractions = [cell[o] for o in fidelity.OUTCOMES]
+            assert np.isclose(sum(fractions), 1.0)
+            for outcome in fidelity.OUTCOMES:
+                low, high = cell["ci95"][outcome]
+                assert low <= cell[outcome] <= high
+
+
+@pytest.mark.parametrize("teammate, policy", CELLS)
+def test_surrogate_meets_the_targets(measured, teammate, policy):
+    cell = REFERENCE["cells"][teammate][policy]
+    checks = fidelity.compare(cell, measured[(teammate, policy)])
+    missed = {k: f"real {r:.3f}, surrogate {s:.3f}" for k, (r, s, ok) in checks.items() if not ok}
+    assert not missed, f"{teammate} x {policy}: {missed}"
+
+
+def test_compare_applies_the_tolerances():
+    real = {"goal": 0.5, "captured": 0.3, "out_of_bounds": 0.1, "out_of_time": 0.1, "cycles": 100}
+    near = {
+        "goal": 0.54,
+        "captured": 0.27,
+        "out_of_bounds": 0.1,
+        "out_of_time": 0.09,
+        "cycles": 114,
+    }
+    far = {**near, "goal": 0.56, "cycles": 84}
+    assert all(ok for *_, ok in fidelity.compare(real, near).values())
+    checks = fidelity.compare(real, far)
+    assert not checks["goal"][2] and not checks["cycles"][2] and checks["captured"][2]

@@ -1,0 +1,267 @@
+"""What the surrogate answers to: real-HFO measurements of fixed policies, as one data file.
+
+`data/hfo_reference.json` (written by `otlpp calibrate`) holds, for each real teammate and fixed
+policy of `calibration.POLICIES`: outcome fractions with Wilson intervals, episode lengths, and
+what the team model sees (`surrogate.team_view`). `measure` plays the same policies in the
+surrogate with each teammate's counterpart style (`COUNTERPARTS`); `compare` says, cell by cell,
+whether each figure lies within its target (`OUTCOME_TOLERANCE`, `LENGTH_TOLERANCE`).
+"""
+
+import json
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import surrogate
+from surrogate import calibration
+from surrogate.env import HalfField2v2
+
+REFERENCE_PATH = Path(__file__).parent / "data" / "hfo_reference.json"
+POLICIES_PATH = Path(__file__).parent / "data" / "hfo_policies.json"  # otlpp policy-fidelity
+# The surrogate style that stands for each teammate real HFO has offline.
+COUNTERPARTS = {"base": "agent2d", "helios": "helios"}
+OUTCOME_TOLERANCE = 0.05  # each outcome fraction within this of real HFO...
+LENGTH_TOLERANCE = 0.15  # ...and the mean episode length within this fraction
+POLICY_TOLERANCE = 0.10  # a learned policy's real goal fraction within this of its surrogate one
+IDENTIFICATION_TARGET = 0.90  # share of PLASTIC-Policy runs that pick the counterpart entry
+OUTCOMES = tuple(calibration.OUTCOMES)
+EPISODES_PER_ENV = 8  # episodes each surrogate env plays in a row (less waiting on the slowest)
+ENV = HalfField2v2()
+
+
+def load_reference(path=REFERENCE_PATH):
+    """The real-HFO reference data file; ValueError naming the file when missing or malformed."""
+    path = Path(path)
+    try:
+        reference = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as error:
+        raise ValueError(
+            f"cannot read the real-HFO reference {path}: {error}; write one with `otlpp "
+            "calibrate --out DIR --write-reference PATH`"
+        ) from error
+    for key in ("meta", "cells"):
+        if key not in reference:
+            raise ValueError(f"{path} is not a real-HFO reference file: no {key!r}")
+    return reference
+
+
+def cells(reference, held_out=None):
+    """(teammate, policy, cell) for every cell of `reference`; `held_out` True/False keeps
+    only the cells held out of the fit / used by it, None all."""
+    for teammate, policies in reference["cells"].items():
+        for policy, cell in policies.items():
+            if held_out is None or cell.get("held_out", False) == held_out:
+                yield teammate, policy, cell
+
+
+def compare(real, measured):
+    """Per outcome and for the episode length: (real, surrogate, within target) of a cell."""
+    rows = {}
+    for outcome in OUTCOMES:
+        difference = abs(measured[outcome] - real[outcome])
+        rows[outcome] = (real[outcome], measured[outcome], difference <= OUTCOME_TOLERANCE)
+    ratio = measured["cycles"] / real["cycles"]
+    rows["cycles"] = (real["cycles"], measured["cycles"], abs(ratio - 1.0) <= LENGTH_TOLERANCE)
+    return rows
+
+
+def measure_params(params_by_cell, episodes, key):
+    """Rows (`calibration.summarize`) of `episodes` episodes for each cell and each params
+    candidate: `params_by_cell` maps (teammate, policy) to EnvParams with a leading candidate
+    axis; returns {(teammate, policy): [row per candidate]}. One program call per policy
+    (cells x candidates x envs, each env playing EPISODES_PER_ENV episodes), every candidate
+    on the same episodes (common random numbers)."""
+    envs = -(-episodes // EPISODES_PER_ENV)
+    by_policy = {}
+    for (teammate, policy), params in params_by_cell.items():
+        by_policy.setdefault(policy, []).append((teammate, params))
+    rows = {}
+    for policy, cells_ in by_policy.items():
+        count = jax.tree.leaves(cells_[0][1])[0].shape[0]
+        params = jax.tree.map(
+            lambda *xs: jnp.repeat(jnp.concatenate(xs), envs, axis=0), *(p for _, p in cells_)
+        )
+        totals = calibration.play(
+            jax.random.fold_in(key, list(calibration.POLICIES).index(policy)),
+            ENV,
+            params,
+            calibration.POLICIES[policy],
+            jnp.tile(jnp.arange(envs), count * len(cells_)),
+            EPISODES_PER_ENV,
+        )
+        # env order: cell, candidate, env
+        totals = {
+            name: np.asarray(x).reshape(len(cells_), count, envs, *x.shape[1:]).sum(axis=2)
+            for name, x in totals.items()
+        }
+        for i, (teammate, _) in enumerate(cells_):
+            rows[(teammate, policy)] = [
+                calibration.summarize({name: x[i, c] for name, x in totals.items()})
+                for c in range(count)
+            ]
+    return rows
+
+
+def measure(reference, episodes=2000, seed=0, held_out=None):
+    """The surrogate's row for every cell of `reference` (or its fitted / held-out ones),
+    each teammate played by its counterpart style: {(teammate, policy): row}."""
+    params = {
+        (teammate, policy): calibration.broadcast(surrogate.make(COUNTERPARTS[teammate])[1], 1)
+        for teammate, policy, _ in cells(reference, held_out)
+    }
+    rows = measure_params(params, episodes, jax.random.key(seed))
+    return {cell: per_candidate[0] for cell, per_candidate in rows.items()}
+
+
+def report(reference, sources):
+    """Markdown: each cell's real outcome fractions and length, then each of `sources`
+    ({label: {(teammate, policy): row}}) with a check mark where a figure meets its target."""
+    lines = [
+        "| teammate | policy | source | " + " | ".join(OUTCOMES) + " | cycles |",
+        "|---" * (len(OUTCOMES) + 4) + "|",
+    ]
+    for teammate, policy, cell in cells(reference):
+        name = f"{policy} (held out)" if cell.get("held_out") else policy
+        lo_hi = [
+            f"{cell[o]:.2f} ({cell['ci95'][o][0]:.2f}-{cell['ci95'][o][1]:.2f})" for o in OUTCOMES
+        ]
+        lines.append(
+            f"| {teammate} | {name} | real HFO, {cell['episodes']} episodes | "
+            + " | ".join(lo_hi)
+            + f" | {cell['cycles']:.0f} |"
+        )
+        for label, rows in sources.items():
+            row = rows[(teammate, policy)]
+            checks = compare(cell, row)
+            marks = [f"{row[o]:.2f}" + (" ✓" if checks[o][2] else " ✗") for o in OUTCOMES]
+            length = f"{row['cycles']:.0f}" + (" ✓" if checks["cycles"][2] else " ✗")
+            lines.append(f"| | | {label} | " + " | ".join(marks) + f" | {length} |")
+    return "\n".join(lines) + "\n"
+
+
+def _fraction(cell, outcome="goal"):
+    low, high = cell["ci95"][outcome]
+    return f"{cell[outcome]:.2f} ({low:.2f}-{high:.2f})"
+
+
+def policy_report(data):
+    """Markdown of a learned-policy fidelity data file (`otlpp policy-fidelity`): each entry's
+    goal fraction in both simulators, what it did and where its episodes ended, and which
+    entry PLASTIC-Policy picked with each real teammate."""
+    lines = [
+        "| library entry | real teammate | surrogate goal | real HFO goal | difference | "
+        "within 0.10 | real captured | episodes (surrogate / real) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for row in data["policies"]:
+        real, sim = row["real"], row["surrogate"]
+        difference = real["goal"] - sim["goal"]
+        ok = "✓" if abs(difference) <= POLICY_TOLERANCE else "✗"
+        lines.append(
+            f"| {row['entry']} | {row['teammate']} | {_fraction(sim)} | {_fraction(real)} | "
+            f"{difference:+.2f} | {ok} | {real['captured']:.2f} | "
+            f"{sim['episodes']} / {real['episodes']} |"
+        )
+    names = list(data["policies"][0]["real"]["actions"]) if data["policies"] else []
+    lines += ["", "Actions chosen (share of steps), surrogate / real HFO:", ""]
+    lines += [
+        "| entry | teammate | " + " | ".join(names) + " |",
+        "|---|---|" + "---|" * len(names),
+    ]
+    for row in data["policies"]:
+        shares = [
+            f"{row['surrogate']['actions'][a]:.2f} / {row['real']['actions'][a]:.2f}" for a in names
+        ]
+        lines.append(f"| {row['entry']} | {row['teammate']} | " + " | ".join(shares) + " |")
+    edges = data["meta"]["end_zone_edges"]
+    zones = [f"x < {edges[0]:g}"]
+    zones += [f"{lo:g}-{hi:g}" for lo, hi in zip(edges[:-1], edges[1:], strict=True)]
+    zones += [f"x > {edges[-1]:g}"]
+    lines += [
+        "",
+        "Where episodes ended: share of episodes by outcome and the ball's x (metres), "
+        "surrogate / real HFO:",
+        "",
+        "| entry | teammate | outcome | " + " | ".join(zones) + " |",
+        "|---|---|---|" + "---|" * len(zones),
+    ]
+    for row in data["policies"]:
+        for outcome in OUTCOMES:
+            sim, real = row["surrogate"]["end_zones"][outcome], row["real"]["end_zones"][outcome]
+            cells_ = " | ".join(f"{a:.2f} / {b:.2f}" for a, b in zip(sim, real, strict=True))
+            lines.append(f"| {row['entry']} | {row['teammate']} | {outcome} | {cells_} |")
+    lines += [
+        "",
+        "| real teammate | PLASTIC-Policy runs | games a run | picked the counterpart | target |",
+        "|---|---|---|---|---|",
+    ]
+    for teammate, result in data["identification"].items():
+        picks = ", ".join(f"{name} {n}" for name, n in sorted(_count(result["picks"]).items()))
+        lines.append(
+            f"| {teammate} | {len(result['picks'])} ({picks}) | {result['games']} | "
+            f"{result['correct']:.0%} ({result['counterpart']}) | {IDENTIFICATION_TARGET:.0%} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def _count(items):
+    counts = {}
+    for item in items:
+        counts[item] = counts.get(item, 0) + 1
+    return counts
+
+
+def page(reference, fit, policies=None):
+    """The docs page on the surrogate's fidelity, from the data files alone: the reference
+    cells before and after the fit (the fit's own check rows), what was fitted, and the
+    learned-policy fidelity and identification (`policy_report`) when measured."""
+    meta, fit_meta = reference["meta"], fit["meta"]
+    check = {tuple(name.split("/")): rows for name, rows in fit["check"].items()}
+    sources = {
+        f"surrogate as designed ({fit_meta['loss']['check_episodes_per_cell']} episodes)": {
+            cell: rows["designed"] for cell, rows in check.items()
+        },
+        "surrogate fitted": {cell: rows["fitted"] for cell, rows in check.items()},
+    }
+    values = "; ".join(
+        f"{group}: " + ", ".join(f"{k} {v:.2f}" for k, v in fields.items())
+        for group, fields in fit["values"].items()
+    )
+    lines = [
+        "# The surrogate and its fidelity to real HFO",
+        "",
+        "Generated by `otlpp fidelity --page docs/fidelity.md` from `surrogate/data/`; do not "
+        "edit by hand.",
+        "",
+        "## Real HFO's reference cells",
+        "",
+        f"`{meta['command']}` (HFO {meta['hfo_commit'][:10]}, {meta['date']}; {meta['setting']}).",
+        f"Targets: each outcome within {OUTCOME_TOLERANCE} of real HFO (✓), the mean episode "
+        f"length within {LENGTH_TOLERANCE:.0%}. Held-out policies were not fitted to. Real "
+        "fractions with their 95% Wilson intervals.",
+        "",
+        report(reference, sources),
+        "## The fit",
+        "",
+        f"`{fit_meta['command']}` ({fit_meta['date']}): {fit_meta['search']['method']} search, "
+        f"{fit_meta['search']['generations']} generations of {fit_meta['search']['population']} "
+        f"candidates, {fit_meta['search']['episodes_per_cell']} episodes a cell; mean loss over "
+        f"the fitted cells {fit_meta['loss']['designed']:.2f} as designed, "
+        f"{fit_meta['loss']['fitted']:.2f} fitted.",
+        "",
+        f"Fitted: {values}.",
+        "",
+        "Free: " + "; ".join(f"{k}: {v}" for k, v in fit_meta["free"].items()) + ".",
+        "",
+    ]
+    if policies is not None:
+        lines += [
+            "## Learned policies and identification in real HFO",
+            "",
+            f"`{policies['meta']['command']}` ({policies['meta']['date']}).",
+            "",
+            policy_report(policies),
+        ]
+    return "\n".join(lines)

@@ -1,0 +1,248 @@
+"""Fit the surrogate to real HFO (`otlpp fit`): a cross-entropy search over the agent2d and
+helios styles, the defence and the agent's kick actions against the reference file
+(`surrogate.fidelity`).
+
+A candidate is one value per `FITTED` parameter, in [0, 1] of its range. Every generation
+plays each fitted cell (real teammate x fixed policy, `held_out` cells excluded) with every
+candidate on the same episodes (common random numbers: one program per policy, the candidates
+on a vmapped axis), scores the candidates by `loss`, and moves the search distribution to the
+best quarter. The result is `data/fitted.json`, which `surrogate.styles`, `surrogate.defense`
+and `surrogate.actions` read: the fitted values, the losses before and after, and which
+parameters stayed free.
+"""
+
+import datetime
+import json
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from tqdm import tqdm
+
+from surrogate import actions, defense, fidelity, fitted, styles, team_view
+from surrogate.env import EnvParams
+
+FIT_PATH = fitted.FIT_PATH
+# What the search moves: the styles of the two teammates HFO has offline, the defence they
+# both play against, and how the agent's kick actions behave. The rest stays as designed;
+# physics is rcssserver's.
+FITTED_STYLE_FIELDS = (
+    "shoot_range",
+    "shot_safety",
+    "pass_tendency",
+    "dribble_distance",
+    "dribble_safety",
+    "support_depth",
+    "support_width",
+    "marking_response",
+    "intercept_margin",
+    "run_power",
+)
+FITTED_DEFENSE_FIELDS = ("block_fraction", "press_cycles", "chase_slack", "goalie_slack")
+FITTED_ACTION_FIELDS = tuple(actions.ACTION_BOUNDS)
+FITTED = tuple(
+    [(name, field) for name in fidelity.COUNTERPARTS.values() for field in FITTED_STYLE_FIELDS]
+    + [("defense", field) for field in FITTED_DEFENSE_FIELDS]
+    + [("actions", field) for field in FITTED_ACTION_FIELDS]
+)
+GROUPS = {  # the designed values and the search box of every group of parameters
+    "defense": (defense.DefenseParams(), defense.DEFENSE_BOUNDS),
+    "actions": (actions.ActionParams(), actions.ACTION_BOUNDS),
+    **{name: (style, styles.STYLE_BOUNDS) for name, style in styles.DESIGNED_STYLES.items()},
+}
+OUTCOMES = fidelity.OUTCOMES
+VIEW_WEIGHT = 0.5  # the team view counts half as much as outcomes and lengths
+SHARE_TOLERANCE = 0.05  # a context's share of transitions
+SPEED_TOLERANCE = 0.15  # relative error of the teammate's mean speed in a context
+
+
+def bounds(group, field):
+    """The search range of one FITTED parameter."""
+    return GROUPS[group][1][field]
+
+
+def designed_values():
+    """The FITTED parameters as designed (before any fit), in [0, 1] of their ranges."""
+    values = []
+    for group, field in FITTED:
+        low, high = bounds(group, field)
+        values.append((getattr(GROUPS[group][0], field) - low) / (high - low))
+    return np.clip(np.array(values, np.float64), 0.0, 1.0)
+
+
+def physical(unit_values):
+    """{group: {field: value}} of one candidate given in [0, 1] of each range."""
+    result = {}
+    for (group, field), u in zip(FITTED, np.asarray(unit_values, np.float64), strict=True):
+        low, high = bounds(group, field)
+        result.setdefault(group, {})[field] = float(low + np.clip(u, 0.0, 1.0) * (high - low))
+    return result
+
+
+def env_params(candidates, teammate):
+    """EnvParams of every candidate (leading axis) with `teammate`'s counterpart style."""
+    name = fidelity.COUNTERPARTS[teammate]
+    candidates = jnp.asarray(candidates, jnp.float32)
+    count = candidates.shape[0]
+
+    def column(group, field, default):
+        if (group, field) in FITTED:
+            low, high = bounds(group, field)
+            return low + jnp.clip(candidates[:, FITTED.index((group, field))], 0, 1) * (high - low)
+        return jnp.full(count, default, jnp.float32)
+
+    def group(kind, group_name):
+        designed = GROUPS[group_name][0]
+        return kind(
+            **{f: column(group_name, f, getattr(designed, f)) for f in GROUPS[group_name][1]}
+        )
+
+    return EnvParams(
+        style=group(styles.TeammateStyle, name),
+        defense=group(defense.DefenseParams, "defense"),
+        agent=group(actions.ActionParams, "actions"),
+        max_untouched=jnp.full(count, EnvParams.max_untouched, jnp.int32),
+        max_cycles=jnp.full(count, EnvParams.max_cycles, jnp.int32),
+    )
+
+
+def measure(candidates, reference, episodes, key, held_out=False):
+    """Every candidate's row for each cell of `reference` (fitted cells, or the held-out
+    ones): {(teammate, policy): [row per candidate]} (`fidelity.measure_params`)."""
+    candidates = np.atleast_2d(candidates)
+    params = {
+        (teammate, policy): env_params(candidates, teammate)
+        for teammate, policy, _ in fidelity.cells(reference, held_out=held_out)
+    }
+    return fidelity.measure_params(params, episodes, key)
+
+
+def view_residuals(real_view, measured_view):
+    """Team-view residuals in tolerance units: each context's share, and its mean speed."""
+    real = team_view.summarize(real_view)["contexts"]
+    measured = team_view.summarize(measured_view)["contexts"]
+    residuals = []
+    for context in team_view.CONTEXTS:
+        r, m = real[context], measured[context]
+        residuals.append((m["share"] - r["share"]) / SHARE_TOLERANCE)
+        speed = max(r["speed"]["mean"], 0.05)
+        residuals.append((m["speed"]["mean"] - speed) / (SPEED_TOLERANCE * speed))
+    return np.array(residuals)
+
+
+def cell_loss(real, row):
+    """One cell's loss: squared residuals in units of each target's tolerance."""
+    outcomes = np.array([(row[o] - real[o]) / fidelity.OUTCOME_TOLERANCE for o in OUTCOMES])
+    length = np.log(row["cycles"] / real["cycles"]) / fidelity.LENGTH_TOLERANCE
+    view = view_residuals(real["team_view"], row["team_view"])
+    return float(np.sum(outcomes**2) + length**2 + VIEW_WEIGHT * np.mean(view**2))
+
+
+def losses(rows, reference):
+    """Mean cell loss of every candidate over the measured cells."""
+    total = 0.0
+    for (teammate, policy), per_candidate in rows.items():
+        real = reference["cells"][teammate][policy]
+        total = total + np.array([cell_loss(real, row) for row in per_candidate])
+    return total / len(rows)
+
+
+def search(
+    reference,
+    generations=12,
+    population=24,
+    episodes=96,
+    seed=0,
+    initial_spread=0.15,
+    min_spread=0.02,
+    smoothing=0.7,
+    progress=True,
+):
+    """Cross-entropy search from the designed values; returns (best candidate, history).
+
+    Each generation keeps the best quarter of `population` candidates (the current mean is
+    always one of them), on new episodes, and moves the mean and spread toward them."""
+    rng = np.random.default_rng(seed)
+    key = jax.random.key(seed)
+    mean = designed_values()
+    spread = np.full_like(mean, initial_spread)
+    elites = max(2, population // 4)
+    history = []
+    for generation in tqdm(range(generations), desc="fit", disable=not progress):
+        candidates = np.clip(mean + spread * rng.standard_normal((population, mean.size)), 0, 1)
+        candidates[0] = mean
+        scores = losses(
+            measure(candidates, reference, episodes, jax.random.fold_in(key, generation)),
+            reference,
+        )
+        best = candidates[np.argsort(scores)[:elites]]
+        mean = smoothing * best.mean(axis=0) + (1 - smoothing) * mean
+        spread = np.maximum(smoothing * best.std(axis=0) + (1 - smoothing) * spread, min_spread)
+        history.append(
+            {
+                "generation": generation,
+                "mean_loss": float(scores[0]),
+                "best_loss": float(scores.min()),
+            }
+        )
+    return mean, history
+
+
+def run(reference_path, out_path, generations, population, episodes, check_episodes, seed):
+    """`otlpp fit`: search, check before and after on `check_episodes` fresh episodes per
+    cell (held-out cells too), write the fit file, and print the table."""
+    reference = fidelity.load_reference(reference_path)
+    best, history = search(reference, generations, population, episodes, seed)
+    check_key = jax.random.key(seed + 1)
+    candidates = np.stack([designed_values(), best])
+    rows = measure(candidates, reference, check_episodes, check_key)
+    rows.update(measure(candidates, reference, check_episodes, check_key, held_out=True))
+    before = {cell: per[0] for cell, per in rows.items()}
+    after = {cell: per[1] for cell, per in rows.items()}
+    fitted_cells = {
+        c: r for c, r in rows.items() if not reference["cells"][c[0]][c[1]].get("held_out")
+    }
+    loss_before, loss_after = losses(fitted_cells, reference)
+    fit = {
+        "meta": {
+            "command": "otlpp fit " + " ".join(sys.argv[2:]),
+            "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d"),
+            "reference": {"path": str(reference_path), **reference["meta"]},
+            "search": {
+                "method": "cross-entropy",
+                "generations": generations,
+                "population": population,
+                "episodes_per_cell": episodes,
+                "seed": seed,
+                "history": history,
+            },
+            "loss": {
+                "designed": float(loss_before),
+                "fitted": float(loss_after),
+                "check_episodes_per_cell": check_episodes,
+            },
+            "free": {
+                "styles": [f for f in styles.FIELDS if f not in FITTED_STYLE_FIELDS],
+                "defense": [f for f in defense.DEFENSE_BOUNDS if f not in FITTED_DEFENSE_FIELDS],
+                "actions": [f for f in actions.ACTION_BOUNDS if f not in FITTED_ACTION_FIELDS],
+                "physics": "rcssserver's defaults (surrogate.physics)",
+                "unfitted styles": [
+                    s for s in styles.DESIGNED_STYLES if s not in fidelity.COUNTERPARTS.values()
+                ],
+            },
+        },
+        "values": physical(best),
+        "check": {
+            f"{t}/{p}": {
+                source: {k: rows_[(t, p)][k] for k in (*OUTCOMES, "episodes", "cycles", "steps")}
+                for source, rows_ in (("designed", before), ("fitted", after))
+            }
+            for (t, p) in rows
+        },
+    }
+    Path(out_path).write_text(json.dumps(fit, indent=1) + "\n")
+    print(fidelity.report(reference, {"surrogate as designed": before, "surrogate fitted": after}))
+    print(f"loss (mean over fitted cells): designed {loss_before:.2f}, fitted {loss_after:.2f}")
+    return fit

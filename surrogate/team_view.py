@@ -1,0 +1,100 @@
+"""What the team model sees of a teammate, as statistics both simulators compute alike.
+
+The teammate's per-step displacement (metres) in four contexts of the 12-feature state (the
+agent has the ball; else the teammate within 2 m of it, within 10 m, farther): how often each
+occurs, how far the teammate moves toward the ball and toward the goal, and its speed; plus the
+mean and spread of the 12 features. It is a sum of per-transition terms, so episodes pool
+exactly: the surrogate sums them inside its jitted rollouts (`calibration.play`), the bridge
+per real episode (`hfo_bridge.agents.RecordingAgent`).
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from otlpp_jax import task
+
+CONTEXTS = ("agent_has_ball", "teammate_at_ball", "ball_near", "ball_far")
+CONTEXT_EDGES = (2.0, 10.0)  # metres from the teammate to the ball
+MOVES = ("toward_ball", "toward_goal", "speed")  # per-step displacement terms, metres
+MAX_EPISODE_STEPS = 1024  # an episode's transitions are padded to this for one compilation
+STATE = {name: i for i, name in enumerate(task.SELECTED_FEATURE_NAMES)}
+NUM_TERMS = len(CONTEXTS) * (1 + 2 * len(MOVES)) + 2 * task.NUM_FEATURES
+
+
+def _metres(state, name):
+    x = task.unnormalize(state[..., STATE[f"{name}_x"]], *task.X_RANGE)
+    y = task.unnormalize(state[..., STATE[f"{name}_y"]], *task.Y_RANGE)
+    return jnp.stack([x, y], axis=-1)
+
+
+def terms(state, next_state):
+    """Per-transition terms (..., NUM_TERMS) of the sums, for 12-feature states."""
+    me, ball = _metres(state, "self"), _metres(state, "ball")
+    mate, next_mate = _metres(state, "teammate"), _metres(next_state, "teammate")
+    move = next_mate - mate
+    to_ball = ball - mate
+    ball_distance = jnp.linalg.norm(to_ball, axis=-1)
+    toward_ball = jnp.sum(move * to_ball, axis=-1) / jnp.maximum(ball_distance, 1e-6)
+    values = jnp.stack([toward_ball, move[..., 0], jnp.linalg.norm(move, axis=-1)], axis=-1)
+    agent_has_ball = jnp.linalg.norm(ball - me, axis=-1) <= task.KICKABLE_AREA
+    context = jnp.where(
+        agent_has_ball, 0, 1 + jnp.searchsorted(jnp.asarray(CONTEXT_EDGES), ball_distance)
+    )
+    per_context = jnp.concatenate([jnp.ones_like(values[..., :1]), values, values**2], axis=-1)
+    one_hot = jax.nn.one_hot(context, len(CONTEXTS), dtype=per_context.dtype)
+    moves = (one_hot[..., :, None] * per_context[..., None, :]).reshape(*state.shape[:-1], -1)
+    return jnp.concatenate([moves, state, state**2], axis=-1)
+
+
+def sums(states, next_states, valid):
+    """Sums of `terms` over the valid transitions (leading axes), float64 on host."""
+    per_transition = terms(jnp.asarray(states), jnp.asarray(next_states))
+    masked = jnp.where(jnp.asarray(valid)[..., None], per_transition, 0.0)
+    return masked.reshape(-1, NUM_TERMS).sum(axis=0)
+
+
+_jitted_sums = jax.jit(sums)
+
+
+def episode_sums(states, next_states):
+    """The sums of one episode's in-trial transitions (NumPy in, a list out),
+    padded to MAX_EPISODE_STEPS so every episode shares one compilation."""
+    states = np.asarray(states, np.float32).reshape(-1, task.NUM_FEATURES)
+    next_states = np.asarray(next_states, np.float32).reshape(-1, task.NUM_FEATURES)
+    sums = np.zeros(NUM_TERMS)
+    for start in range(0, len(states), MAX_EPISODE_STEPS):
+        chunk = slice(start, start + MAX_EPISODE_STEPS)
+        n = len(states[chunk])
+        pad = ((0, MAX_EPISODE_STEPS - n), (0, 0))
+        valid = np.arange(MAX_EPISODE_STEPS) < n
+        sums += np.asarray(
+            _jitted_sums(np.pad(states[chunk], pad), np.pad(next_states[chunk], pad), valid),
+            np.float64,
+        )
+    return sums.tolist()
+
+
+def summarize(sums):
+    """Readable statistics from pooled sums: per context its share of transitions and the
+    mean and sd of each move term; per feature its mean and sd."""
+    sums = np.asarray(sums, np.float64)
+    width = 1 + 2 * len(MOVES)
+    per_context = sums[: len(CONTEXTS) * width].reshape(len(CONTEXTS), width)
+    total = max(per_context[:, 0].sum(), 1.0)
+    contexts = {}
+    for name, row in zip(CONTEXTS, per_context, strict=True):
+        n = max(row[0], 1.0)
+        mean = row[1 : 1 + len(MOVES)] / n
+        sd = np.sqrt(np.maximum(row[1 + len(MOVES) :] / n - mean**2, 0.0))
+        contexts[name] = {"share": row[0] / total} | {
+            move: {"mean": float(m), "sd": float(s)}
+            for move, m, s in zip(MOVES, mean, sd, strict=True)
+        }
+    feature_sums = sums[len(CONTEXTS) * width :].reshape(2, task.NUM_FEATURES) / total
+    feature_sd = np.sqrt(np.maximum(feature_sums[1] - feature_sums[0] ** 2, 0.0))
+    features = {
+        name: {"mean": float(m), "sd": float(s)}
+        for name, m, s in zip(task.SELECTED_FEATURE_NAMES, feature_sums[0], feature_sd, strict=True)
+    }
+    return {"transitions": int(total), "contexts": contexts, "features": features}

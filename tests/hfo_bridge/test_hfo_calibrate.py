@@ -1,0 +1,148 @@
+"""`otlpp calibrate` without a server: what a recorded episode holds (against the fake),
+how a reference cell pools records, bad input refused before anything starts, and a script
+without a `__main__` guard told so at once instead of restarting servers."""
+
+import subprocess
+import sys
+import textwrap
+import time
+
+import numpy as np
+import pytest
+from hfo_fakes import FakeHFO, FakeServer
+
+from hfo_bridge import agents, calibrate, validate
+from hfo_bridge.env import HFOEnv
+from hfo_bridge.link import LocalLink
+from otlpp_jax import cli, task
+from surrogate import calibration, team_view
+
+A = task.Action
+
+
+def _go_to_goal(key, features):
+    return A.GO_TO_GOAL  # one cycle per step: the k-th observation is the k-th recorded state
+
+
+def test_recorded_episode_holds_actions_end_and_team_view(trace):
+    rows = trace["teammate"] == "base"
+    features, statuses = trace["next_features"][rows], trace["status"][rows]
+    server = FakeServer(9000)
+
+    def connect(spec, port, seed, in_process):
+        return server, HFOEnv(LocalLink(FakeHFO(features, statuses)))
+
+    records = []
+    agent = agents.RecordingAgent(agents.FunctionAgent(_go_to_goal))
+    validate.run_episodes(
+        {"out": ".", "seed": 0}, range(2), agent=agent, on_record=records.append, connect=connect
+    )
+    selected = features[:, list(task.SELECTED_FEATURES)]
+    ends = np.flatnonzero(statuses != task.Status.IN_GAME)
+    # HFO's first observation is the server's current state (index 0); step k observes k.
+    starts = [0, ends[0] + 1]
+    for record, start, end in zip(records, starts, ends[:2], strict=True):
+        steps = end - start + 1
+        assert record["steps"] == steps
+        assert record["actions"] == [steps if a == A.GO_TO_GOAL else 0 for a in A]
+        pairs = np.arange(start, end)  # in-trial (s, s'): every step but the last
+        want = team_view.sums(selected[pairs], selected[pairs + 1], np.ones(len(pairs), bool))
+        np.testing.assert_allclose(record["team_view"], want, rtol=1e-4, atol=1e-3)
+        ball = [
+            task.unnormalize(selected[end, 3], *task.X_RANGE),
+            task.unnormalize(selected[end, 4], *task.Y_RANGE),
+        ]
+        np.testing.assert_allclose(record["end_ball"], ball, atol=1e-3)
+
+
+def test_reference_cell_pools_records():
+    statuses = ["GOAL"] * 3 + ["CAPTURED_BY_DEFENSE"] * 5 + ["OUT_OF_TIME"] * 2
+    records = [
+        {
+            "status": s,
+            "steps": 10 + i,
+            "cycles": 20 + 2 * i,
+            "seconds": 1.0,
+            "actions": [1] * task.NUM_ACTIONS,
+            "team_view": [float(i)] * team_view.NUM_TERMS,
+        }
+        for i, s in enumerate(statuses)
+    ]
+    cell = calibrate.reference_cell(records, "chaser")
+    assert cell["episodes"] == 10 and cell["held_out"]
+    assert (cell["goal"], cell["captured"], cell["out_of_bounds"], cell["out_of_time"]) == (
+        0.3,
+        0.5,
+        0.0,
+        0.2,
+    )
+    assert cell["ci95"]["captured"] == list(validate.wilson_interval(5, 10))
+    cycles = np.array([r["cycles"] for r in records])
+    assert cell["cycles"] == cycles.mean() and cell["cycles_sd"] == pytest.approx(
+        cycles.std(ddof=1)
+    )
+    assert cell["actions"] == [10] * task.NUM_ACTIONS
+    assert cell["team_view"] == [45.0] * team_view.NUM_TERMS
+    assert not calibrate.reference_cell(records, "scripted")["held_out"]
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--policies", "noop", "dance"], "unknown policy 'dance'; valid: \\['chaser'"),
+        (["--teammates", "gliders"], "unknown teammate 'gliders'; valid: base, helios"),
+        (["--episodes", "0"], "--episodes must be positive, got 0"),
+        (["--workers", "0"], "--workers must be >= 1, got 0"),
+        ([], "is not a directory"),
+    ],
+)
+def test_bad_input_is_refused_before_anything_starts(tmp_path, extra, message):
+    out = tmp_path / "cal"
+    argv = ["calibrate", "--hfo-root", str(tmp_path / "nohfo"), "--out", str(out), *extra]
+    with pytest.raises(SystemExit, match=f"otlpp calibrate: .*{message}"):
+        cli.main(argv)
+    assert not out.exists()
+
+
+def test_policies_are_the_surrogates():
+    assert set(calibration.HELD_OUT_POLICIES) < set(calibration.POLICIES)
+    assert len(set(calibration.POLICIES) - set(calibration.HELD_OUT_POLICIES)) >= 4
+
+
+UNGUARDED = {
+    "link": """
+        from hfo_bridge.link import ProcessLink
+
+        class Server:  # what ProcessLink needs of a started server
+            root, config_dir, port, team_name = "/nonexistent", "/nonexistent", 6000, "base_left"
+            log_dir = LOGS
+
+        ProcessLink(Server(), timeout=60)
+    """,
+    "workers": """
+        from hfo_bridge import validate
+
+        validate.run_workers({"out": OUT, "seed": 0, "method": "fixed"}, [0], 1, port=45000)
+    """,
+}
+
+
+@pytest.mark.parametrize("path", sorted(UNGUARDED))
+def test_script_without_main_guard_is_told_at_once(tmp_path, path):
+    """A user's script that starts the bridge at import time: its spawned child imports it
+    again and fails; the parent says so (no retries) and names the fix."""
+    (tmp_path / "logs").mkdir()
+    script = tmp_path / "user_script.py"
+    header = (
+        f"LOGS = __import__('pathlib').Path({str(tmp_path / 'logs')!r})\nOUT = {str(tmp_path)!r}\n"
+    )
+    script.write_text(header + textwrap.dedent(UNGUARDED[path]))
+    start = time.monotonic()
+    result = subprocess.run(
+        [sys.executable, str(script)], capture_output=True, text=True, timeout=120, cwd=tmp_path
+    )
+    assert result.returncode != 0
+    assert "ChildStartError" in result.stderr
+    assert 'keep that code under `if __name__ == "__main__":`' in result.stderr
+    assert result.stderr.count("ChildStartError:") == 1
+    assert time.monotonic() - start < 100
