@@ -223,11 +223,19 @@ def page(reference, fit, policies=None):
         f"surrogate as designed ({fit_meta['loss']['check_episodes_per_cell']} episodes)": {
             cell: rows["designed"] for cell, rows in check.items()
         },
-        "surrogate fitted": {cell: rows["fitted"] for cell, rows in check.items()},
+        "surrogate fitted" if fit["accepted"] else "fit's candidate (rejected)": {
+            cell: rows["fitted"] for cell, rows in check.items()
+        },
     }
     values = "; ".join(
         f"{group}: " + ", ".join(f"{k} {v:.2f}" for k, v in fields.items())
-        for group, fields in fit["values"].items()
+        for group, fields in fit["candidate"].items()
+    )
+    verdict = (
+        "Accepted: the surrogate plays these values."
+        if fit["accepted"]
+        else "Rejected: the candidate raised the loss on the fresh check, so the surrogate "
+        "plays its designed values."
     )
     lines = [
         "# The surrogate and its fidelity to real HFO",
@@ -243,6 +251,7 @@ def page(reference, fit, policies=None):
         "fractions with their 95% Wilson intervals.",
         "",
         report(reference, sources),
+        "",
         "## The fit",
         "",
         f"`{fit_meta['command']}` ({fit_meta['date']}): {fit_meta['search']['method']} search, "
@@ -251,7 +260,9 @@ def page(reference, fit, policies=None):
         f"the fitted cells {fit_meta['loss']['designed']:.2f} as designed, "
         f"{fit_meta['loss']['fitted']:.2f} fitted.",
         "",
-        f"Fitted: {values}.",
+        f"Candidate: {values}.",
+        "",
+        verdict,
         "",
         "Free: " + "; ".join(f"{k}: {v}" for k, v in fit_meta["free"].items()) + ".",
         "",

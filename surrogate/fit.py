@@ -1,14 +1,14 @@
-"""Fit the surrogate to real HFO (`otlpp fit`): a cross-entropy search over the agent2d and
+"""Fit the surrogate to real HFO (`otlpp fit`): a gradient search over the agent2d and
 helios styles, the defence and the agent's kick actions against the reference file
 (`surrogate.fidelity`).
 
 A candidate is one value per `FITTED` parameter, in [0, 1] of its range. Every generation
 plays each fitted cell (real teammate x fixed policy, `held_out` cells excluded) with every
 candidate on the same episodes (common random numbers: one program per policy, the candidates
-on a vmapped axis), scores the candidates by `loss`, and moves the search distribution to the
-best quarter. The result is `data/fitted.json`, which `surrogate.styles`, `surrogate.defense`
-and `surrogate.actions` read: the fitted values, the losses before and after, and which
-parameters stayed free.
+on a vmapped axis), scores them by `losses`, and steps the values down the loss's gradient as
+antithetic evolution strategies estimate it. The result is `data/fitted.json`, which
+`surrogate.styles`, `surrogate.defense` and `surrogate.actions` read: the fitted values, the
+losses before and after, and which parameters stayed free.
 """
 
 import datetime
@@ -19,6 +19,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optax
 from tqdm import tqdm
 
 from surrogate import actions, defense, fidelity, fitted, styles, team_view
@@ -55,7 +56,9 @@ GROUPS = {  # the designed values and the search box of every group of parameter
 OUTCOMES = fidelity.OUTCOMES
 VIEW_WEIGHT = 0.5  # the team view counts half as much as outcomes and lengths
 SHARE_TOLERANCE = 0.05  # a context's share of transitions
-SPEED_TOLERANCE = 0.15  # relative error of the teammate's mean speed in a context
+SPEED_TOLERANCE = 0.15  # relative error of the teammate's mean speed in a context...
+SPEED_FLOOR = 0.2  # ...plus this many metres a step
+VIEW_CAP = 3.0  # no team-view residual counts more than this many tolerances
 
 
 def bounds(group, field):
@@ -120,16 +123,18 @@ def measure(candidates, reference, episodes, key, held_out=False):
 
 
 def view_residuals(real_view, measured_view):
-    """Team-view residuals in tolerance units: each context's share, and its mean speed."""
+    """Team-view residuals in tolerance units, each at most VIEW_CAP in size (a context seen
+    in few transitions has a noisy speed): each context's share, and its mean speed."""
     real = team_view.summarize(real_view)["contexts"]
     measured = team_view.summarize(measured_view)["contexts"]
     residuals = []
     for context in team_view.CONTEXTS:
         r, m = real[context], measured[context]
         residuals.append((m["share"] - r["share"]) / SHARE_TOLERANCE)
-        speed = max(r["speed"]["mean"], 0.05)
-        residuals.append((m["speed"]["mean"] - speed) / (SPEED_TOLERANCE * speed))
-    return np.array(residuals)
+        speed = r["speed"]["mean"]
+        tolerance = SPEED_FLOOR + SPEED_TOLERANCE * speed
+        residuals.append((m["speed"]["mean"] - speed) / tolerance)
+    return VIEW_CAP * np.tanh(np.array(residuals) / VIEW_CAP)
 
 
 def cell_loss(real, row):
@@ -151,43 +156,56 @@ def losses(rows, reference):
 
 def search(
     reference,
-    generations=12,
+    generations=16,
     population=24,
-    episodes=96,
+    episodes=128,
     seed=0,
-    initial_spread=0.15,
-    min_spread=0.02,
-    smoothing=0.7,
+    sigma=0.05,
+    learning_rate=0.03,
     progress=True,
 ):
-    """Cross-entropy search from the designed values; returns (best candidate, history).
+    """Antithetic evolution strategies from the designed values; returns (values, history).
 
-    Each generation keeps the best quarter of `population` candidates (the current mean is
-    always one of them), on new episodes, and moves the mean and spread toward them."""
+    Each generation plays the current values and `population / 2` pairs of them moved by
+    +-sigma along random directions, all on the same episodes (common random numbers: a
+    pair's loss difference is its direction's effect, not the episodes'), estimates the
+    loss's gradient from the pairs and takes an Adam step, staying in [0, 1]."""
     rng = np.random.default_rng(seed)
     key = jax.random.key(seed)
-    mean = designed_values()
-    spread = np.full_like(mean, initial_spread)
-    elites = max(2, population // 4)
+    values = jnp.asarray(designed_values(), jnp.float32)
+    optimizer = optax.adam(learning_rate)
+    opt_state = optimizer.init(values)
+    pairs = max(1, population // 2)
     history = []
     for generation in tqdm(range(generations), desc="fit", disable=not progress):
-        candidates = np.clip(mean + spread * rng.standard_normal((population, mean.size)), 0, 1)
-        candidates[0] = mean
+        directions = rng.standard_normal((pairs, values.size))
+        centre = np.asarray(values, np.float64)
+        candidates = np.concatenate(
+            [centre[None], centre + sigma * directions, centre - sigma * directions]
+        )
         scores = losses(
-            measure(candidates, reference, episodes, jax.random.fold_in(key, generation)),
+            measure(
+                np.clip(candidates, 0, 1), reference, episodes, jax.random.fold_in(key, generation)
+            ),
             reference,
         )
-        best = candidates[np.argsort(scores)[:elites]]
-        mean = smoothing * best.mean(axis=0) + (1 - smoothing) * mean
-        spread = np.maximum(smoothing * best.std(axis=0) + (1 - smoothing) * spread, min_spread)
+        plus, minus = scores[1 : 1 + pairs], scores[1 + pairs :]
+        gradient = ((plus - minus)[:, None] * directions).sum(axis=0) / (2 * sigma * pairs)
+        updates, opt_state = optimizer.update(jnp.asarray(gradient, jnp.float32), opt_state)
+        values = jnp.clip(optax.apply_updates(values, updates), 0.0, 1.0)
         history.append(
-            {
-                "generation": generation,
-                "mean_loss": float(scores[0]),
-                "best_loss": float(scores.min()),
-            }
+            {"generation": generation, "loss": float(scores[0]), "best_loss": float(scores.min())}
         )
-    return mean, history
+    return np.asarray(values, np.float64), history
+
+
+def decide(fit):
+    """Apply the search's candidate (`values`, what the surrogate plays) only if the fresh
+    check says it lowers the loss over the fitted cells; otherwise the surrogate stays as
+    designed (`values` empty) and the file says why."""
+    loss = fit["meta"]["loss"]
+    accepted = loss["fitted"] < loss["designed"]
+    return {**fit, "accepted": accepted, "values": fit["candidate"] if accepted else {}}
 
 
 def run(reference_path, out_path, generations, population, episodes, check_episodes, seed):
@@ -211,7 +229,7 @@ def run(reference_path, out_path, generations, population, episodes, check_episo
             "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d"),
             "reference": {"path": str(reference_path), **reference["meta"]},
             "search": {
-                "method": "cross-entropy",
+                "method": "antithetic evolution strategies (Adam steps)",
                 "generations": generations,
                 "population": population,
                 "episodes_per_cell": episodes,
@@ -233,7 +251,7 @@ def run(reference_path, out_path, generations, population, episodes, check_episo
                 ],
             },
         },
-        "values": physical(best),
+        "candidate": physical(best),
         "check": {
             f"{t}/{p}": {
                 source: {k: rows_[(t, p)][k] for k in (*OUTCOMES, "episodes", "cycles", "steps")}
@@ -242,7 +260,10 @@ def run(reference_path, out_path, generations, population, episodes, check_episo
             for (t, p) in rows
         },
     }
+    fit = decide(fit)
     Path(out_path).write_text(json.dumps(fit, indent=1) + "\n")
     print(fidelity.report(reference, {"surrogate as designed": before, "surrogate fitted": after}))
     print(f"loss (mean over fitted cells): designed {loss_before:.2f}, fitted {loss_after:.2f}")
+    if not fit["accepted"]:
+        print(f"the candidate does not lower the loss: {out_path} keeps the designed values")
     return fit

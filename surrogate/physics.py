@@ -89,7 +89,10 @@ def _accel_keeping_direction(wanted_vel, ball_vel, max_accel):
 
 
 def apply_kicks(key, command, player_pos, player_body, ball_pos, ball_vel):
-    """Ball velocity after this cycle's kicks; the first kickable kicker in player order wins."""
+    """Ball velocity after this cycle's kicks. As in rcssserver (`Stadium::kickTaken` pushes
+    each kick's acceleration, noise included, onto the ball; `MPObject::_inc` limits the sum),
+    the kicks of every kickable kicker add up: each aims as if it kicked alone, so two
+    players kicking the same ball send it somewhere neither wanted."""
     distance = norm(ball_pos - player_pos)
     kicking = command.kicks & (distance <= task.KICKABLE_AREA)
     effectiveness, dir_diff, dist_diff = kick_effectiveness(player_pos, player_body, ball_pos)
@@ -105,9 +108,8 @@ def apply_kicks(key, command, player_pos, player_body, ball_pos, ball_vel):
         unit(noise_angle)
         * (noise_radius * jax.random.uniform(radius_key, kicking.shape))[..., None]
     )
-    first = jnp.argmax(kicking)
-    new_vel = limit(ball_vel + accel[first] + noise[first], BALL_SPEED_MAX)
-    return jnp.where(kicking[first], new_vel, ball_vel)
+    total = limit(jnp.sum(jnp.where(kicking[:, None], accel + noise, 0.0), axis=0), BALL_ACCEL_MAX)
+    return jnp.where(jnp.any(kicking), limit(ball_vel + total, BALL_SPEED_MAX), ball_vel)
 
 
 def move_players(key, command, pos, vel, body, stamina):
@@ -119,9 +121,23 @@ def move_players(key, command, pos, vel, body, stamina):
     accel = limit(unit(body) * (DASH_POWER_RATE * effort_power)[:, None], PLAYER_ACCEL_MAX)
     vel = limit(vel + accel, PLAYER_SPEED_MAX)
     noise = jax.random.uniform(key, vel.shape, minval=-1.0, maxval=1.0) * PLAYER_RAND
-    pos = pos + vel + noise * norm(vel)[:, None]
+    pos, vel = collide_players(pos + vel + noise * norm(vel)[:, None], vel)
     stamina = jnp.clip(stamina - effort_power + STAMINA_INC_MAX, 0.0, STAMINA_MAX)
     return pos, vel * PLAYER_DECAY, body, stamina
+
+
+def collide_players(pos, vel):
+    """rcssserver's player collisions (`Stadium::collisions`, one pass): players closer than
+    two player sizes are moved apart to touching along the line between them, and every
+    player that collided keeps -0.1 of its velocity (`updateCollisionVel`)."""
+    offsets = pos[:, None, :] - pos[None, :, :]
+    distance = norm(offsets)
+    others = ~jnp.eye(pos.shape[0], dtype=bool)
+    overlap = others & (distance < 2 * task.PLAYER_SIZE)
+    depth = jnp.where(overlap, (2 * task.PLAYER_SIZE - distance) / 2, 0.0)
+    push = jnp.sum(offsets / distance[..., None] * depth[..., None], axis=1)
+    collided = jnp.any(overlap, axis=1)
+    return pos + push, jnp.where(collided[:, None], -0.1 * vel, vel)
 
 
 def move_ball(key, pos, vel):

@@ -1,0 +1,49 @@
+"""rcssserver's rules for simultaneous kicks and for players running into each other."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from otlpp_jax import task
+from surrogate import physics
+
+
+def _kicks(which, wanted):
+    """A Command where the players in `which` kick toward `wanted` (one velocity each)."""
+    kicks = jnp.zeros(4, bool).at[jnp.asarray(which)].set(True)
+    return physics.Command(
+        turn=jnp.zeros(4), dash=jnp.zeros(4), kick=jnp.asarray(wanted, jnp.float32), kicks=kicks
+    )
+
+
+def test_simultaneous_kicks_add_up():
+    """Two players at the ball kick it: the ball gets the sum of both kicks (noise included,
+    the same key draws the same noise), as rcssserver pushes every kick onto the ball."""
+    pos = jnp.array([[0.0, 0.0], [0.5, 0.6], [30.0, 0.0], [30.0, 10.0]])
+    body = jnp.array([0.0, -np.pi / 2, 0.0, 0.0])
+    ball, ball_vel = jnp.array([0.5, 0.0]), jnp.array([0.1, 0.0])
+    wanted = [[0.8, 0.0], [0.0, -0.6], [0.0, 0.0], [0.0, 0.0]]
+    key = jax.random.key(0)
+    first = physics.apply_kicks(key, _kicks([0], wanted), pos, body, ball, ball_vel)
+    second = physics.apply_kicks(key, _kicks([1], wanted), pos, body, ball, ball_vel)
+    both = physics.apply_kicks(key, _kicks([0, 1], wanted), pos, body, ball, ball_vel)
+    np.testing.assert_allclose(both - ball_vel, (first - ball_vel) + (second - ball_vel), atol=1e-6)
+    assert np.linalg.norm(first - ball_vel) > 0.3 and np.linalg.norm(second - ball_vel) > 0.3
+    # A kicker out of reach does nothing; the sum is limited to the ball's acceleration.
+    far = physics.apply_kicks(key, _kicks([2], wanted), pos, body, ball, ball_vel)
+    np.testing.assert_array_equal(far, ball_vel)
+    strong = [[3.0, 0.0], [3.0, 0.0], [0.0, 0.0], [0.0, 0.0]]
+    pushed = physics.apply_kicks(key, _kicks([0, 1], strong), pos, body, ball, ball_vel)
+    assert np.linalg.norm(pushed - ball_vel) <= physics.BALL_ACCEL_MAX + 1e-5
+
+
+def test_players_that_overlap_are_separated_and_bounce():
+    pos = jnp.array([[10.0, 0.0], [10.2, 0.0], [30.0, 0.0], [40.0, 5.0]])
+    vel = jnp.array([[0.5, 0.0], [-0.4, 0.1], [0.3, 0.3], [0.0, 0.2]])
+    new_pos, new_vel = physics.collide_players(pos, vel)
+    gap = np.linalg.norm(new_pos[1] - new_pos[0])
+    np.testing.assert_allclose(gap, 2 * task.PLAYER_SIZE, atol=1e-5)
+    np.testing.assert_allclose(new_pos[:2].mean(axis=0), pos[:2].mean(axis=0), atol=1e-6)
+    np.testing.assert_allclose(new_vel[:2], -0.1 * vel[:2], atol=1e-7)
+    np.testing.assert_array_equal(new_pos[2:], pos[2:])
+    np.testing.assert_array_equal(new_vel[2:], vel[2:])
