@@ -20,14 +20,14 @@ def _fidelity(args):
         reference = fidelity.load_reference(args.reference or fidelity.REFERENCE_PATH)
     except ValueError as error:
         raise SystemExit(f"otlpp fidelity: {error}") from error
+    rows = fidelity.measure(reference, args.episodes, args.seed)
     if args.page:
         fit = json.loads(fitted.FIT_PATH.read_text())
         path = fidelity.POLICIES_PATH
         policies = json.loads(path.read_text()) if path.exists() else None
-        Path(args.page).write_text(fidelity.page(reference, fit, policies))
+        Path(args.page).write_text(fidelity.page(reference, fit, policies, rows))
         print(f"wrote {args.page}")
         return
-    rows = fidelity.measure(reference, args.episodes, args.seed)
     print(fidelity.report(reference, {"surrogate": rows}), end="")
 
 
@@ -110,7 +110,7 @@ def _reproduce(args):
             f"interrupted; continue with: otlpp reproduce ... --out {args.out} --resume"
         ) from interrupt
     if args.stop_after != "methods":
-        print(f"stopped after {args.stop_after}: {run}; continue with --resume")
+        print(f"stopped after {args.stop_after}: {run.path}; continue with --resume")
         return
     print(f"report: {run / 'report.md'}")
 
@@ -123,7 +123,9 @@ def main(argv=None):
     fidelity.add_argument("--reference", default=None, help="real-HFO data file (committed)")
     fidelity.add_argument("--episodes", type=int, default=2000, help="surrogate episodes a cell")
     fidelity.add_argument("--seed", type=int, default=0)
-    fidelity.add_argument("--page", default=None, help="write the docs page from the data files")
+    fidelity.add_argument(
+        "--page", default=None, help="write the docs page (data files + this measurement)"
+    )
     fidelity.set_defaults(run=_fidelity)
 
     fitting = commands.add_parser("fit", help="fit the surrogate to the real-HFO data file")

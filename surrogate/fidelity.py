@@ -213,14 +213,17 @@ def _count(items):
     return counts
 
 
-def page(reference, fit, policies=None):
-    """The docs page on the surrogate's fidelity, from the data files alone: the reference
-    cells before and after the fit (the fit's own check rows), what was fitted, and the
-    learned-policy fidelity and identification (`policy_report`) when measured."""
+def page(reference, fit, policies=None, current=None):
+    """The docs page on the surrogate's fidelity from the data files: the reference cells
+    beside `current` (`measure`'s rows of the surrogate as it is) and the fit's own check rows
+    before and after, what was fitted, and the learned-policy fidelity and identification
+    (`policy_report`) when measured."""
     meta, fit_meta = reference["meta"], fit["meta"]
     check = {tuple(name.split("/")): rows for name, rows in fit["check"].items()}
-    sources = {
-        f"surrogate as designed ({fit_meta['loss']['check_episodes_per_cell']} episodes)": {
+    episodes = fit_meta["loss"]["check_episodes_per_cell"]
+    sources = {} if current is None else {"surrogate now": current}
+    sources |= {
+        f"at the fit ({fit_meta['date']}): designed": {
             cell: rows["designed"] for cell, rows in check.items()
         },
         "surrogate fitted" if fit["accepted"] else "fit's candidate (rejected)": {
@@ -248,7 +251,8 @@ def page(reference, fit, policies=None):
         f"`{meta['command']}` (HFO {meta['hfo_commit'][:10]}, {meta['date']}; {meta['setting']}).",
         f"Targets: each outcome within {OUTCOME_TOLERANCE} of real HFO (✓), the mean episode "
         f"length within {LENGTH_TOLERANCE:.0%}. Held-out policies were not fitted to. Real "
-        "fractions with their 95% Wilson intervals.",
+        "fractions with their 95% Wilson intervals; the surrogate's rows over "
+        f"{episodes} episodes a cell (the fit's) or as `otlpp fidelity --page` measured them.",
         "",
         report(reference, sources),
         "",

@@ -5,9 +5,9 @@ half width; each attacker at the ball plus 10.5 m * (U(0, 1) + offset), offsets 
 replacement from ten fixed ones; the goalie on the goal line centre; the defender uniform in
 x in [42, 52.5], |y| <= 27.2. End (`HFORef::analyse`), checked in this order: GOAL (the ball
 crosses the goal line inside the mouth), OUT_OF_BOUNDS (ball outside the attacking half),
-CAPTURED_BY_DEFENSE (a defender within kickable distance of the ball for 2 cycles, or the goalie
-at once), OUT_OF_TIME (no player within kickable distance for more than `max_untouched`
-cycles, or the trial longer than `max_cycles`).
+CAPTURED_BY_DEFENSE (a defender within kickable distance of the ball for 2 cycles while no
+attacker is, or the goalie at once), OUT_OF_TIME (no player within kickable distance for more
+than `max_untouched` cycles, or the trial longer than `max_cycles`).
 """
 
 import jax
@@ -15,7 +15,7 @@ import jax.numpy as jnp
 
 from otlpp_jax import task
 from surrogate import physics
-from surrogate.features import DEFENDER, GOALIE
+from surrogate.features import AGENT, DEFENDER, GOALIE, TEAMMATE
 
 BALL_X_RANGE = (0.0, 0.2 * task.PITCH_HALF_LENGTH)
 BALL_Y_RANGE = (-0.8 * task.PITCH_HALF_WIDTH, 0.8 * task.PITCH_HALF_WIDTH)
@@ -88,8 +88,12 @@ def referee(old_ball, new_ball, pos, take_time, untouched, cycle, max_untouched,
     """This cycle's status and the referee's counters (take_time, untouched)."""
     distances = physics.norm(new_ball - pos)
     near = distances <= task.KICKABLE_AREA
+    # HFORef counts the defence's possession only while no attacker is within kickable
+    # distance too (it scans the offense first, and an attacker near resets take_time): a
+    # defender cannot take a ball the agent or its teammate keeps at their feet.
+    attack_near = near[AGENT] | near[TEAMMATE]
     defense_near = near[GOALIE] | near[DEFENDER]
-    take_time = jnp.where(defense_near, take_time + 1, jnp.where(jnp.any(near), 0, take_time))
+    take_time = jnp.where(attack_near, 0, jnp.where(defense_near, take_time + 1, take_time))
     untouched = jnp.where(jnp.any(near), 0, untouched + 1)
     # HFORef ends the trial as soon as the goalie is within kickable distance; inside its box
     # it also catches a little farther out.

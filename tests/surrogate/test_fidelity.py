@@ -15,15 +15,15 @@ EPISODES = 1000  # surrogate episodes a cell: a standard error of at most 0.016 
 # Cells the surrogate misses today (issue 13 open; docs/fidelity.md has the figures). Strict:
 # a cell that starts meeting its targets fails here until it is taken off this list.
 KNOWN_MISSES = {
-    ("base", "noop"): "captured 0.50 vs 0.55; 107 cycles vs 84: the lone teammate dawdles",
-    ("base", "scripted"): "goal 0.38 vs 0.47, captured 0.56 vs 0.43: dribbles lose the ball",
-    ("base", "random"): "out of bounds 0.04 vs 0.11",
-    ("base", "passer"): "goal 0.35 vs 0.42, captured 0.59 vs 0.46",
-    ("base", "chaser"): "goal 0.43 vs 0.21: chasing every ball pays off only here",
+    ("base", "noop"): "goal 0.30 vs 0.23, captured 0.45 vs 0.55; 107 cycles vs 84",
+    ("base", "scripted"): "captured 0.51 vs 0.43",
+    ("base", "random"): "goal 0.30 vs 0.24, out of bounds 0.04 vs 0.11",
+    ("base", "passer"): "captured 0.56 vs 0.46",
+    ("base", "chaser"): "goal 0.44 vs 0.21, captured 0.48 vs 0.71",
     ("helios", "noop"): "out of time 0.37 vs 0.05: helios leaves loose balls to the agent",
-    ("helios", "scripted"): "goal 0.49 vs 0.61, captured 0.40 vs 0.30",
-    ("helios", "passer"): "goal 0.49 vs 0.64, captured 0.42 vs 0.27",
-    ("helios", "chaser"): "goal 0.60 vs 0.26",
+    ("helios", "scripted"): "goal 0.51 vs 0.61, captured 0.38 vs 0.30",
+    ("helios", "passer"): "goal 0.53 vs 0.64, captured 0.38 vs 0.27",
+    ("helios", "chaser"): "goal 0.61 vs 0.26, captured 0.30 vs 0.67",
 }
 CELLS = [
     pytest.param(
@@ -60,7 +60,7 @@ def test_reference_names_its_provenance_and_covers_the_cells():
             assert np.isclose(sum(fractions), 1.0)
             for outcome in fidelity.OUTCOMES:
                 low, high = cell["ci95"][outcome]
-                assert low <= cell[outcome] <= high
+                assert low - 1e-12 <= cell[outcome] <= high + 1e-12
 
 
 @pytest.mark.parametrize("teammate, policy", CELLS)
@@ -86,11 +86,12 @@ def test_compare_applies_the_tolerances():
     assert not checks["goal"][2] and not checks["cycles"][2] and checks["captured"][2]
 
 
-def test_page_is_generated_from_the_data_files():
+def test_page_is_generated_from_the_data_files(measured):
+    current = {cell: row for cell, row in measured.items()}
     fit = json.loads(fitted.FIT_PATH.read_text())
     policies_path = fidelity.POLICIES_PATH
     policies = json.loads(policies_path.read_text()) if policies_path.exists() else None
-    text = fidelity.page(REFERENCE, fit, policies)
+    text = fidelity.page(REFERENCE, fit, policies, current)
     assert REFERENCE["meta"]["command"] in text and fit["meta"]["command"] in text
     for teammate, policy, cell in fidelity.cells(REFERENCE):
         name = f"{policy} (held out)" if cell["held_out"] else policy

@@ -75,6 +75,10 @@ class GeometryTest(chex.TestCase):
         near_goalie[2] = (50.0, 1.0)  # inside the catch area, in the penalty box
         far_goalie = far.copy()
         far_goalie[2] = (30.0, 0.5)  # within kickable distance, outside the penalty box
+        contested = near_defender.copy()
+        contested[0] = (29.5, -0.3)  # the agent at the ball too
+        contested_goalie = far_goalie.copy()
+        contested_goalie[0] = (29.5, -0.3)
         cases = [
             # old ball, new ball, positions, take_time, untouched, cycle -> status, take_time
             ((52.0, 0.0), (53.0, 0.0), far, 0, 0, 10, S.GOAL, 0),
@@ -85,6 +89,10 @@ class GeometryTest(chex.TestCase):
             ((30.0, -33.9), (30.0, -34.5), far, 0, 0, 10, S.OUT_OF_BOUNDS, 0),
             ((30.0, 0.0), (30.0, 0.0), near_defender, 0, 0, 10, S.IN_GAME, 1),
             ((30.0, 0.0), (30.0, 0.0), near_defender, 1, 0, 10, S.CAPTURED_BY_DEFENSE, 2),
+            # HFORef: an attacker at the ball resets the defence's possession...
+            ((30.0, 0.0), (30.0, 0.0), contested, 1, 0, 10, S.IN_GAME, 0),
+            # ...but not the goalie's, which ends the trial at once.
+            ((30.0, 0.0), (30.0, 0.0), contested_goalie, 0, 0, 10, S.CAPTURED_BY_DEFENSE, 0),
             ((50.0, 0.0), (50.0, 0.0), near_goalie, 0, 0, 10, S.CAPTURED_BY_DEFENSE, 1),
             # HFORef::analyse: the goalie within kickable distance ends the trial anywhere.
             ((30.0, 0.0), (30.0, 0.0), far_goalie, 0, 0, 10, S.CAPTURED_BY_DEFENSE, 1),

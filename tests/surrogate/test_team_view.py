@@ -109,46 +109,47 @@ def test_play_equals_a_python_loop(sim):
     reset_key, step_key = jax.random.split(key)
     fold = jax.vmap(jax.random.fold_in, in_axes=(None, 0))
     obs, state = sim.reset_batch()(fold(reset_key, ids), params)
+    index = jnp.int32(sim.POLICY_NAMES.index("scripted"))
+    ends = np.array(list(calibration.OUTCOMES.values()))
+    rows = np.arange(sim.BATCH)
     done = np.zeros(sim.BATCH, int)
-    want_counts = np.zeros_like(counts)
+    want_counts, want_zones = np.zeros_like(counts), np.zeros_like(zones)
     want_cycles, want_steps = np.zeros(sim.BATCH, int), np.zeros(sim.BATCH, int)
-    want_actions, want_zones = np.zeros_like(actions_taken), np.zeros_like(zones)
+    want_actions = np.zeros_like(actions_taken)
     states, next_states, owner = [], [], []
-    ends = list(calibration.OUTCOMES.values())
     t = 0
     while (done < per_env).any():
         keys = jax.vmap(jax.random.split)(fold(jax.random.fold_in(step_key, t), ids))
-        index = jnp.int32(sim.POLICY_NAMES.index("scripted"))
         actions = sim.policy_batch()(index, keys[:, 0], state)
         new_obs, state, _, _, _, info = sim.step_batch()(keys[:, 1], state, actions, params)
-        status = np.asarray(info["status"])
+        status, before = np.asarray(info["status"]), np.asarray(obs)
         counting = done < per_env
-        for i in np.flatnonzero(counting):
-            want_actions[i, int(actions[i])] += 1
-            if status[i] == task.Status.IN_GAME:
-                states.append(np.asarray(obs[i]))
-                next_states.append(
-                    np.asarray(info["hfo_features"][i])[list(task.SELECTED_FEATURES)]
-                )
-                owner.append(i)
-            else:
-                want_counts[i, ends.index(status[i])] += 1
-                ball_x = task.unnormalize(obs[i][3], *task.X_RANGE)
-                zone = int(np.searchsorted(calibration.END_ZONE_EDGES, ball_x))
-                want_zones[i, ends.index(status[i]), zone] += 1
-                want_cycles[i] += int(info["episode_cycles"][i])
-                want_steps[i] += int(info["episode_steps"][i])
-                done[i] += 1
+        want_actions[rows[counting], np.asarray(actions)[counting]] += 1
+        playing = counting & (status == task.Status.IN_GAME)
+        states.append(before[playing])
+        next_states.append(
+            np.asarray(info["hfo_features"])[playing][:, list(task.SELECTED_FEATURES)]
+        )
+        owner.append(rows[playing])
+        ended = counting & (status != task.Status.IN_GAME)
+        outcome = np.argmax(status[ended, None] == ends, axis=1)
+        zone = np.searchsorted(
+            calibration.END_ZONE_EDGES, task.unnormalize(before[ended, 3], *task.X_RANGE)
+        )
+        want_counts[rows[ended], outcome] += 1
+        want_zones[rows[ended], outcome, zone] += 1
+        want_cycles[ended] += np.asarray(info["episode_cycles"])[ended]
+        want_steps[ended] += np.asarray(info["episode_steps"])[ended]
+        done += ended
         obs, t = new_obs, t + 1
+    states, next_states = np.concatenate(states), np.concatenate(next_states)
     np.testing.assert_array_equal(counts, want_counts)
     np.testing.assert_array_equal(cycles, want_cycles)
     np.testing.assert_array_equal(steps, want_steps)
     np.testing.assert_array_equal(actions_taken, want_actions)
     np.testing.assert_array_equal(zones, want_zones)
-    owner = np.array(owner)
+    owner = np.concatenate(owner)
     for i in (0, sim.BATCH // 2, sim.BATCH - 1):
         mine = owner == i
-        expected = team_view.sums(
-            np.array(states)[mine], np.array(next_states)[mine], np.ones(mine.sum(), bool)
-        )
+        expected = team_view.sums(states[mine], next_states[mine], np.ones(mine.sum(), bool))
         np.testing.assert_allclose(view[i], expected, rtol=1e-4, atol=1e-3)
