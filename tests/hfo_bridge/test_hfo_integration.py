@@ -187,3 +187,19 @@ def test_ray_local_cluster_fans_out_episodes(hfo_root, small_library, tmp_path):
     assert len(_ports(out)) >= 2  # a server per task of up to 10 episodes (more on restarts)
     for port in _ports(out):
         assert _processes_on(port) == []
+
+
+def test_real_hfo_still_agrees_with_the_committed_reference(hfo_root, tmp_path):
+    """A fresh sample of one reference cell (scripted policy, base teammate): every outcome
+    within three standard errors (or 0.05) of the committed file's (real HFO is noisy)."""
+    from hfo_bridge.calibrate import play_hfo, reference_cell
+    from surrogate import calibration, fidelity
+
+    episodes = 150
+    records = play_hfo(hfo_root, calibration.POLICIES["scripted"], episodes, out=tmp_path)
+    fresh = reference_cell(records, "scripted")
+    committed = fidelity.load_reference()["cells"]["base"]["scripted"]
+    for outcome in fidelity.OUTCOMES:
+        p = committed[outcome]
+        bound = max(0.05, 3 * (p * (1 - p) / episodes) ** 0.5)
+        assert abs(fresh[outcome] - p) <= bound, (outcome, fresh[outcome], p)
