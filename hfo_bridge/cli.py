@@ -4,6 +4,7 @@ Every argument is checked (HFO install, teammate, library, ports, run directory)
 server starts; errors name the bad value and the valid ones.
 """
 
+import importlib
 import os
 
 from hfo_bridge import launcher
@@ -14,39 +15,20 @@ def _hfo_root(args):
     return args.hfo_root or os.environ.get("HFO_ROOT")
 
 
-def _validate(args):
-    from hfo_bridge import validate
+def _in_real_hfo(name, module, function):
+    """A subcommand that plays in real HFO: `module.function(args)` with the install from
+    --hfo-root or $HFO_ROOT, servers stopped on SIGTERM, and its errors (bad input, a failed
+    server, a child that failed while starting) as one line naming the command."""
 
-    args.hfo_root = _hfo_root(args)
-    launcher.exit_on_sigterm()
-    try:
-        validate.validate(args)
-    except (launcher.HFOError, validate.RunError, ChildStartError, ImportError) as error:
-        raise SystemExit(f"otlpp validate: {error}") from error
+    def run(args):
+        args.hfo_root = _hfo_root(args)
+        launcher.exit_on_sigterm()
+        try:
+            getattr(importlib.import_module(f"hfo_bridge.{module}"), function)(args)
+        except (launcher.HFOError, ChildStartError, ValueError, ImportError) as error:
+            raise SystemExit(f"otlpp {name}: {error}") from error
 
-
-def _calibrate(args):
-    """The calibration policies with each real teammate, into the real-HFO reference file."""
-    from hfo_bridge import calibrate, validate
-
-    args.hfo_root = _hfo_root(args)
-    launcher.exit_on_sigterm()
-    try:
-        calibrate.calibrate(args)
-    except (launcher.HFOError, validate.RunError, ChildStartError, ValueError) as error:
-        raise SystemExit(f"otlpp calibrate: {error}") from error
-
-
-def _policy_fidelity(args):
-    """A surrogate-learned library in real HFO beside the surrogate, and identification."""
-    from hfo_bridge import policy_fidelity, validate
-
-    args.hfo_root = _hfo_root(args)
-    launcher.exit_on_sigterm()
-    try:
-        policy_fidelity.run(args)
-    except (launcher.HFOError, validate.RunError, ChildStartError, ValueError) as error:
-        raise SystemExit(f"otlpp policy-fidelity: {error}") from error
+    return run
 
 
 def add_commands(commands):
@@ -69,7 +51,7 @@ def add_commands(commands):
     run.add_argument(
         "--checkpoint-every", type=int, default=10, help="episodes between learner checkpoints"
     )
-    run.set_defaults(run=_validate)
+    run.set_defaults(run=_in_real_hfo("validate", "validate", "validate"))
 
     cal = commands.add_parser(
         "calibrate", help="fixed policies in real HFO: the surrogate's reference data"
@@ -86,7 +68,7 @@ def add_commands(commands):
     cal.add_argument("--resume", action="store_true", help="continue the runs in --out")
     cal.add_argument("--write-reference", default=None, help="also write the reference here")
     cal.add_argument("--hfo-commit", default=None, help="HFO's commit (default: git in root)")
-    cal.set_defaults(run=_calibrate)
+    cal.set_defaults(run=_in_real_hfo("calibrate", "calibrate", "calibrate"))
 
     check = commands.add_parser(
         "policy-fidelity", help="a surrogate-learned library in real HFO, and identification"
@@ -105,4 +87,4 @@ def add_commands(commands):
     check.add_argument("--resume", action="store_true", help="continue the runs in --out")
     check.add_argument("--write-data", default=None, help="also write the data file here")
     check.add_argument("--hfo-commit", default=None, help="HFO's commit (default: git in root)")
-    check.set_defaults(run=_policy_fidelity)
+    check.set_defaults(run=_in_real_hfo("policy-fidelity", "policy_fidelity", "run"))

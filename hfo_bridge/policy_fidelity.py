@@ -36,8 +36,6 @@ from hfo_bridge.validate import (
 from otlpp_jax import dqn, task
 from surrogate import calibration, fidelity
 
-EPISODES_PER_ENV = 8
-
 
 def greedy_policy(params, key, hfo_features):
     """A library entry's greedy action from the 24 HFO features (`calibration.play`'s form)."""
@@ -65,7 +63,7 @@ def summary(outcome_counts, cycles, actions, end_zones):
 def surrogate_cells(library, entries, teammates, episodes, seed):
     """{(entry, teammate): cell} of each entry played greedily in the surrogate with each
     teammate's counterpart style (teammates on one vmapped batch per entry)."""
-    envs = -(-episodes // EPISODES_PER_ENV)
+    envs = -(-episodes // fidelity.EPISODES_PER_ENV)
     params = [
         calibration.broadcast(surrogate.make(fidelity.COUNTERPARTS[t])[1], envs) for t in teammates
     ]
@@ -79,7 +77,7 @@ def surrogate_cells(library, entries, teammates, episodes, seed):
             params,
             greedy_policy,
             ids,
-            EPISODES_PER_ENV,
+            fidelity.EPISODES_PER_ENV,
             policy_params=library.policy(library.names.index(entry)),
         )
         totals = {
@@ -87,10 +85,10 @@ def surrogate_cells(library, entries, teammates, episodes, seed):
             for k, v in totals.items()
         }
         for i, teammate in enumerate(teammates):
-            row = calibration.summarize({k: v[i] for k, v in totals.items()})
-            counts = {o: round(row[o] * row["episodes"]) for o in fidelity.OUTCOMES}
-            zones = {o: row["end_zones"][o] for o in fidelity.OUTCOMES}
-            cells[(entry, teammate)] = summary(counts, row["cycles"], row["actions"], zones)
+            counts = dict(zip(fidelity.OUTCOMES, totals["outcomes"][i].tolist(), strict=True))
+            zones = dict(zip(fidelity.OUTCOMES, totals["end_zones"][i].tolist(), strict=True))
+            cycles = totals["cycles"][i] / max(sum(counts.values()), 1)
+            cells[(entry, teammate)] = summary(counts, cycles, totals["actions"][i], zones)
     return cells
 
 

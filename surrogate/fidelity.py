@@ -8,6 +8,7 @@ whether each figure lies within its target (`OUTCOME_TOLERANCE`, `LENGTH_TOLERAN
 """
 
 import json
+from collections import Counter
 from pathlib import Path
 
 import jax
@@ -198,19 +199,12 @@ def policy_report(data):
         "|---|---|---|---|---|",
     ]
     for teammate, result in data["identification"].items():
-        picks = ", ".join(f"{name} {n}" for name, n in sorted(_count(result["picks"]).items()))
+        picks = ", ".join(f"{name} {n}" for name, n in sorted(Counter(result["picks"]).items()))
         lines.append(
             f"| {teammate} | {len(result['picks'])} ({picks}) | {result['games']} | "
             f"{result['correct']:.0%} ({result['counterpart']}) | {IDENTIFICATION_TARGET:.0%} |"
         )
     return "\n".join(lines) + "\n"
-
-
-def _count(items):
-    counts = {}
-    for item in items:
-        counts[item] = counts.get(item, 0) + 1
-    return counts
 
 
 def page(reference, fit, policies=None, current=None):
