@@ -1,4 +1,5 @@
-"""The agent's 11 actions (`task.Action`) as one-cycle controllers over kick, dash and turn.
+"""The agent's 11 actions (`task.Action`) as one-cycle controllers over kick, dash and turn;
+shots and passes are agent2d's smart kicks (up to three kicks, `controllers.smart_kick`).
 
 Kick actions without the ball were already replaced by `task.resolve_action`; NOOP idles (the
 env holds it for `task.NOOP_HOLD_STEPS` cycles).
@@ -71,7 +72,16 @@ def agent_command(action, state, intercept_points, shot, params):
         ]
     )
     is_kick = action <= A.PASS
-    kick = kicks[jnp.minimum(action, A.PASS)]
+    kind = jnp.minimum(action, A.PASS)
+    shoots = (kind == A.SHOOT) | ((kind == A.SHORT_DRIBBLE) & dribble_shoots)
+    speed_fraction = jnp.select(
+        [shoots, kind == A.PASS],
+        [controllers.SHOT_SPEED_FRACTION, controllers.PASS_SPEED_FRACTION],
+        0.0,
+    )
+    kick = controllers.smart_kick(
+        me, state.vel[AGENT], state.body[AGENT], ball, state.ball_vel, kicks[kind], speed_fraction
+    )
 
     # Movement targets, indexed by action; kick actions and NOOP keep the agent where it is.
     targets = jnp.stack(

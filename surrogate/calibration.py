@@ -263,3 +263,16 @@ def summarize(totals):
         },
     )
     return result
+
+
+def kickable_runs(able_to_kick):
+    """Lengths of the runs of consecutive steps in which the agent could kick, in one
+    episode's sequence of booleans: how many cycles a shot or pass keeps the ball."""
+    runs, length = [], 0
+    for kickable in able_to_kick:
+        if kickable:
+            length += 1
+        elif length:
+            runs.append(length)
+            length = 0
+    return runs + ([length] if length else [])

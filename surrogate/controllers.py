@@ -15,6 +15,19 @@ ARRIVED_DISTANCE = 0.5
 INTERCEPT_HORIZON = 30
 DRIBBLE_ANGLES = jnp.deg2rad(jnp.array([0.0, 30.0, -30.0, 60.0, -60.0, 90.0, -90.0]))
 DRIBBLE_PACE = 0.7  # metres per cycle the ball rolls ahead of a dribbler
+# Where agent2d's kick table may park the ball between kicks (rcsc KickTable's near and far
+# rings: 8 and 12 directions at 0.595 m and 0.875 m from the kicker).
+KICK_STATES = jnp.concatenate(
+    [
+        radius * physics.unit(jnp.linspace(0.0, 2 * jnp.pi, count, endpoint=False))
+        for radius, count in ((0.595, 8), (0.875, 12))
+    ]
+)
+# Body_SmartKick's speed thresholds: the first kick speed a course needs, as a fraction of
+# the speed wanted (HFO's SHOOT 0.99, agent2d's pass 0.96); dribbles kick once.
+SHOT_SPEED_FRACTION = 0.99
+PASS_SPEED_FRACTION = 0.96
+PARK_GAIN = 0.15  # m/cycle a parking kick must add to the shot's speed
 
 
 def go_to(pos, vel, body, target, power=physics.MAX_POWER):
@@ -46,6 +59,66 @@ def dribble_kick(ball_pos, target):
         physics.unit(physics.heading(offset))
         * jnp.minimum(speed, physics.BALL_SPEED_MAX)[..., None]
     )
+
+
+def _fastest_along(direction, ball_vel, max_accel):
+    """Fastest ball speed along `direction` one kick of `max_accel` gives a ball moving at
+    `ball_vel` (0 where the kick cannot turn it onto that line), capped at the ball's max."""
+    along = jnp.sum(direction * ball_vel, axis=-1)
+    discriminant = along**2 - jnp.sum(ball_vel**2, axis=-1) + max_accel**2
+    speed = jnp.where(discriminant >= 0.0, along + jnp.sqrt(jnp.maximum(discriminant, 0.0)), 0.0)
+    return jnp.clip(speed, 0.0, physics.BALL_SPEED_MAX)
+
+
+def smart_kick(pos, vel, body, ball_pos, ball_vel, wanted_vel, speed_fraction):
+    """This cycle's kick of agent2d's Body_SmartKick (rcsc KickTable, at most three kicks):
+    kick straight away when one kick reaches `speed_fraction` of the wanted speed; otherwise
+    park the ball on the kick table's ring so that a second (or third) kick gets it there.
+    Returns the ball velocity wanted from this kick; the kicker replans every cycle."""
+    direction = wanted_vel / physics.norm(wanted_vel)[..., None]
+    needed = speed_fraction * physics.norm(wanted_vel)
+
+    def max_accel(player, ball):
+        effectiveness = physics.kick_effectiveness(player, body, ball)[0]
+        return jnp.minimum(
+            physics.KICK_POWER_RATE * physics.MAX_POWER * effectiveness, physics.BALL_ACCEL_MAX
+        )
+
+    decay = physics.BALL_DECAY
+    accel_now = max_accel(pos, ball_pos)
+    one = _fastest_along(direction, ball_vel, accel_now)
+    # Two kicks: park at a ring state s1 next cycle, then kick from there.
+    next_pos = pos + vel
+    states1 = next_pos + KICK_STATES
+    park1 = states1 - ball_pos
+    ok1 = (physics.norm(park1 - ball_vel) <= accel_now) & (
+        physics.norm(park1) <= physics.BALL_SPEED_MAX
+    )
+    accel1 = max_accel(next_pos, states1)
+    two = jnp.where(ok1, _fastest_along(direction, decay * park1, accel1), 0.0)
+    # Three kicks: s1, then s2 the cycle after, then the kick.
+    after_pos = next_pos + vel * physics.PLAYER_DECAY
+    states2 = after_pos + KICK_STATES
+    park2 = states2[None] - states1[:, None]
+    ok2 = (
+        ok1[:, None]
+        & (physics.norm(park2 - decay * park1[:, None]) <= accel1[:, None])
+        & (physics.norm(park2) <= physics.BALL_SPEED_MAX)
+    )
+    accel2 = max_accel(after_pos, states2)
+    three = jnp.max(
+        jnp.where(ok2, _fastest_along(direction, decay * park2, accel2[None]), 0.0), axis=1
+    )
+    # The fewest kicks that reach the threshold; failing that, the fastest sequence. Parking
+    # must gain at least PARK_GAIN, so a kicker the noise leaves just short kicks anyway.
+    best_two, best_three = jnp.argmax(two), jnp.argmax(three)
+    reaches_in_two = two[best_two] >= needed
+    fastest_two = two[best_two] >= three[best_three]
+    use_two = reaches_in_two | fastest_two
+    park = jnp.where(use_two, park1[best_two], park1[best_three])
+    parked_speed = jnp.where(use_two, two[best_two], three[best_three])
+    kick_now = (one >= needed) | (parked_speed < one + PARK_GAIN)
+    return jnp.where(kick_now, wanted_vel, park)
 
 
 def ball_path(ball_pos, ball_vel, horizon=INTERCEPT_HORIZON):

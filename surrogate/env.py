@@ -49,6 +49,10 @@ class EnvState:
     untouched: jax.Array  # cycles since a player was last within kickable distance
     take_time: jax.Array  # cycles a defender has held the ball
     last_action_ok: jax.Array  # the last action was possible (HFO's feature 22)
+    # The teammate's decision, kept while it holds the ball so that a shot or pass of several
+    # kicks is one decision (`teammate.teammate_command`):
+    mate_draw: jax.Array  # its pass draw
+    mate_shooting: jax.Array  # it began a shot
 
 
 def _check_key(key):
@@ -88,14 +92,14 @@ def observe(state):
 
 def _simulate_cycle(key, state, agent_action, params):
     """One cycle: every player's command, kicks, movement, then the referee."""
-    kick_key, move_key, ball_key, pass_key = jax.random.split(key, 4)
+    kick_key, move_key, draw_key = jax.random.split(key, 3)
     points, cycles = controllers.intercepts(state.pos, state.ball_pos, state.ball_vel)
     # The best shot depends only on the ball and the defenders: one search serves both shooters.
     shot = controllers.best_shot(
         state.ball_pos, state.pos[jnp.array([GOALIE, DEFENDER])], defense.REACH_RADII
     )
     agent = actions.agent_command(agent_action, state, points, shot, params.agent)
-    mate = teammate.teammate_command(pass_key, state, params.style, points, cycles, shot)
+    mate = teammate.teammate_command(state, params.style, points, cycles, shot)
     goalie = defense.goalie_command(state, params.defense, points, cycles)
     defender = defense.defender_command(state, params.defense, points, cycles)
     zero_kick = jnp.zeros(2)
@@ -108,10 +112,9 @@ def _simulate_cycle(key, state, agent_action, params):
     ball_vel = physics.apply_kicks(
         kick_key, command, state.pos, state.body, state.ball_pos, state.ball_vel
     )
-    pos, vel, body, stamina = physics.move_players(
-        move_key, command, state.pos, state.vel, state.body, state.stamina
+    pos, vel, body, stamina, ball_pos, ball_vel = physics.move(
+        move_key, command, state.pos, state.vel, state.body, state.stamina, state.ball_pos, ball_vel
     )
-    ball_pos, ball_vel = physics.move_ball(ball_key, state.ball_pos, ball_vel)
     cycle = state.cycle + 1
     status, take_time, untouched = rules.referee(
         state.ball_pos,
@@ -133,6 +136,8 @@ def _simulate_cycle(key, state, agent_action, params):
         cycle=cycle,
         take_time=take_time,
         untouched=untouched,
+        mate_draw=jnp.where(mate[3], state.mate_draw, jax.random.uniform(draw_key)),
+        mate_shooting=mate[3] & mate[4],
     )
     return state, status
 
@@ -156,7 +161,7 @@ class HalfField2v2:
         return self._reset(key, params)
 
     def _reset(self, key, params):
-        place_key, body_key = jax.random.split(key)
+        place_key, body_key, draw_key = jax.random.split(key, 3)
         ball, pos = rules.initial_positions(place_key)
         state = EnvState(
             pos=pos,
@@ -170,6 +175,8 @@ class HalfField2v2:
             untouched=jnp.zeros((), jnp.int32),
             take_time=jnp.zeros((), jnp.int32),
             last_action_ok=jnp.ones((), bool),
+            mate_draw=jax.random.uniform(draw_key),
+            mate_shooting=jnp.zeros((), bool),
         )
         return observe(state)[0], state
 

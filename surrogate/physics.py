@@ -113,7 +113,8 @@ def apply_kicks(key, command, player_pos, player_body, ball_pos, ball_vel):
 
 
 def move_players(key, command, pos, vel, body, stamina):
-    """Turn, dash and move every player one cycle (rcssserver's inertia, decay and noise)."""
+    """Turn, dash and move every player one cycle (rcssserver's inertia and noise); returns
+    the velocities before decay, which `collide` needs."""
     speed = norm(vel)
     max_turn = MAX_MOMENT / (1.0 + INERTIA_MOMENT * speed)
     body = wrap_angle(body + jnp.clip(command.turn, -max_turn, max_turn))
@@ -121,30 +122,49 @@ def move_players(key, command, pos, vel, body, stamina):
     accel = limit(unit(body) * (DASH_POWER_RATE * effort_power)[:, None], PLAYER_ACCEL_MAX)
     vel = limit(vel + accel, PLAYER_SPEED_MAX)
     noise = jax.random.uniform(key, vel.shape, minval=-1.0, maxval=1.0) * PLAYER_RAND
-    pos, vel = collide_players(pos + vel + noise * norm(vel)[:, None], vel)
     stamina = jnp.clip(stamina - effort_power + STAMINA_INC_MAX, 0.0, STAMINA_MAX)
-    return pos, vel * PLAYER_DECAY, body, stamina
+    return pos + vel + noise * norm(vel)[:, None], vel, body, stamina
 
 
-def collide_players(pos, vel):
-    """rcssserver's player collisions (`Stadium::collisions`, one pass): players closer than
-    two player sizes are moved apart to touching along the line between them, and every
-    player that collided keeps -0.1 of its velocity (`updateCollisionVel`)."""
+def move_ball(key, pos, vel):
+    """Move the ball one cycle with rcssserver's noise; returns its new position."""
+    noise = jax.random.uniform(key, vel.shape, minval=-1.0, maxval=1.0) * BALL_RAND * norm(vel)
+    return pos + vel + noise
+
+
+def collide(pos, vel, sizes):
+    """rcssserver's collisions in play-on (`Stadium::collisions`, one pass): any two objects
+    (players, the ball) closer than their summed sizes are moved apart to touching, each half
+    the way along the line between them, and every object that collided keeps -0.1 of its
+    velocity (`updateCollisionVel`). A player that runs into the ball knocks it away."""
     offsets = pos[:, None, :] - pos[None, :, :]
     distance = norm(offsets)
-    others = ~jnp.eye(pos.shape[0], dtype=bool)
-    overlap = others & (distance < 2 * task.PLAYER_SIZE)
-    depth = jnp.where(overlap, (2 * task.PLAYER_SIZE - distance) / 2, 0.0)
+    reach = sizes[:, None] + sizes[None, :]
+    overlap = ~jnp.eye(pos.shape[0], dtype=bool) & (distance < reach)
+    depth = jnp.where(overlap, (reach - distance) / 2, 0.0)
     push = jnp.sum(offsets / distance[..., None] * depth[..., None], axis=1)
     collided = jnp.any(overlap, axis=1)
     return pos + push, jnp.where(collided[:, None], -0.1 * vel, vel)
 
 
-def move_ball(key, pos, vel):
-    """Move the ball one cycle with rcssserver's decay and noise; returns (old, new) positions."""
-    noise = jax.random.uniform(key, vel.shape, minval=-1.0, maxval=1.0) * BALL_RAND * norm(vel)
-    new_pos = pos + vel + noise
-    return new_pos, vel * BALL_DECAY
+def move(key, command, pos, vel, body, stamina, ball_pos, ball_vel):
+    """Players and ball one cycle: move, collide, decay (rcssserver's order). Returns
+    (pos, vel, body, stamina, ball_pos, ball_vel)."""
+    player_key, ball_key = jax.random.split(key)
+    pos, vel, body, stamina = move_players(player_key, command, pos, vel, body, stamina)
+    ball_pos = move_ball(ball_key, ball_pos, ball_vel)
+    sizes = jnp.append(jnp.full(pos.shape[0], task.PLAYER_SIZE), task.BALL_SIZE)
+    objects, velocities = collide(
+        jnp.concatenate([pos, ball_pos[None]]), jnp.concatenate([vel, ball_vel[None]]), sizes
+    )
+    return (
+        objects[:-1],
+        velocities[:-1] * PLAYER_DECAY,
+        body,
+        stamina,
+        objects[-1],
+        velocities[-1] * BALL_DECAY,
+    )
 
 
 def kick_speed_to_reach(distance, end_speed):

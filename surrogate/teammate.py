@@ -4,7 +4,6 @@ With the ball it shoots, passes or dribbles; without it, it intercepts a loose b
 reach first, or takes up its support position relative to the ball.
 """
 
-import jax
 import jax.numpy as jnp
 
 from otlpp_jax import task
@@ -12,7 +11,7 @@ from surrogate import controllers, features, physics
 from surrogate.features import AGENT, OPPONENTS, TEAMMATE
 
 SHOT_SPEED = physics.BALL_SPEED_MAX
-PASS_END_SPEED = 0.7
+PASS_END_SPEED = 1.6  # agent2d direct passes arrive between realSpeedMax (1.05) and 2.17 m/cycle
 FIELD_MARGIN = 3.0
 CHASE_CYCLES = 3  # agent2d intercepts any ball it reaches this soon
 
@@ -31,9 +30,11 @@ def support_position(pos, ball_pos, style):
     return controllers.clamp_to_field(target + jnp.where(close, step_away, 0.0), FIELD_MARGIN)
 
 
-def teammate_command(key, state, style, intercept_points, reach_cycles, shot):
-    """This cycle's (turn, dash, kick velocity, kicks) for the teammate; `shot` is this
-    cycle's `controllers.best_shot` (target, margin)."""
+def teammate_command(state, style, intercept_points, reach_cycles, shot):
+    """This cycle's (turn, dash, kick velocity, kicks, shoots) for the teammate; `shot` is
+    this cycle's `controllers.best_shot` (target, margin). A shot once begun is finished
+    (`state.mate_shooting`); it passes when `state.mate_draw`, one uniform draw per
+    possession, is below the style's pass tendency."""
     pos, ball = state.pos, state.ball_pos
     me, agent = pos[TEAMMATE], pos[AGENT]
     opponents = pos[jnp.array(OPPONENTS)]
@@ -43,18 +44,20 @@ def teammate_command(key, state, style, intercept_points, reach_cycles, shot):
     # With the ball: shoot, pass or dribble.
     shot_target, shot_margin = shot
     goal_distance = physics.norm(jnp.array(task.GOAL_CENTRE) - me)
-    shoots = (goal_distance < style.shoot_range) & (shot_margin >= style.shot_safety)
+    shoots = state.mate_shooting | (
+        (goal_distance < style.shoot_range) & (shot_margin >= style.shot_safety)
+    )
     pass_open = features.pass_opening_angle(me, agent, [pos[i] for i in OPPONENTS])
     agent_goal_distance = physics.norm(jnp.array(task.GOAL_CENTRE) - agent)
     passes = (
         (pass_open >= style.pass_opening)
         & (agent_goal_distance < goal_distance - style.pass_lead)
-        & (jax.random.uniform(key) < style.pass_tendency)
+        & (state.mate_draw < style.pass_tendency)
     )
     dribble_target = controllers.dribble_target(
         me, ball, opponents, style.dribble_distance, style.dribble_angle, style.dribble_safety
     )
-    kick = jnp.where(
+    wanted = jnp.where(
         shoots,
         physics.unit(physics.heading(shot_target - ball)) * SHOT_SPEED,
         jnp.where(
@@ -62,6 +65,12 @@ def teammate_command(key, state, style, intercept_points, reach_cycles, shot):
             controllers.kick_velocity(ball, agent, PASS_END_SPEED),
             controllers.dribble_kick(ball, dribble_target),
         ),
+    )
+    speed_fraction = jnp.select(
+        [shoots, passes], [controllers.SHOT_SPEED_FRACTION, controllers.PASS_SPEED_FRACTION], 0.0
+    )
+    kick = controllers.smart_kick(
+        me, state.vel[TEAMMATE], state.body[TEAMMATE], ball, state.ball_vel, wanted, speed_fraction
     )
 
     # Without it: chase a loose ball it reaches first, else take up the support position.
@@ -79,4 +88,5 @@ def teammate_command(key, state, style, intercept_points, reach_cycles, shot):
         jnp.where(has_ball, 0.0, dash),
         kick,
         has_ball,
+        shoots,
     )

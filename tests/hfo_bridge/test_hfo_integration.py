@@ -203,3 +203,48 @@ def test_real_hfo_still_agrees_with_the_committed_reference(hfo_root, tmp_path):
         p = committed[outcome]
         bound = max(0.05, 3 * (p * (1 - p) / episodes) ** 0.5)
         assert abs(fresh[outcome] - p) <= bound, (outcome, fresh[outcome], p)
+
+
+def test_shots_keep_the_ball_as_many_cycles_as_in_the_surrogate(hfo_root, tmp_path):
+    """agent2d's smart kick: a full-speed shot from a ball at the feet takes 2-3 kicks, so
+    the shooter keeps the ball that many cycles. An agent that goes for the ball and shoots:
+    the median run of kickable steps is the same in real HFO and in the surrogate."""
+    import jax
+    import numpy as np
+
+    import surrogate
+    from surrogate import calibration
+    from surrogate.env import observe
+
+    def median_run(kickable_by_episode):
+        runs = [r for episode in kickable_by_episode for r in calibration.kickable_runs(episode)]
+        return float(np.median(runs)), len(runs)
+
+    real = []
+    with launcher.Server(hfo_root, "base", log_dir=tmp_path / "logs") as server:
+        env = HFOEnv.connect(server)
+        for _ in range(30):
+            episode, done = [], False
+            while not done:
+                episode.append(env.features[task.FEATURE_INDEX["able_to_kick"]] > 0)
+                _, _, terminated, truncated, _ = env.step(A.SHOOT)
+                done = terminated or truncated
+            real.append(episode)
+        env.close()
+
+    sur_env, params = surrogate.make("agent2d")
+    step = jax.jit(sur_env.step)
+    simulated, key = [], jax.random.key(0)
+    _, state = sur_env.reset(jax.random.key(1), params)
+    for _ in range(30):
+        episode, done = [], False
+        while not done:
+            key, sub = jax.random.split(key)
+            episode.append(bool(observe(state)[1][task.FEATURE_INDEX["able_to_kick"]] > 0))
+            _, state, _, terminated, truncated, _ = step(sub, state, A.SHOOT, params)
+            done = bool(terminated | truncated)
+        simulated.append(episode)
+
+    (real_median, real_runs), (sim_median, sim_runs) = median_run(real), median_run(simulated)
+    assert real_runs >= 20 and sim_runs >= 20
+    assert real_median >= 2 and real_median == sim_median, (real_median, sim_median)

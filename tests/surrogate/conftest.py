@@ -116,6 +116,7 @@ def make_state(
     steps=3,
     untouched=0,
     take_time=0,
+    mate_draw=0.5,
 ):
     """One EnvState with the dtypes of `env.reset`'s (players still, full stamina)."""
     return surrogate.EnvState(
@@ -130,6 +131,8 @@ def make_state(
         untouched=jnp.asarray(untouched, jnp.int32),
         take_time=jnp.asarray(take_time, jnp.int32),
         last_action_ok=jnp.ones((), bool),
+        mate_draw=jnp.asarray(mate_draw, jnp.float32),
+        mate_shooting=jnp.zeros((), bool),
     )
 
 

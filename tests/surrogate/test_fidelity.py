@@ -15,15 +15,15 @@ EPISODES = 1000  # surrogate episodes a cell: a standard error of at most 0.016 
 # Cells the surrogate misses today (issue 13 open; docs/fidelity.md has the figures). Strict:
 # a cell that starts meeting its targets fails here until it is taken off this list.
 KNOWN_MISSES = {
-    ("base", "noop"): "goal 0.30 vs 0.23, captured 0.45 vs 0.55; 107 cycles vs 84",
-    ("base", "scripted"): "captured 0.51 vs 0.43",
-    ("base", "random"): "goal 0.30 vs 0.24, out of bounds 0.04 vs 0.11",
-    ("base", "passer"): "captured 0.56 vs 0.46",
-    ("base", "chaser"): "goal 0.44 vs 0.21, captured 0.48 vs 0.71",
-    ("helios", "noop"): "out of time 0.37 vs 0.05: helios leaves loose balls to the agent",
-    ("helios", "scripted"): "goal 0.51 vs 0.61, captured 0.38 vs 0.30",
-    ("helios", "passer"): "goal 0.53 vs 0.64, captured 0.38 vs 0.27",
-    ("helios", "chaser"): "goal 0.61 vs 0.26, captured 0.30 vs 0.67",
+    ("base", "noop"): "goal 0.33 vs 0.23, captured 0.36 vs 0.55, out of time 0.16 vs 0.08",
+    ("base", "scripted"): "goal 0.42 vs 0.47",
+    ("base", "random"): "goal 0.30 vs 0.24, captured 0.59 vs 0.65; 90 cycles vs 75",
+    ("base", "chaser"): "goal 0.64 vs 0.21, captured 0.28 vs 0.71",
+    ("helios", "noop"): "out of time 0.33 vs 0.05: balls left at the idle agent's feet",
+    ("helios", "scripted"): "out of bounds 0.14 vs 0.08",
+    ("helios", "random"): "goal 0.52 vs 0.42, captured 0.39 vs 0.51",
+    ("helios", "passer"): "goal 0.56 vs 0.64, captured 0.33 vs 0.27",
+    ("helios", "chaser"): "goal 0.74 vs 0.26, captured 0.19 vs 0.67",
 }
 CELLS = [
     pytest.param(

@@ -40,10 +40,23 @@ def test_simultaneous_kicks_add_up():
 def test_players_that_overlap_are_separated_and_bounce():
     pos = jnp.array([[10.0, 0.0], [10.2, 0.0], [30.0, 0.0], [40.0, 5.0]])
     vel = jnp.array([[0.5, 0.0], [-0.4, 0.1], [0.3, 0.3], [0.0, 0.2]])
-    new_pos, new_vel = physics.collide_players(pos, vel)
+    new_pos, new_vel = physics.collide(pos, vel, jnp.full(4, task.PLAYER_SIZE))
     gap = np.linalg.norm(new_pos[1] - new_pos[0])
     np.testing.assert_allclose(gap, 2 * task.PLAYER_SIZE, atol=1e-5)
     np.testing.assert_allclose(new_pos[:2].mean(axis=0), pos[:2].mean(axis=0), atol=1e-6)
     np.testing.assert_allclose(new_vel[:2], -0.1 * vel[:2], atol=1e-7)
     np.testing.assert_array_equal(new_pos[2:], pos[2:])
     np.testing.assert_array_equal(new_vel[2:], vel[2:])
+
+
+def test_a_ball_that_ends_inside_a_player_is_pushed_out_and_bounces():
+    """rcssserver collides the ball with players too: a ball that ends a cycle overlapping a
+    player is moved to touching and keeps -0.1 of its velocity, as does the player."""
+    pos = jnp.array([[10.0, 0.0], [20.0, 0.0], [30.0, 0.0], [40.0, 5.0], [10.2, 0.1]])
+    vel = jnp.array([[0.0, 0.0], [0.3, 0.0], [0.0, 0.0], [0.0, 0.0], [1.5, -0.2]])
+    sizes = jnp.array([task.PLAYER_SIZE] * 4 + [task.BALL_SIZE])
+    new_pos, new_vel = physics.collide(pos, vel, sizes)
+    gap = np.linalg.norm(new_pos[4] - new_pos[0])
+    np.testing.assert_allclose(gap, task.PLAYER_SIZE + task.BALL_SIZE, atol=1e-5)
+    np.testing.assert_allclose(new_vel[jnp.array([0, 4])], -0.1 * vel[jnp.array([0, 4])], atol=1e-7)
+    np.testing.assert_array_equal(new_pos[1:4], pos[1:4])
