@@ -19,6 +19,7 @@ import numpy as np
 from hfo_bridge import agents, launcher
 from hfo_bridge.validate import (
     FIXED,
+    RUN,
     RunError,
     open_run,
     read_results,
@@ -113,6 +114,17 @@ def check_args(args):
     return root
 
 
+def open_cells(specs, resume):
+    """Each cell's episode indices still to play. With `resume` the cells already in OUT
+    continue and the others (a policy or teammate added since) start; a resume over an OUT
+    that holds no cell at all is refused (a mistyped --out)."""
+    there = [(Path(spec["out"]) / RUN).exists() for spec in specs]
+    if resume and not any(there):
+        out = Path(specs[0]["out"]).parent
+        raise RunError(f"--resume: no calibration run to continue in {out}")
+    return [open_run(spec, resume and found) for spec, found in zip(specs, there, strict=True)]
+
+
 def calibrate(args):
     """`otlpp calibrate`: play every missing episode of every cell, then write the reference
     file (`OUT/hfo_reference.json`, and `--write-reference PATH` if given)."""
@@ -123,7 +135,7 @@ def calibrate(args):
         for teammate in args.teammates
         for policy in args.policies
     ]
-    remaining = [open_run(spec, args.resume) for spec in specs]  # all refused before any plays
+    remaining = open_cells(specs, args.resume)  # all refused before any plays
     for spec, todo in zip(specs, remaining, strict=True):
         if todo:
             print(f"{spec['teammate']} x {spec['policy']}: {len(todo)} episodes", flush=True)

@@ -121,12 +121,26 @@ def chaser_policy(key, hfo):
     return jnp.where(has_ball(hfo), with_ball, A.GO_TO_BALL).astype(jnp.int32)
 
 
+def always_policy(action):
+    """One kick action at every step (without the ball it goes for the ball, the task's
+    fallback): isolates how one HFO kick behaviour keeps, moves and loses the ball."""
+
+    def policy(key, hfo):
+        return jnp.int32(action)
+
+    policy.__name__ = f"always_{A(action).name.lower()}"
+    return policy
+
+
 POLICIES = {
     "noop": noop_policy,
     "scripted": scripted_policy,
     "random": random_policy,
     "passer": passer_policy,
     "chaser": chaser_policy,
+    "shooter": always_policy(A.SHOOT),
+    "dribbler": always_policy(A.SHORT_DRIBBLE),
+    "long_dribbler": always_policy(A.LONG_DRIBBLE),
 }
 # Measured in real HFO but not fitted to: the check that the fit did not learn the fitted
 # policies by heart.

@@ -6,6 +6,7 @@ import subprocess
 import sys
 import textwrap
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -146,3 +147,18 @@ def test_script_without_main_guard_is_told_at_once(tmp_path, path):
     assert 'keep that code under `if __name__ == "__main__":`' in result.stderr
     assert result.stderr.count("ChildStartError:") == 1
     assert time.monotonic() - start < 100
+
+
+def test_resume_continues_the_cells_there_and_starts_the_new_ones(tmp_path):
+    """A policy added to a finished calibration: --resume keeps the old cell's records and
+    starts the new cell; a resume over an empty OUT is refused (a mistyped --out)."""
+    old, new = (calibrate.cell_spec("/hfo", "base", p, 3, 0, tmp_path) for p in ("noop", "shooter"))
+    calibrate.open_cells([old], resume=False)
+    validate.append_result(old["out"], {"episode": 0, "status": "GOAL"})
+    remaining = calibrate.open_cells([old, new], resume=True)
+    assert remaining == [[1, 2], [0, 1, 2]]
+    assert (Path(new["out"]) / validate.RUN).exists()
+    with pytest.raises(validate.RunError, match="no calibration run to continue"):
+        calibrate.open_cells(
+            [calibrate.cell_spec("/hfo", "base", "noop", 3, 0, tmp_path / "x")], True
+        )
