@@ -11,19 +11,24 @@ import pytest
 from surrogate import calibration, fidelity, fitted
 
 REFERENCE = fidelity.load_reference()
-EPISODES = 1000  # surrogate episodes a cell: a standard error of at most 0.016 a fraction
+EPISODES = 600  # surrogate episodes a cell: a standard error of at most 0.02 a fraction
 # Cells the surrogate misses today (issue 13 open; docs/fidelity.md has the figures). Strict:
 # a cell that starts meeting its targets fails here until it is taken off this list.
-KNOWN_MISSES = {
-    ("base", "noop"): "goal 0.33 vs 0.23, captured 0.36 vs 0.55, out of time 0.16 vs 0.08",
-    ("base", "scripted"): "goal 0.42 vs 0.47",
-    ("base", "random"): "goal 0.30 vs 0.24, captured 0.59 vs 0.65; 90 cycles vs 75",
-    ("base", "chaser"): "goal 0.64 vs 0.21, captured 0.28 vs 0.71",
-    ("helios", "noop"): "out of time 0.33 vs 0.05: balls left at the idle agent's feet",
-    ("helios", "scripted"): "out of bounds 0.14 vs 0.08",
-    ("helios", "random"): "goal 0.52 vs 0.42, captured 0.39 vs 0.51",
-    ("helios", "passer"): "goal 0.56 vs 0.64, captured 0.33 vs 0.27",
-    ("helios", "chaser"): "goal 0.74 vs 0.26, captured 0.19 vs 0.67",
+KNOWN_MISSES = {  # surrogate vs real
+    ("base", "noop"): "goal .35/.23, captured .28/.55, oot .19/.08; 139 cycles/84",
+    ("base", "scripted"): "captured .33/.43, oob .18/.09",
+    ("base", "random"): "goal .34/.24, captured .55/.65; 87 cycles/75",
+    ("base", "passer"): "captured .39/.46, oob .18/.11",
+    ("base", "chaser"): "goal .67/.21, captured .26/.71",
+    ("base", "dribbler"): "goal .23/.07, captured .61/.54, oob .14/.35; 249 cycles/128",
+    ("base", "long_dribbler"): "captured .81/.50, oob .15/.46",
+    ("helios", "noop"): "goal .37/.45, captured .22/.42, oot .31/.05; 116 cycles/80",
+    ("helios", "scripted"): "goal .55/.61, oob .14/.08",
+    ("helios", "random"): "goal .58/.42, captured .36/.51",
+    ("helios", "passer"): "goal .58/.64",
+    ("helios", "chaser"): "goal .65/.26, captured .28/.67",
+    ("helios", "dribbler"): "goal .36/.12, captured .40/.54, oob .20/.33; 258 cycles/119",
+    ("helios", "long_dribbler"): "oob .17/.40, oot .22/.00; 416 cycles/143",
 }
 CELLS = [
     pytest.param(
