@@ -62,12 +62,10 @@ def dribble_kick(ball_pos, target):
 
 
 def _fastest_along(direction, ball_vel, max_accel):
-    """Fastest ball speed along `direction` one kick of `max_accel` gives a ball moving at
-    `ball_vel` (0 where the kick cannot turn it onto that line), capped at the ball's max."""
-    along = jnp.sum(direction * ball_vel, axis=-1)
-    discriminant = along**2 - jnp.sum(ball_vel**2, axis=-1) + max_accel**2
-    speed = jnp.where(discriminant >= 0.0, along + jnp.sqrt(jnp.maximum(discriminant, 0.0)), 0.0)
-    return jnp.clip(speed, 0.0, physics.BALL_SPEED_MAX)
+    """`physics.reachable_speed`, 0 where the kick cannot put the ball on the line, capped at
+    the ball's top speed."""
+    speed, on_line = physics.reachable_speed(direction, ball_vel, max_accel)
+    return jnp.clip(jnp.where(on_line, speed, 0.0), 0.0, physics.BALL_SPEED_MAX)
 
 
 def smart_kick(pos, vel, body, ball_pos, ball_vel, wanted_vel, speed_fraction):
@@ -79,10 +77,7 @@ def smart_kick(pos, vel, body, ball_pos, ball_vel, wanted_vel, speed_fraction):
     needed = speed_fraction * physics.norm(wanted_vel)
 
     def max_accel(player, ball):
-        effectiveness = physics.kick_effectiveness(player, body, ball)[0]
-        return jnp.minimum(
-            physics.KICK_POWER_RATE * physics.MAX_POWER * effectiveness, physics.BALL_ACCEL_MAX
-        )
+        return physics.max_kick_accel(physics.kick_effectiveness(player, body, ball)[0])
 
     decay = physics.BALL_DECAY
     accel_now = max_accel(pos, ball_pos)

@@ -75,17 +75,28 @@ def kick_effectiveness(player_pos, player_body, ball_pos):
     return 1.0 - 0.25 * dir_diff - 0.25 * dist_diff, dir_diff, dist_diff
 
 
+def max_kick_accel(effectiveness):
+    """The most a kick of this effectiveness can accelerate the ball (m/cycle)."""
+    return jnp.minimum(KICK_POWER_RATE * MAX_POWER * effectiveness, BALL_ACCEL_MAX)
+
+
+def reachable_speed(direction, ball_vel, max_accel):
+    """(fastest speed along the unit `direction` one kick of `max_accel` gives a ball moving
+    at `ball_vel`, whether the kick can put the ball on that line at all)."""
+    along = jnp.sum(direction * ball_vel, axis=-1)
+    discriminant = along**2 - jnp.sum(ball_vel**2, axis=-1) + max_accel**2
+    return along + jnp.sqrt(jnp.maximum(discriminant, 0.0)), discriminant >= 0.0
+
+
 def _accel_keeping_direction(wanted_vel, ball_vel, max_accel):
     """Kick acceleration that sends the ball along `wanted_vel`'s direction, as fast as that
     speed or the kick's power allows (agent2d's smart kick aims before it accelerates)."""
     direction = wanted_vel / norm(wanted_vel)[..., None]
-    along = jnp.sum(direction * ball_vel, axis=-1)
-    discriminant = along**2 - jnp.sum(ball_vel**2, axis=-1) + max_accel**2
-    reachable = along + jnp.sqrt(jnp.maximum(discriminant, 0.0))
+    reachable, on_line = reachable_speed(direction, ball_vel, max_accel)
     speed = jnp.minimum(norm(wanted_vel), reachable)
     accel = direction * speed[..., None] - ball_vel
     fallback = limit(wanted_vel - ball_vel, max_accel)
-    return jnp.where((discriminant >= 0.0)[..., None], limit(accel, max_accel), fallback)
+    return jnp.where(on_line[..., None], limit(accel, max_accel), fallback)
 
 
 def apply_kicks(key, command, player_pos, player_body, ball_pos, ball_vel):
@@ -96,7 +107,7 @@ def apply_kicks(key, command, player_pos, player_body, ball_pos, ball_vel):
     distance = norm(ball_pos - player_pos)
     kicking = command.kicks & (distance <= task.KICKABLE_AREA)
     effectiveness, dir_diff, dist_diff = kick_effectiveness(player_pos, player_body, ball_pos)
-    max_accel = jnp.minimum(KICK_POWER_RATE * MAX_POWER * effectiveness, BALL_ACCEL_MAX)
+    max_accel = max_kick_accel(effectiveness)
     accel = _accel_keeping_direction(command.kick, ball_vel, max_accel)
     power = norm(accel) / (KICK_POWER_RATE * effectiveness)
     position_rate = 0.5 + 0.25 * (dir_diff + dist_diff)
