@@ -27,8 +27,15 @@ class TeammateStyle:
     dribble_distance: float  # how far ahead it kicks the ball when dribbling
     dribble_angle: float  # how far its dribble line turns from the goal toward the wing
     dribble_safety: float  # metres of room it wants from defenders before dribbling somewhere
-    support_depth: float  # where it waits when the agent has the ball: metres ahead of it...
-    support_width: float  # ...and metres to the side, away from the agent
+    # Where it waits (its formation): x = support_depth + support_follow * ball x;
+    # y = support_offset + support_drift * ball x + support_spread * ball y, plus
+    # support_width towards the side the ball is not on.
+    support_depth: float
+    support_follow: float
+    support_offset: float
+    support_drift: float
+    support_spread: float
+    support_width: float
     marking_response: float  # how far it moves away from the nearest defender when waiting
     intercept_margin: float  # leaves a loose ball to the agent unless this much nearer to it
     run_power: float  # dash power while positioning (intercepts are always at full power)
@@ -45,6 +52,10 @@ STYLE_BOUNDS = {
     "dribble_angle": (0.0, 1.2),
     "dribble_safety": (0.0, 5.0),
     "support_depth": (-15.0, 20.0),
+    "support_follow": (0.0, 1.2),
+    "support_offset": (-15.0, 15.0),
+    "support_drift": (-0.8, 0.8),
+    "support_spread": (0.0, 1.2),
     "support_width": (0.0, 25.0),
     "marking_response": (0.0, 8.0),
     "intercept_margin": (-5.0, 5.0),
@@ -66,6 +77,10 @@ DESIGNED_STYLES = {
         dribble_angle=0.3,
         dribble_safety=1.5,
         support_depth=6.0,
+        support_follow=1.0,
+        support_offset=0.0,
+        support_drift=0.0,
+        support_spread=1.0,
         support_width=10.0,
         marking_response=2.0,
         intercept_margin=-3.0,
@@ -84,6 +99,10 @@ DESIGNED_STYLES = {
         dribble_angle=0.1,
         dribble_safety=0.0,
         support_depth=12.0,
+        support_follow=1.0,
+        support_offset=0.0,
+        support_drift=0.0,
+        support_spread=1.0,
         support_width=0.0,
         marking_response=5.0,
         intercept_margin=5.0,
@@ -101,6 +120,10 @@ DESIGNED_STYLES = {
         dribble_angle=0.4,
         dribble_safety=1.0,
         support_depth=-14.0,
+        support_follow=1.0,
+        support_offset=0.0,
+        support_drift=0.0,
+        support_spread=1.0,
         support_width=3.0,
         marking_response=1.0,
         intercept_margin=-3.0,
@@ -118,6 +141,10 @@ DESIGNED_STYLES = {
         dribble_angle=0.3,
         dribble_safety=1.5,
         support_depth=-12.0,  # well behind: with rcssserver collisions -4 played like agent2d
+        support_follow=1.0,
+        support_offset=0.0,
+        support_drift=0.0,
+        support_spread=1.0,
         support_width=22.0,
         marking_response=2.0,
         intercept_margin=1.0,
@@ -135,6 +162,10 @@ DESIGNED_STYLES = {
         dribble_angle=0.3,
         dribble_safety=1.5,
         support_depth=18.0,
+        support_follow=1.0,
+        support_offset=0.0,
+        support_drift=0.0,
+        support_spread=1.0,
         support_width=12.0,
         marking_response=7.0,
         intercept_margin=-1.0,

@@ -13,14 +13,25 @@ from surrogate.features import AGENT, OPPONENTS, TEAMMATE
 SHOT_SPEED = physics.BALL_SPEED_MAX
 PASS_END_SPEED = 1.6  # agent2d direct passes arrive between realSpeedMax (1.05) and 2.17 m/cycle
 FIELD_MARGIN = 3.0
-CHASE_CYCLES = 3  # agent2d intercepts any ball it reaches this soon
+# agent2d chases any ball it reaches this soon, and none a defender reaches this much sooner
+CHASE_CYCLES = 3
 
 
 def support_position(pos, ball_pos, style):
-    """Where the teammate waits: ahead of the ball by `support_depth`, off to the far side by
-    `support_width`, stepping `marking_response` metres away from the nearest defender."""
+    """Where the teammate waits: its formation, a linear function of the ball's position
+    (agent2d's formations interpolate positions over the ball's), off to the side the ball
+    is not on by `support_width`, stepping `marking_response` metres away from the nearest
+    defender."""
     side = jnp.where(ball_pos[1] >= 0.0, -1.0, 1.0)
-    target = ball_pos + jnp.stack([style.support_depth, side * style.support_width])
+    target = jnp.stack(
+        [
+            style.support_depth + style.support_follow * ball_pos[0],
+            style.support_offset
+            + style.support_drift * ball_pos[0]
+            + style.support_spread * ball_pos[1]
+            + side * style.support_width,
+        ]
+    )
     target = controllers.clamp_to_field(target, FIELD_MARGIN)
     defenders = pos[jnp.array(OPPONENTS)]
     offsets = target - defenders
@@ -28,6 +39,22 @@ def support_position(pos, ball_pos, style):
     step_away = physics.unit(physics.heading(offsets[nearest])) * style.marking_response
     close = physics.norm(offsets[nearest]) < 10.0
     return controllers.clamp_to_field(target + jnp.where(close, step_away, 0.0), FIELD_MARGIN)
+
+
+def chases_ball(agent_kickable, reach_cycles, style):
+    """Whether the teammate goes for the ball (agent2d's Bhv_BasicMove): not while the agent
+    holds it; always when it reaches the ball within CHASE_CYCLES; else when it reaches it
+    `intercept_margin` metres sooner than the agent and no defender reaches it more than
+    CHASE_CYCLES sooner. `reach_cycles` is per player (`controllers.intercepts`)."""
+    reach_gap = (reach_cycles[AGENT] - reach_cycles[TEAMMATE]) * physics.PLAYER_SPEED_MAX
+    defender_first = jnp.min(reach_cycles[jnp.array(OPPONENTS)])
+    return ~agent_kickable & (
+        (reach_cycles[TEAMMATE] <= CHASE_CYCLES)
+        | (
+            (reach_gap > style.intercept_margin)
+            & (reach_cycles[TEAMMATE] < defender_first + CHASE_CYCLES)
+        )
+    )
 
 
 def teammate_command(state, style, intercept_points, reach_cycles, shot):
@@ -73,12 +100,8 @@ def teammate_command(state, style, intercept_points, reach_cycles, shot):
         me, state.vel[TEAMMATE], state.body[TEAMMATE], ball, state.ball_vel, wanted, speed_fraction
     )
 
-    # Without it: chase a loose ball it reaches first, else take up the support position.
-    loose = ~jnp.any(kickable)
-    reach_gap = (reach_cycles[AGENT] - reach_cycles[TEAMMATE]) * physics.PLAYER_SPEED_MAX
-    chases = loose & (
-        (reach_cycles[TEAMMATE] <= CHASE_CYCLES) | (reach_gap > style.intercept_margin)
-    )
+    # Without it: chase a ball it reaches first, else take up the support position.
+    chases = chases_ball(kickable[AGENT], reach_cycles, style)
     target = jnp.where(chases, intercept_points[TEAMMATE], support_position(pos, ball, style))
     power = jnp.where(chases, physics.MAX_POWER, style.run_power)
     turn, dash = controllers.go_to(me, state.vel[TEAMMATE], state.body[TEAMMATE], target, power)

@@ -23,7 +23,7 @@ from otlpp_jax import library as library_lib
 # closest pair (0.53-0.83 after 400 steps), too close to identify within a few hundred steps.
 STYLES = ("aut", "gliders")
 LAPT_STEPS = 600
-PROBE_STEPS = 600
+PROBE_STEPS = 900  # agent2d's chase rule made aut and gliders alike: 600 left aut at a mean .66
 LEARN_STEPS = 160
 
 
