@@ -147,7 +147,11 @@ def calibrate(args):
             "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d"),
             "setting": "bin/HFO --fullstate, 1 agent + 1 NPC offense, base goalie + defender, "
             "--untouched-time 100, --frames-per-trial 1000",
-            "team_view": {"contexts": team_view.CONTEXTS, "moves": team_view.MOVES},
+            "team_view": {
+                "contexts": team_view.CONTEXTS,
+                "moves": team_view.MOVES,
+                "formation_inputs": team_view.FORMATION_INPUTS,
+            },
         },
         "cells": {},
     }

@@ -37,7 +37,10 @@ def _fit(args):
 
     args.reference = args.reference or fidelity.REFERENCE_PATH
     args.out = args.out or fitted.FIT_PATH
-    for name in ("generations", "population", "episodes", "check_episodes"):
+    for name in ("generations", "formation_iterations"):
+        if getattr(args, name) < 0:
+            raise SystemExit(f"--{name.replace('_', '-')} must be >= 0, got {getattr(args, name)}")
+    for name in ("population", "episodes", "check_episodes"):
         if getattr(args, name) <= 0:
             raise SystemExit(
                 f"--{name.replace('_', '-')} must be positive, got {getattr(args, name)}"
@@ -54,6 +57,7 @@ def _fit(args):
         args.episodes,
         args.check_episodes,
         args.seed,
+        args.formation_iterations,
     )
 
 
@@ -131,7 +135,10 @@ def main(argv=None):
     fitting = commands.add_parser("fit", help="fit the surrogate to the real-HFO data file")
     fitting.add_argument("--reference", default=None, help="real-HFO data file (committed)")
     fitting.add_argument("--out", default=None, help="the fit file (the committed one)")
-    fitting.add_argument("--generations", type=int, default=16)
+    fitting.add_argument("--generations", type=int, default=16, help="of the search (0: none)")
+    fitting.add_argument(
+        "--formation-iterations", type=int, default=3, help="of the formations' fixed point"
+    )
     fitting.add_argument("--population", type=int, default=24)
     fitting.add_argument("--episodes", type=int, default=128, help="per cell and candidate")
     fitting.add_argument("--check-episodes", type=int, default=2000, help="before/after check")

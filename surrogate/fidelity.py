@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import surrogate
-from surrogate import calibration
+from surrogate import calibration, team_view
 from surrogate.env import HalfField2v2
 
 REFERENCE_PATH = Path(__file__).parent / "data" / "hfo_reference.json"
@@ -45,6 +45,13 @@ def load_reference(path=REFERENCE_PATH):
     for key in ("meta", "cells"):
         if key not in reference:
             raise ValueError(f"{path} is not a real-HFO reference file: no {key!r}")
+    for teammate, policy, cell in cells(reference):
+        if len(cell.get("team_view", ())) != team_view.NUM_TERMS:
+            raise ValueError(
+                f"{path}: cell {teammate}/{policy} has {len(cell.get('team_view', ()))} "
+                f"team-view sums, this version records {team_view.NUM_TERMS}; measure the "
+                "reference again with `otlpp calibrate`"
+            )
     return reference
 
 
@@ -139,6 +146,35 @@ def report(reference, sources):
             marks = [f"{row[o]:.2f}" + (" ✓" if checks[o][2] else " ✗") for o in OUTCOMES]
             length = f"{row['cycles']:.0f}" + (" ✓" if checks["cycles"][2] else " ✗")
             lines.append(f"| | | {label} | " + " | ".join(marks) + f" | {length} |")
+    return "\n".join(lines) + "\n"
+
+
+def formation_report(reference, sources):
+    """Markdown: where each teammate waits (`team_view.formation`, pooled over its cells), in
+    real HFO and in each of `sources` ({label: {(teammate, policy): row}})."""
+    inputs = team_view.BALL_FORMATION_INPUTS
+    header = [f"x: {i}" for i in inputs] + ["x: sd"] + [f"y: {i}" for i in inputs] + ["y: sd"]
+    lines = [
+        "| teammate | source | " + " | ".join(header) + " |",
+        "|---" * (len(header) + 2) + "|",
+    ]
+    by_teammate = {}
+    for teammate, policy, _cell in cells(reference):
+        by_teammate.setdefault(teammate, []).append(policy)
+    for teammate, policies in by_teammate.items():
+        views = {"real HFO": [reference["cells"][teammate][p]["team_view"] for p in policies]}
+        views |= {
+            label: [rows[(teammate, p)]["team_view"] for p in policies]
+            for label, rows in sources.items()
+        }
+        for label, sums in views.items():
+            coefficients, sd, _ = team_view.formation(
+                np.sum([np.asarray(s, np.float64) for s in sums], axis=0), inputs
+            )
+            numbers = [*coefficients[0], sd[0], *coefficients[1], sd[1]]
+            lines.append(
+                f"| {teammate} | {label} | " + " | ".join(f"{v:.2f}" for v in numbers) + " |"
+            )
     return "\n".join(lines) + "\n"
 
 
@@ -250,9 +286,20 @@ def page(reference, fit, policies=None, current=None):
         "",
         report(reference, sources),
         "",
+        "## Where the teammate waits",
+        "",
+        "The least-squares fit of the teammate's position (metres) on the ball's while it is "
+        "at least 2 m from the ball (`team_view.formation`), pooled over every cell: what the "
+        "team models see most of the time (the fit matches it over the fitted cells).",
+        "",
+        formation_report(reference, {} if current is None else {"surrogate now": current}),
+        "",
         "## The fit",
         "",
-        f"`{fit_meta['command']}` ({fit_meta['date']}): {fit_meta['search']['method']} search, "
+        f"`{fit_meta['command']}` ({fit_meta['date']}): the formations by "
+        f"{fit_meta['formation']['method']} ({fit_meta['formation']['iterations']} iterations "
+        "before and after the search), then a search by "
+        f"{fit_meta['search']['method']}, "
         f"{fit_meta['search']['generations']} generations of {fit_meta['search']['population']} "
         f"candidates, {fit_meta['search']['episodes_per_cell']} episodes a cell; mean loss over "
         f"the fitted cells {fit_meta['loss']['designed']:.2f} as designed, "

@@ -1,6 +1,13 @@
-"""Fit the surrogate to real HFO (`otlpp fit`): a gradient search over the agent2d and
-helios styles, the defence and the agent's kick actions against the reference file
-(`surrogate.fidelity`).
+"""Fit the surrogate to real HFO (`otlpp fit`): the agent2d and helios formations by least
+squares, then a gradient search over their other style fields, the defence and the agent's
+kick actions against the reference file (`surrogate.fidelity`).
+
+The formation (where a teammate waits, `teammate.support_position`) is fitted so that the
+surrogate's teammate stands where the real one does: the least-squares fit of its position on
+the ball's (`team_view.formation`, pooled over a teammate's fitted cells) is measured in both
+simulators, and the style's formation coefficients are moved by the difference until the two
+agree (a fixed-point iteration: the teammate lags its target and chases loose balls, so its
+target is not its mean position).
 
 A candidate is one value per `FITTED` parameter, in [0, 1] of its range. Every generation
 plays each fitted cell (real teammate x fixed policy, `held_out` cells excluded) with every
@@ -35,12 +42,20 @@ FITTED_STYLE_FIELDS = (
     "pass_tendency",
     "dribble_distance",
     "dribble_safety",
-    "support_depth",
-    "support_width",
     "marking_response",
     "intercept_margin",
     "run_power",
 )
+# The formation's coefficients (team_view.formation's (axis, input) on the ball's position)
+# and the style field each sets; a fitted formation has no side term (support_width 0).
+FORMATION_INPUTS = team_view.BALL_FORMATION_INPUTS
+FORMATION_FIELDS = {
+    ("x", "constant"): "support_depth",
+    ("x", "ball_x"): "support_follow",
+    ("y", "constant"): "support_offset",
+    ("y", "ball_x"): "support_drift",
+    ("y", "ball_y"): "support_spread",
+}
 FITTED_DEFENSE_FIELDS = ("block_fraction", "press_cycles", "chase_slack", "goalie_slack")
 FITTED_ACTION_FIELDS = tuple(actions.ACTION_BOUNDS)
 FITTED = tuple(
@@ -84,17 +99,19 @@ def physical(unit_values):
     return result
 
 
-def env_params(candidates, teammate):
-    """EnvParams of every candidate (leading axis) with `teammate`'s counterpart style."""
+def env_params(candidates, teammate, formations=None):
+    """EnvParams of every candidate (leading axis) with `teammate`'s counterpart style;
+    `formations` ({style: {field: value}}, `fit_formations`) replace the designed formation."""
     name = fidelity.COUNTERPARTS[teammate]
     candidates = jnp.asarray(candidates, jnp.float32)
     count = candidates.shape[0]
+    formations = formations or {}
 
     def column(group, field, default):
         if (group, field) in FITTED:
             low, high = bounds(group, field)
             return low + jnp.clip(candidates[:, FITTED.index((group, field))], 0, 1) * (high - low)
-        return jnp.full(count, default, jnp.float32)
+        return jnp.full(count, formations.get(group, {}).get(field, default), jnp.float32)
 
     def group(kind, group_name):
         designed = GROUPS[group_name][0]
@@ -111,15 +128,92 @@ def env_params(candidates, teammate):
     )
 
 
-def measure(candidates, reference, episodes, key, held_out=False):
+def measure(candidates, reference, episodes, key, held_out=False, formations=None):
     """Every candidate's row for each cell of `reference` (fitted cells, or the held-out
     ones): {(teammate, policy): [row per candidate]} (`fidelity.measure_params`)."""
     candidates = np.atleast_2d(candidates)
     params = {
-        (teammate, policy): env_params(candidates, teammate)
+        (teammate, policy): env_params(candidates, teammate, formations)
         for teammate, policy, _ in fidelity.cells(reference, held_out=held_out)
     }
     return fidelity.measure_params(params, episodes, key)
+
+
+def pooled_formation(views):
+    """`team_view.formation` on FORMATION_INPUTS of team-view sums pooled over cells."""
+    sums = np.sum([np.asarray(v, np.float64) for v in views], axis=0)
+    return team_view.formation(sums, FORMATION_INPUTS)
+
+
+def centred_formation(coefficients, centre):
+    """FORMATION_FIELDS' coefficients in its order, the constants taken at the ball position
+    `centre` rather than at (0, 0): the constants and the gains then move independently."""
+    x, y = coefficients
+    return np.array(
+        [x[0] + x[1] * centre[0] + x[2] * centre[1], x[1], y[0] + y[1:] @ centre, y[1], y[2]]
+    )
+
+
+def formation_values(centred, centre):
+    """The formation fields whose target's centred coefficients are `centred`."""
+    depth, follow, offset, drift, spread = centred
+    values = [depth - follow * centre[0], follow, offset - drift * centre[0] - spread * centre[1]]
+    return np.array([*values, drift, spread])
+
+
+def fit_formations(reference, unit_values, episodes, iterations, key, progress=True):
+    """The agent2d and helios formations whose measured formation matches real HFO's, the
+    other fitted parameters at `unit_values`. From the real coefficients taken as targets,
+    each iteration moves the targets by the difference between real and measured (the
+    teammate lags its target and chases loose balls, so where it stands is not its target),
+    with the constants centred on the real ball's mean position and every iteration on the
+    same episodes (`key`). Returns ({style: {field: value}}, history)."""
+    fields = list(FORMATION_FIELDS.values())
+    low, high = np.array([styles.STYLE_BOUNDS[f] for f in fields]).T
+    views_by_teammate = {}
+    for teammate, _policy, cell in fidelity.cells(reference, held_out=False):
+        views_by_teammate.setdefault(teammate, []).append(cell["team_view"])
+    real, centres, targets = {}, {}, {}
+    for teammate, views in views_by_teammate.items():
+        moments = np.sum([np.asarray(v, np.float64) for v in views], axis=0)
+        moments = moments[-(team_view.FORMATION_VARIABLES**2) :]
+        centres[teammate] = moments[1:3] / moments[0]  # the ball's mean, away from the teammate
+        real[teammate] = centred_formation(pooled_formation(views)[0], centres[teammate])
+        targets[teammate] = real[teammate].copy()
+    history = []
+
+    def formations():
+        return {
+            fidelity.COUNTERPARTS[t]: {
+                **dict(
+                    zip(
+                        fields,
+                        np.clip(formation_values(c, centres[t]), low, high).tolist(),
+                        strict=True,
+                    )
+                ),
+                "support_width": 0.0,
+            }
+            for t, c in targets.items()
+        }
+
+    for iteration in tqdm(range(iterations + 1), desc="formation", disable=not progress):
+        rows = measure(unit_values, reference, episodes, key, formations=formations())
+        for teammate, centre in centres.items():
+            views = [per[0]["team_view"] for (t, _), per in rows.items() if t == teammate]
+            measured = centred_formation(pooled_formation(views)[0], centre)
+            history.append(
+                {
+                    "iteration": iteration,
+                    "teammate": teammate,
+                    "targets": np.round(targets[teammate], 3).tolist(),
+                    "real": np.round(real[teammate], 3).tolist(),
+                    "measured": np.round(measured, 3).tolist(),
+                }
+            )
+            if iteration < iterations:  # the last round only measures where the fit ended
+                targets[teammate] = targets[teammate] + real[teammate] - measured
+    return formations(), history
 
 
 def view_residuals(real_view, measured_view):
@@ -163,6 +257,7 @@ def search(
     sigma=0.05,
     learning_rate=0.03,
     progress=True,
+    formations=None,
 ):
     """Antithetic evolution strategies from the designed values; returns (values, history).
 
@@ -185,7 +280,11 @@ def search(
         )
         scores = losses(
             measure(
-                np.clip(candidates, 0, 1), reference, episodes, jax.random.fold_in(key, generation)
+                np.clip(candidates, 0, 1),
+                reference,
+                episodes,
+                jax.random.fold_in(key, generation),
+                formations=formations,
             ),
             reference,
         )
@@ -208,15 +307,42 @@ def decide(fit):
     return {**fit, "accepted": accepted, "values": fit["candidate"] if accepted else {}}
 
 
-def run(reference_path, out_path, generations, population, episodes, check_episodes, seed):
-    """`otlpp fit`: search, check before and after on `check_episodes` fresh episodes per
-    cell (held-out cells too), write the fit file, and print the table."""
+def run(
+    reference_path,
+    out_path,
+    generations,
+    population,
+    episodes,
+    check_episodes,
+    seed,
+    formation_iterations=3,
+):
+    """`otlpp fit`: the formations, the search from them, the formations again at the search's
+    values; check before and after on `check_episodes` fresh episodes per cell (held-out
+    cells too), write the fit file, and print the table."""
     reference = fidelity.load_reference(reference_path)
-    best, history = search(reference, generations, population, episodes, seed)
+    key = jax.random.key(seed + 2)
+    formations, formation_history = fit_formations(
+        reference, designed_values(), episodes, formation_iterations, key
+    )
+    best, history = search(
+        reference, generations, population, episodes, seed, formations=formations
+    )
+    if generations:
+        formations, more = fit_formations(
+            reference, best, episodes, formation_iterations, jax.random.fold_in(key, 1)
+        )
+        formation_history += more
     check_key = jax.random.key(seed + 1)
-    candidates = np.stack([designed_values(), best])
-    rows = measure(candidates, reference, check_episodes, check_key)
-    rows.update(measure(candidates, reference, check_episodes, check_key, held_out=True))
+    rows_before = measure(designed_values(), reference, check_episodes, check_key)
+    rows_before.update(
+        measure(designed_values(), reference, check_episodes, check_key, held_out=True)
+    )
+    rows_after = measure(best, reference, check_episodes, check_key, formations=formations)
+    rows_after.update(
+        measure(best, reference, check_episodes, check_key, held_out=True, formations=formations)
+    )
+    rows = {cell: [rows_before[cell][0], rows_after[cell][0]] for cell in rows_before}
     before = {cell: per[0] for cell, per in rows.items()}
     after = {cell: per[1] for cell, per in rows.items()}
     fitted_cells = {
@@ -228,6 +354,13 @@ def run(reference_path, out_path, generations, population, episodes, check_episo
             "command": "otlpp fit " + " ".join(sys.argv[2:]),
             "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d"),
             "reference": {"path": str(reference_path), **reference["meta"]},
+            "formation": {
+                "method": "least squares of the teammate's position on the ball's "
+                "(team_view.formation), matched by fixed-point iteration",
+                "fields": {f"{a}.{i}": field for (a, i), field in FORMATION_FIELDS.items()},
+                "iterations": formation_iterations,
+                "history": formation_history,
+            },
             "search": {
                 "method": "antithetic evolution strategies (Adam steps)",
                 "generations": generations,
@@ -242,7 +375,13 @@ def run(reference_path, out_path, generations, population, episodes, check_episo
                 "check_episodes_per_cell": check_episodes,
             },
             "free": {
-                "styles": [f for f in styles.FIELDS if f not in FITTED_STYLE_FIELDS],
+                "styles": [
+                    f
+                    for f in styles.FIELDS
+                    if f not in FITTED_STYLE_FIELDS
+                    and f not in FORMATION_FIELDS.values()
+                    and f != "support_width"
+                ],
                 "defense": [f for f in defense.DEFENSE_BOUNDS if f not in FITTED_DEFENSE_FIELDS],
                 "actions": [f for f in actions.ACTION_BOUNDS if f not in FITTED_ACTION_FIELDS],
                 "physics": "rcssserver's defaults (surrogate.physics)",
@@ -251,7 +390,10 @@ def run(reference_path, out_path, generations, population, episodes, check_episo
                 ],
             },
         },
-        "candidate": physical(best),
+        "candidate": {
+            group: {**fields, **formations.get(group, {})}
+            for group, fields in physical(best).items()
+        },
         "check": {
             f"{t}/{p}": {
                 source: {k: rows_[(t, p)][k] for k in (*OUTCOMES, "episodes", "cycles", "steps")}

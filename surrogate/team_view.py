@@ -2,10 +2,13 @@
 
 The teammate's per-step displacement (metres) in four contexts of the 12-feature state (the
 agent has the ball; else the teammate within 2 m of it, within 10 m, farther): how often each
-occurs, how far the teammate moves toward the ball and toward the goal, and its speed; plus the
-mean and spread of the 12 features. It is a sum of per-transition terms, so episodes pool
-exactly: the surrogate sums them inside its jitted rollouts (`calibration.play`), the bridge
-per real episode (`hfo_bridge.agents.RecordingAgent`).
+occurs, how far the teammate moves toward the ball and toward the goal, and its speed; the
+mean and spread of the 12 features; and, while the teammate is away from the ball, the
+moments of the ball's, agent's and teammate's positions that give the least-squares fit of
+where the teammate stands on where the ball and the agent are (its formation, `formation`).
+It is a sum of per-transition terms, so episodes pool exactly: the surrogate sums them inside
+its jitted rollouts (`calibration.play`), the bridge per real episode
+(`hfo_bridge.agents.RecordingAgent`).
 """
 
 import jax
@@ -19,7 +22,13 @@ CONTEXT_EDGES = (2.0, 10.0)  # metres from the teammate to the ball
 MOVES = ("toward_ball", "toward_goal", "speed")  # per-step displacement terms, metres
 MAX_EPISODE_STEPS = 1024  # an episode's transitions are padded to this for one compilation
 STATE = {name: i for i, name in enumerate(task.SELECTED_FEATURE_NAMES)}
-NUM_TERMS = len(CONTEXTS) * (1 + 2 * len(MOVES)) + 2 * task.NUM_FEATURES
+# The formation regression: the teammate's (x, y) on these, while it is away from the ball.
+FORMATION_INPUTS = ("constant", "ball_x", "ball_y", "agent_x", "agent_y")
+FORMATION_VARIABLES = len(FORMATION_INPUTS) + 2  # ... and the teammate's x, y
+# The formation on the ball's position alone: the agent's follows the ball's too closely to
+# tell the two apart (the fit and the docs use this one).
+BALL_FORMATION_INPUTS = ("constant", "ball_x", "ball_y")
+NUM_TERMS = len(CONTEXTS) * (1 + 2 * len(MOVES)) + 2 * task.NUM_FEATURES + FORMATION_VARIABLES**2
 
 
 def _metres(state, name):
@@ -44,7 +53,10 @@ def terms(state, next_state):
     per_context = jnp.concatenate([jnp.ones_like(values[..., :1]), values, values**2], axis=-1)
     one_hot = jax.nn.one_hot(context, len(CONTEXTS), dtype=per_context.dtype)
     moves = (one_hot[..., :, None] * per_context[..., None, :]).reshape(*state.shape[:-1], -1)
-    return jnp.concatenate([moves, state, state**2], axis=-1)
+    away = (ball_distance >= CONTEXT_EDGES[0]).astype(state.dtype)[..., None]
+    z = jnp.concatenate([jnp.ones_like(me[..., :1]), ball, me, mate], axis=-1) * away
+    moments = (z[..., :, None] * z[..., None, :]).reshape(*state.shape[:-1], -1)
+    return jnp.concatenate([moves, state, state**2, moments], axis=-1)
 
 
 def sums(states, next_states, valid):
@@ -75,9 +87,26 @@ def episode_sums(states, next_states):
     return sums.tolist()
 
 
+def formation(sums, inputs=FORMATION_INPUTS):
+    """Least squares of the teammate's (x, y) on `inputs` (of FORMATION_INPUTS) from pooled
+    sums, while it is away from the ball: (coefficients (2, inputs), residual sd of x and y,
+    transitions)."""
+    k = len(FORMATION_INPUTS)
+    moments = np.asarray(sums, np.float64)[-(FORMATION_VARIABLES**2) :]
+    moments = moments.reshape(FORMATION_VARIABLES, FORMATION_VARIABLES)
+    count = moments[0, 0]
+    if count < 2 * k:
+        raise ValueError(f"{count:.0f} transitions away from the ball; need {2 * k} for a fit")
+    chosen = [FORMATION_INPUTS.index(name) for name in inputs]
+    inputs_, cross = moments[np.ix_(chosen, chosen)], moments[chosen, k:]
+    coefficients = np.linalg.solve(inputs_, cross).T
+    residual = np.diag(moments[k:, k:] - coefficients @ cross) / count
+    return coefficients, np.sqrt(np.maximum(residual, 0.0)), int(count)
+
+
 def summarize(sums):
     """Readable statistics from pooled sums: per context its share of transitions and the
-    mean and sd of each move term; per feature its mean and sd."""
+    mean and sd of each move term; per feature its mean and sd; the formation fit."""
     sums = np.asarray(sums, np.float64)
     width = 1 + 2 * len(MOVES)
     per_context = sums[: len(CONTEXTS) * width].reshape(len(CONTEXTS), width)
@@ -91,10 +120,21 @@ def summarize(sums):
             move: {"mean": float(m), "sd": float(s)}
             for move, m, s in zip(MOVES, mean, sd, strict=True)
         }
-    feature_sums = sums[len(CONTEXTS) * width :].reshape(2, task.NUM_FEATURES) / total
+    features_end = len(CONTEXTS) * width + 2 * task.NUM_FEATURES
+    feature_sums = sums[len(CONTEXTS) * width : features_end].reshape(2, task.NUM_FEATURES) / total
     feature_sd = np.sqrt(np.maximum(feature_sums[1] - feature_sums[0] ** 2, 0.0))
     features = {
         name: {"mean": float(m), "sd": float(s)}
         for name, m, s in zip(task.SELECTED_FEATURE_NAMES, feature_sums[0], feature_sd, strict=True)
     }
-    return {"transitions": int(total), "contexts": contexts, "features": features}
+    summary = {"transitions": int(total), "contexts": contexts, "features": features}
+    if sums[-(FORMATION_VARIABLES**2)] < 2 * len(FORMATION_INPUTS):
+        return summary | {"formation": None}  # too few transitions away from the ball
+    coefficients, residual_sd, count = formation(sums)
+    return summary | {
+        "formation": {
+            axis: dict(zip(FORMATION_INPUTS, row.tolist(), strict=True)) | {"residual_sd": sd}
+            for axis, row, sd in zip(("x", "y"), coefficients, residual_sd.tolist(), strict=True)
+        }
+        | {"transitions": count}
+    }

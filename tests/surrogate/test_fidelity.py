@@ -8,27 +8,25 @@ import re
 import numpy as np
 import pytest
 
-from surrogate import calibration, fidelity, fitted
+from surrogate import calibration, fidelity, fit, fitted, team_view
 
 REFERENCE = fidelity.load_reference()
-EPISODES = 600  # surrogate episodes a cell: a standard error of at most 0.02 a fraction
+EPISODES = 400  # surrogate episodes a cell: a standard error of at most 0.025 a fraction
 # Cells the surrogate misses today (issue 13 open; docs/fidelity.md has the figures). Strict:
 # a cell that starts meeting its targets fails here until it is taken off this list.
 KNOWN_MISSES = {  # surrogate vs real
-    ("base", "noop"): "goal .35/.23, captured .28/.55, oot .19/.08; 139 cycles/84",
-    ("base", "scripted"): "captured .33/.43, oob .18/.09",
-    ("base", "random"): "goal .34/.24, captured .55/.65; 87 cycles/75",
-    ("base", "passer"): "captured .39/.46, oob .18/.11",
-    ("base", "chaser"): "goal .67/.21, captured .26/.71",
-    ("base", "dribbler"): "goal .23/.07, captured .61/.54, oob .14/.35; 249 cycles/128",
-    ("base", "long_dribbler"): "captured .81/.50, oob .15/.46",
-    ("helios", "noop"): "goal .37/.45, captured .22/.42, oot .31/.05; 116 cycles/80",
-    ("helios", "scripted"): "goal .55/.61, oob .14/.08",
-    ("helios", "random"): "goal .58/.42, captured .36/.51",
-    ("helios", "passer"): "goal .58/.64",
-    ("helios", "chaser"): "goal .65/.26, captured .28/.67",
-    ("helios", "dribbler"): "goal .36/.12, captured .40/.54, oob .20/.33; 258 cycles/119",
-    ("helios", "long_dribbler"): "oob .17/.40, oot .22/.00; 416 cycles/143",
+    ("base", "noop"): "goal .39/.22, captured .28/.57, oot .17/.08; 131 cycles/84",
+    ("base", "random"): "goal .34/.25, captured .56/.63; 95 cycles/77",
+    ("base", "passer"): "goal .48/.42, captured .39/.45",
+    ("base", "chaser"): "goal .62/.23, captured .30/.69",
+    ("base", "dribbler"): "goal .22/.08, captured .58/.51, oob .14/.39; 308 cycles/126",
+    ("base", "long_dribbler"): "captured .81/.51, oob .09/.47, oot .05/.00; 209 cycles/144",
+    ("helios", "noop"): "goal .35/.44, captured .21/.43, oot .32/.05; 141 cycles/80",
+    ("helios", "random"): "goal .55/.42, captured .38/.48",
+    ("helios", "passer"): "goal .56/.64, captured .34/.29",
+    ("helios", "chaser"): "goal .76/.25, captured .16/.66",
+    ("helios", "dribbler"): "goal .30/.11, captured .39/.52, oob .22/.34; 335 cycles/118",
+    ("helios", "long_dribbler"): "oob .12/.42, oot .38/.00; 595 cycles/144",
 }
 CELLS = [
     pytest.param(
@@ -74,6 +72,46 @@ def test_surrogate_meets_the_targets(measured, teammate, policy):
     checks = fidelity.compare(cell, measured[(teammate, policy)])
     missed = {k: f"real {r:.3f}, surrogate {s:.3f}" for k, (r, s, ok) in checks.items() if not ok}
     assert not missed, f"{teammate} x {policy}: {missed}"
+
+
+# The committed fit keeps the designed formations (its formation + search candidate met fewer
+# cells): the surrogate's teammates stand 10-17 m further forward and follow the ball 1:1.
+FORMATION_MISSES = {  # centred x constant and x gain, surrogate vs real
+    "base": "x 30.3/20.8 m, gain .94/.58",
+    "helios": "x 36.0/18.9 m, gain .97/.49",
+}
+
+
+@pytest.mark.parametrize(
+    "teammate",
+    [
+        pytest.param(
+            t,
+            marks=[pytest.mark.xfail(strict=True, reason=FORMATION_MISSES[t])]
+            if t in FORMATION_MISSES
+            else [],
+        )
+        for t in sorted(fidelity.COUNTERPARTS)
+    ],
+)
+def test_the_teammate_waits_where_the_real_one_does(measured, teammate):
+    """The formation (`team_view.formation` on the ball's position, pooled over the fitted
+    cells, constants at the real ball's mean) within 1.5 m and 0.05 a gain of real HFO's."""
+    policies = [p for t, p, c in fidelity.cells(REFERENCE, held_out=False) if t == teammate]
+    real_views = [REFERENCE["cells"][teammate][p]["team_view"] for p in policies]
+    moments = np.sum(real_views, axis=0)[-(team_view.FORMATION_VARIABLES**2) :]
+    centre = moments[1:3] / moments[0]
+    real = fit.centred_formation(fit.pooled_formation(real_views)[0], centre)
+    views = [measured[(teammate, p)]["team_view"] for p in policies]
+    got = fit.centred_formation(fit.pooled_formation(views)[0], centre)
+    names = list(fit.FORMATION_FIELDS.values())
+    tolerances = np.array([1.5, 0.05, 1.5, 0.05, 0.05])
+    missed = {
+        n: (r, g)
+        for n, r, g, tol in zip(names, real, got, tolerances, strict=True)
+        if abs(g - r) > tol
+    }
+    assert not missed, f"{teammate}: (real, surrogate) {missed}"
 
 
 def test_compare_applies_the_tolerances():

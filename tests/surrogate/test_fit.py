@@ -6,7 +6,7 @@ import jax
 import numpy as np
 import pytest
 
-from surrogate import actions, defense, fidelity, fit, fitted, styles
+from surrogate import actions, defense, fidelity, fit, fitted, styles, team_view
 
 TEAMMATE, POLICY = "base", "scripted"
 
@@ -58,6 +58,41 @@ def test_loss_is_zero_at_the_reference_and_lower_at_the_truth():
     assert losses[1] < losses[0], losses
 
 
+def test_formation_fixed_point_recovers_a_known_formation():
+    """A synthetic reference played with a known agent2d formation: on fresh episodes, the
+    fitted formation's measured least squares lands on the reference's, much nearer than
+    where the iteration started (the reference's coefficients taken as the targets)."""
+    truth = {
+        "support_depth": 2.0,
+        "support_follow": 0.5,
+        "support_offset": -4.0,
+        "support_drift": -0.25,
+        "support_spread": 0.7,
+        "support_width": 0.0,
+    }
+    probe = {"meta": {}, "cells": {TEAMMATE: {POLICY: {"held_out": False}}}}
+    made = fit.measure(
+        fit.designed_values(), probe, 300, jax.random.key(5), formations={"agent2d": truth}
+    )[(TEAMMATE, POLICY)][0]
+    reference = _reference_from(made)
+    formations, history = fit.fit_formations(
+        reference, fit.designed_values(), 300, 4, jax.random.key(6), progress=False
+    )
+    assert set(formations) == {"agent2d"} and formations["agent2d"]["support_width"] == 0.0
+    check = fit.measure(
+        fit.designed_values(), reference, 300, jax.random.key(7), formations=formations
+    )[(TEAMMATE, POLICY)][0]
+    want = np.array(history[0]["real"])
+    moments = np.asarray(made["team_view"])[-(team_view.FORMATION_VARIABLES**2) :]
+    centre = moments[1:3] / moments[0]
+    got = fit.centred_formation(fit.pooled_formation([check["team_view"]])[0], centre)
+    start = np.array(history[0]["measured"])
+    constants, gains = [0, 2], [1, 3, 4]
+    assert np.abs(got - want)[gains].max() < 0.06, (got, want)
+    assert np.abs(got - want)[constants].max() < 1.0, (got, want)
+    assert np.abs(start - want)[constants].max() > 1.5 * np.abs(got - want)[constants].max()
+
+
 def test_committed_fit_is_what_the_surrogate_plays():
     values = fitted.values()
     assert set(values) <= set(fit.GROUPS)
@@ -70,3 +105,24 @@ def test_committed_fit_is_what_the_surrogate_plays():
         assert getattr(actions.FITTED_ACTIONS, field) == value
     for name in set(styles.STYLES) - set(fidelity.COUNTERPARTS.values()):
         assert styles.STYLES[name] == styles.DESIGNED_STYLES[name]
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--formation-iterations", "-1"], "--formation-iterations must be >= 0, got -1"),
+        (["--generations", "-2"], "--generations must be >= 0, got -2"),
+        (["--episodes", "0"], "--episodes must be positive, got 0"),
+    ],
+)
+def test_bad_fit_arguments_fail_before_any_play(args, message, tmp_path, monkeypatch):
+    from otlpp_jax import cli
+
+    def forbidden(*args, **kwargs):
+        raise AssertionError("played before rejecting bad input")
+
+    monkeypatch.setattr(fit, "run", forbidden)
+    with pytest.raises(SystemExit) as error:
+        cli.main(["fit", "--out", str(tmp_path / "fit.json"), *args])
+    assert message in str(error.value)
+    assert not (tmp_path / "fit.json").exists()

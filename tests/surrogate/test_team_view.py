@@ -26,6 +26,8 @@ def reference_sums(states, next_states):
     moves = [[0.0] * width for _ in team_view.CONTEXTS]
     features = [0.0] * task.NUM_FEATURES
     squares = [0.0] * task.NUM_FEATURES
+    size = team_view.FORMATION_VARIABLES
+    moments = [[0.0] * size for _ in range(size)]
     for state, next_state in zip(states, next_states, strict=True):
         (mx, my), (bx, by) = _metres(state, "self"), _metres(state, "ball")
         (tx, ty), (nx, ny) = _metres(state, "teammate"), _metres(next_state, "teammate")
@@ -49,7 +51,13 @@ def reference_sums(states, next_states):
         for f in range(task.NUM_FEATURES):
             features[f] += float(state[f])
             squares[f] += float(state[f]) ** 2
-    return np.array([v for row in moves for v in row] + features + squares)
+        if ball_distance >= 2.0:
+            z = (1.0, bx, by, mx, my, tx, ty)
+            for i in range(size):
+                for j in range(size):
+                    moments[i][j] += z[i] * z[j]
+    flat_moments = [v for row in moments for v in row]
+    return np.array([v for row in moves for v in row] + features + squares + flat_moments)
 
 
 def in_trial_pairs(sim, seed=5, steps=120):
@@ -153,3 +161,29 @@ def test_play_equals_a_python_loop(sim):
         mine = owner == i
         expected = team_view.sums(states[mine], next_states[mine], np.ones(mine.sum(), bool))
         np.testing.assert_allclose(view[i], expected, rtol=1e-4, atol=1e-3)
+
+
+def test_formation_is_the_least_squares_fit_of_the_teammate_on_ball_and_agent():
+    """`summarize`'s formation against numpy's lstsq over the same transitions, on states
+    whose teammate stands at a known linear function of the ball and the agent, plus noise."""
+    rng = np.random.default_rng(2)
+    states = rng.uniform(-0.9, 0.9, (800, task.NUM_FEATURES)).astype(np.float32)
+    metres = {name: np.array(_metres(states.T, name)) for name in ("self", "ball")}
+    coefficients = np.array([[5.0, 0.35, 0.0, 0.2, 0.1], [2.0, -0.3, 0.6, 0.0, -0.1]])
+    inputs = np.column_stack([np.ones(len(states)), metres["ball"].T, metres["self"].T])
+    mate = inputs @ coefficients.T + rng.normal(0, 1.0, (len(states), 2))
+    for axis, (index, span) in enumerate(
+        [(S["teammate_x"], task.X_RANGE), (S["teammate_y"], task.Y_RANGE)]
+    ):
+        states[:, index] = 2 * (mate[:, axis] - span[0]) / (span[1] - span[0]) - 1
+    states = states.astype(np.float32)
+    got = team_view.summarize(reference_sums(states, states))["formation"]
+    away = np.hypot(*(np.array(_metres(states.T, "teammate")) - metres["ball"])) >= 2.0
+    want, *_ = np.linalg.lstsq(inputs[away], mate[away], rcond=None)
+    assert got["transitions"] == away.sum() > 700
+    for axis, column in zip(("x", "y"), want.T, strict=True):
+        np.testing.assert_allclose(
+            [got[axis][name] for name in team_view.FORMATION_INPUTS], column, rtol=1e-3, atol=1e-3
+        )
+        assert 0.8 < got[axis]["residual_sd"] < 1.2
+    np.testing.assert_allclose(want.T, coefficients, atol=0.15)
