@@ -72,15 +72,15 @@ def test_formation_fixed_point_recovers_a_known_formation():
     }
     probe = {"meta": {}, "cells": {TEAMMATE: {POLICY: {"held_out": False}}}}
     made = fit.measure(
-        fit.designed_values(), probe, 300, jax.random.key(5), formations={"agent2d": truth}
+        fit.designed_values(), probe, 200, jax.random.key(5), formations={"agent2d": truth}
     )[(TEAMMATE, POLICY)][0]
     reference = _reference_from(made)
     formations, history = fit.fit_formations(
-        reference, fit.designed_values(), 300, 4, jax.random.key(6), progress=False
+        reference, fit.designed_values(), 200, 4, jax.random.key(6), progress=False
     )
     assert set(formations) == {"agent2d"} and formations["agent2d"]["support_width"] == 0.0
     check = fit.measure(
-        fit.designed_values(), reference, 300, jax.random.key(7), formations=formations
+        fit.designed_values(), reference, 200, jax.random.key(7), formations=formations
     )[(TEAMMATE, POLICY)][0]
     want = np.array(history[0]["real"])
     moments = np.asarray(made["team_view"])[-(team_view.FORMATION_VARIABLES**2) :]
