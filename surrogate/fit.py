@@ -161,6 +161,22 @@ def formation_values(centred, centre):
     return np.array([*values, drift, spread])
 
 
+def ball_centre(views):
+    """The ball's mean position (metres) over transitions with the teammate away from it,
+    from team-view sums pooled over cells: where `centred_formation` takes its constants."""
+    moments = np.sum([np.asarray(v, np.float64) for v in views], axis=0)
+    moments = moments[-(team_view.FORMATION_VARIABLES**2) :]
+    return moments[1:3] / moments[0]
+
+
+def style_formation(centred, centre):
+    """{style field: value} of a fitted formation, inside STYLE_BOUNDS, with no side term."""
+    fields = list(FORMATION_FIELDS.values())
+    low, high = np.array([styles.STYLE_BOUNDS[f] for f in fields]).T
+    values = np.clip(formation_values(centred, centre), low, high)
+    return {**dict(zip(fields, values.tolist(), strict=True)), "support_width": 0.0}
+
+
 def fit_formations(reference, unit_values, episodes, iterations, key, progress=True):
     """The agent2d and helios formations whose measured formation matches real HFO's, the
     other fitted parameters at `unit_values`. From the real coefficients taken as targets,
@@ -168,37 +184,21 @@ def fit_formations(reference, unit_values, episodes, iterations, key, progress=T
     teammate lags its target and chases loose balls, so where it stands is not its target),
     with the constants centred on the real ball's mean position and every iteration on the
     same episodes (`key`). Returns ({style: {field: value}}, history)."""
-    fields = list(FORMATION_FIELDS.values())
-    low, high = np.array([styles.STYLE_BOUNDS[f] for f in fields]).T
     views_by_teammate = {}
     for teammate, _policy, cell in fidelity.cells(reference, held_out=False):
         views_by_teammate.setdefault(teammate, []).append(cell["team_view"])
-    real, centres, targets = {}, {}, {}
-    for teammate, views in views_by_teammate.items():
-        moments = np.sum([np.asarray(v, np.float64) for v in views], axis=0)
-        moments = moments[-(team_view.FORMATION_VARIABLES**2) :]
-        centres[teammate] = moments[1:3] / moments[0]  # the ball's mean, away from the teammate
-        real[teammate] = centred_formation(pooled_formation(views)[0], centres[teammate])
-        targets[teammate] = real[teammate].copy()
+    centres = {t: ball_centre(views) for t, views in views_by_teammate.items()}
+    real = {
+        t: centred_formation(pooled_formation(views)[0], centres[t])
+        for t, views in views_by_teammate.items()
+    }
+    targets = dict(real)
     history = []
-
-    def formations():
-        return {
-            fidelity.COUNTERPARTS[t]: {
-                **dict(
-                    zip(
-                        fields,
-                        np.clip(formation_values(c, centres[t]), low, high).tolist(),
-                        strict=True,
-                    )
-                ),
-                "support_width": 0.0,
-            }
-            for t, c in targets.items()
-        }
-
     for iteration in tqdm(range(iterations + 1), desc="formation", disable=not progress):
-        rows = measure(unit_values, reference, episodes, key, formations=formations())
+        formations = {
+            fidelity.COUNTERPARTS[t]: style_formation(c, centres[t]) for t, c in targets.items()
+        }
+        rows = measure(unit_values, reference, episodes, key, formations=formations)
         for teammate, centre in centres.items():
             views = [per[0]["team_view"] for (t, _), per in rows.items() if t == teammate]
             measured = centred_formation(pooled_formation(views)[0], centre)
@@ -213,7 +213,7 @@ def fit_formations(reference, unit_values, episodes, iterations, key, progress=T
             )
             if iteration < iterations:  # the last round only measures where the fit ended
                 targets[teammate] = targets[teammate] + real[teammate] - measured
-    return formations(), history
+    return formations, history
 
 
 def view_residuals(real_view, measured_view):

@@ -8,7 +8,7 @@ import re
 import numpy as np
 import pytest
 
-from surrogate import calibration, fidelity, fit, fitted, team_view
+from surrogate import calibration, fidelity, fit, fitted
 
 REFERENCE = fidelity.load_reference()
 EPISODES = 400  # surrogate episodes a cell: a standard error of at most 0.025 a fraction
@@ -28,13 +28,18 @@ KNOWN_MISSES = {  # surrogate vs real
     ("helios", "dribbler"): "goal .30/.11, captured .39/.52, oob .22/.34; 335 cycles/118",
     ("helios", "long_dribbler"): "oob .12/.42, oot .38/.00; 595 cycles/144",
 }
+
+
+def known_miss(misses, key):
+    """A strict xfail mark for a listed miss (it fails once the target is met), else none."""
+    return [pytest.mark.xfail(strict=True, reason=misses[key])] if key in misses else []
+
+
 CELLS = [
     pytest.param(
         teammate,
         policy,
-        marks=[pytest.mark.xfail(strict=True, reason=KNOWN_MISSES[(teammate, policy)])]
-        if (teammate, policy) in KNOWN_MISSES
-        else [],
+        marks=known_miss(KNOWN_MISSES, (teammate, policy)),
         id=f"{teammate}-{policy}",
     )
     for teammate, policy, _ in fidelity.cells(REFERENCE)
@@ -84,23 +89,14 @@ FORMATION_MISSES = {  # centred x constant and x gain, surrogate vs real
 
 @pytest.mark.parametrize(
     "teammate",
-    [
-        pytest.param(
-            t,
-            marks=[pytest.mark.xfail(strict=True, reason=FORMATION_MISSES[t])]
-            if t in FORMATION_MISSES
-            else [],
-        )
-        for t in sorted(fidelity.COUNTERPARTS)
-    ],
+    [pytest.param(t, marks=known_miss(FORMATION_MISSES, t)) for t in sorted(fidelity.COUNTERPARTS)],
 )
 def test_the_teammate_waits_where_the_real_one_does(measured, teammate):
     """The formation (`team_view.formation` on the ball's position, pooled over the fitted
     cells, constants at the real ball's mean) within 1.5 m and 0.05 a gain of real HFO's."""
     policies = [p for t, p, c in fidelity.cells(REFERENCE, held_out=False) if t == teammate]
     real_views = [REFERENCE["cells"][teammate][p]["team_view"] for p in policies]
-    moments = np.sum(real_views, axis=0)[-(team_view.FORMATION_VARIABLES**2) :]
-    centre = moments[1:3] / moments[0]
+    centre = fit.ball_centre(real_views)
     real = fit.centred_formation(fit.pooled_formation(real_views)[0], centre)
     views = [measured[(teammate, p)]["team_view"] for p in policies]
     got = fit.centred_formation(fit.pooled_formation(views)[0], centre)

@@ -6,7 +6,7 @@ import jax
 import numpy as np
 import pytest
 
-from surrogate import actions, defense, fidelity, fit, fitted, styles, team_view
+from surrogate import actions, defense, fidelity, fit, fitted, styles
 
 TEAMMATE, POLICY = "base", "scripted"
 
@@ -83,8 +83,7 @@ def test_formation_fixed_point_recovers_a_known_formation():
         fit.designed_values(), reference, 200, jax.random.key(7), formations=formations
     )[(TEAMMATE, POLICY)][0]
     want = np.array(history[0]["real"])
-    moments = np.asarray(made["team_view"])[-(team_view.FORMATION_VARIABLES**2) :]
-    centre = moments[1:3] / moments[0]
+    centre = fit.ball_centre([made["team_view"]])
     got = fit.centred_formation(fit.pooled_formation([check["team_view"]])[0], centre)
     start = np.array(history[0]["measured"])
     constants, gains = [0, 2], [1, 3, 4]
