@@ -42,8 +42,9 @@ FITTED_ACTIONS = ActionParams().replace(**fitted.values().get("actions", {}))
 
 
 def agent_command(action, state, intercept_points, shot, params):
-    """(turn, dash, kick velocity, kicks) of the agent for a resolved `action` (traced int);
-    `shot` is this cycle's `controllers.best_shot` (target, margin), `params` ActionParams."""
+    """(turn, dash, kick velocity, kicks, dribble kick) of the agent for a resolved `action`
+    (traced int); `shot` is this cycle's `controllers.best_shot` (target, margin), `params`
+    ActionParams."""
     pos, ball = state.pos, state.ball_pos
     me, mate = pos[AGENT], pos[TEAMMATE]
     opponents = pos[jnp.array(OPPONENTS)]
@@ -71,7 +72,9 @@ def agent_command(action, state, intercept_points, shot, params):
             controllers.kick_velocity(ball, mate, PASS_END_SPEED),
         ]
     )
-    is_kick = action <= A.PASS
+    # A dribbler runs after its dribble kick (agent2d's dribble intention) instead of kicking.
+    running = (state.dribbling[0] > 0) & ((action == A.SHORT_DRIBBLE) | (action == A.LONG_DRIBBLE))
+    is_kick = (action <= A.PASS) & ~running
     kind = jnp.minimum(action, A.PASS)
     shoots = (kind == A.SHOOT) | ((kind == A.SHORT_DRIBBLE) & dribble_shoots)
     speed_fraction = jnp.select(
@@ -99,6 +102,8 @@ def agent_command(action, state, intercept_points, shot, params):
             controllers.away_from(me, nearest_opponent, MOVE_DISTANCE),
         ]
     )
-    moves = action >= A.GO_TO_BALL
-    turn, dash = controllers.go_to(me, state.vel[AGENT], state.body[AGENT], targets[action])
-    return jnp.where(moves, turn, 0.0), jnp.where(moves, dash, 0.0), kick, is_kick
+    moves = (action >= A.GO_TO_BALL) | running
+    target = jnp.where(running, intercept_points[AGENT], targets[action])
+    turn, dash = controllers.go_to(me, state.vel[AGENT], state.body[AGENT], target)
+    dribbles = is_kick & ((kind == A.SHORT_DRIBBLE) & ~dribble_shoots | (kind == A.LONG_DRIBBLE))
+    return jnp.where(moves, turn, 0.0), jnp.where(moves, dash, 0.0), kick, is_kick, dribbles

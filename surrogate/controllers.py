@@ -14,7 +14,8 @@ TURN_THRESHOLD = jnp.deg2rad(25.0)
 ARRIVED_DISTANCE = 0.5
 INTERCEPT_HORIZON = 30
 DRIBBLE_ANGLES = jnp.deg2rad(jnp.array([0.0, 30.0, -30.0, 60.0, -60.0, 90.0, -90.0]))
-DRIBBLE_PACE = 0.7  # metres per cycle the ball rolls ahead of a dribbler
+DRIBBLE_PACE = 0.7  # metres per cycle the ball rolls ahead of a dribbler...
+DRIBBLE_RUN_CYCLES = 3  # ...who runs after it this long before kicking again (agent2d's 2-4 dashes)
 # Where agent2d's kick table may park the ball between kicks (rcsc KickTable's near and far
 # rings: 8 and 12 directions at 0.595 m and 0.875 m from the kicker).
 KICK_STATES = jnp.concatenate(

@@ -4,8 +4,13 @@ The goalie guards the goal mouth on the ball's line and comes out for balls it c
 its penalty area; the defender holds a block between ball and goal and attacks any ball it
 can reach within a few cycles, or a loose one it reaches about as soon as the attackers.
 Neither kicks: a defender holding the ball ends the trial (CAPTURED_BY_DEFENSE, see `rules`).
+Both tackle as agent2d's Bhv_BasicTackle does (`tackles`): a ball an attacker keeps within
+reach of a defender's tackle is knocked away, to the touchline where it can.
 """
 
+import functools
+
+import jax
 import jax.numpy as jnp
 from flax import struct
 
@@ -16,6 +21,21 @@ from surrogate.features import AGENT, DEFENDER, GOALIE, TEAMMATE
 GOALIE_MAX_Y = task.GOAL_HALF_WIDTH - 0.5
 # How far each defender (goalie, defender) reaches for the ball: catch area, kickable area.
 REACH_RADII = jnp.array([rules.GOALIE_CATCH_AREA, task.KICKABLE_AREA])
+# rcssserver's tackle (Player::tackle, protocol >= 12): the ball must lie in front of the body
+# (tackle_back_dist 0), and fails with probability (x / 2)^e + (|y| / 1.25)^e in body axes.
+TACKLE_DIST = 2.0
+TACKLE_WIDTH = 1.25
+TACKLE_EXPONENT = 6.0
+FOUL_EXPONENT = 10.0  # a foul tackle, on a ball an attacker can kick (HFO never calls fouls)
+TACKLE_POWER = 100.0 * 0.027  # max_tackle_power * tackle_power_rate, m/cycle
+TACKLE_CYCLES = 10  # a tackler stands frozen this long, unless its foul tackle succeeded
+MIN_TACKLE_PROBABILITY = 0.8  # agent2d's Bhv_BasicTackle(0.8, ...) in Bhv_BasicMove
+# agent2d's TackleGenerator, coarser: 16 tackle directions relative to the body (it tries
+# 40), ball paths looked at for 30 cycles (it looks 50; a tackled ball rolls 25-45 m, 80-95%
+# of it in 30 cycles), and a free ball its opponents cannot reach counted as 1000 cycles away.
+TACKLE_DIRECTIONS = jnp.linspace(-jnp.pi, jnp.pi, 16, endpoint=False)
+TACKLE_HORIZON = 30
+UNREACHED_CYCLES = 1000.0
 
 
 @struct.dataclass
@@ -77,3 +97,111 @@ def defender_command(state, params, intercept_points, reach_cycles):
     target = jnp.where(attacks, intercept_points[DEFENDER], block)
     me = state.pos[DEFENDER]
     return controllers.go_to(me, state.vel[DEFENDER], state.body[DEFENDER], target)
+
+
+def tackle_probability(pos, body, ball, exponent):
+    """rcssserver's tackle success probability for players at `pos` facing `body` (radians)."""
+    offset = ball - pos
+    cos, sin = jnp.cos(body), jnp.sin(body)
+    ahead = offset[..., 0] * cos + offset[..., 1] * sin
+    side = -offset[..., 0] * sin + offset[..., 1] * cos
+    fail = (jnp.maximum(ahead, 0.0) / TACKLE_DIST) ** exponent + (
+        jnp.abs(side) / TACKLE_WIDTH
+    ) ** exponent
+    return jnp.where(ahead > 0.0, jnp.clip(1.0 - fail, 0.0, 1.0), 0.0)
+
+
+def _clip_to_pitch(start, end):
+    """The point where the segment start -> end leaves the whole pitch, or `end` inside it."""
+    bounds = jnp.array([task.PITCH_HALF_LENGTH, task.PITCH_HALF_WIDTH])
+    step = end - start
+    room = jnp.where(step > 0, bounds - start, -bounds - start)
+    share = jnp.where(jnp.abs(step) > 1e-6, room / jnp.where(step == 0, 1.0, step), jnp.inf)
+    return start + jnp.clip(jnp.min(share, axis=-1), 0.0, 1.0)[..., None] * step
+
+
+def tackle_push(pos, body, ball_pos, ball_vel, attackers):
+    """The ball acceleration of agent2d's best tackle (TackleGenerator, the evaluation it
+    uses): away from its own goal, to where the attackers reach the ball last, and to the
+    touchline, where a ball that leaves the pitch before they reach it scores best."""
+    ball_angle = physics.wrap_angle(physics.heading(ball_pos - pos) - body)
+    power = TACKLE_POWER * (1.0 - 0.5 * jnp.abs(ball_angle) / jnp.pi)
+    accels = (
+        physics.unit(body + TACKLE_DIRECTIONS)
+        * (power * (1.0 - jnp.abs(TACKLE_DIRECTIONS) / jnp.pi))[:, None]
+    )
+    vels = physics.limit(ball_vel + accels, physics.BALL_SPEED_MAX)
+    cycles = jnp.arange(1, TACKLE_HORIZON + 1)
+    travelled = (1.0 - physics.BALL_DECAY**cycles) / (1.0 - physics.BALL_DECAY)
+    # Paths as separate x and y planes (directions, cycles): XLA's CPU backend vectorises
+    # these far better than a trailing axis of 2.
+    path_x = ball_pos[0] + travelled[None] * vels[:, 0:1]
+    path_y = ball_pos[1] + travelled[None] * vels[:, 1:2]
+    outside = (jnp.abs(path_x) > task.PITCH_HALF_LENGTH) | (jnp.abs(path_y) > task.PITCH_HALF_WIDTH)
+    # First cycles as minima over the cycle axis (cheaper than argmax on XLA's CPU backend).
+    leaves = jnp.min(jnp.where(outside, cycles, UNREACHED_CYCLES), axis=1)
+    reach = (physics.PLAYER_SPEED_MAX * cycles + task.KICKABLE_AREA + 0.5) ** 2
+    reaches = functools.reduce(
+        jnp.logical_or,
+        [(path_x - x) ** 2 + (path_y - y) ** 2 <= reach for x, y in attackers],
+    )
+    first = jnp.min(jnp.where(reaches & (cycles < leaves[:, None]), cycles, UNREACHED_CYCLES), 1)
+    reached = first < UNREACHED_CYCLES
+    reach_travel = (1.0 - physics.BALL_DECAY ** jnp.minimum(first, TACKLE_HORIZON)) / (
+        1.0 - physics.BALL_DECAY
+    )
+    rest = ball_pos + vels / (1.0 - physics.BALL_DECAY)
+    final = _clip_to_pitch(
+        ball_pos, jnp.where(reached[:, None], ball_pos + reach_travel[:, None] * vels, rest)
+    )
+    reach_cycles = first
+    goal = jnp.array(task.GOAL_CENTRE)
+    off_goal = jnp.abs(physics.wrap_angle(physics.heading(goal - ball_pos) - physics.heading(vels)))
+    goal_rate = 1.0 - jnp.exp(-(jnp.rad2deg(off_goal) ** 2) / (2.0 * 40.0**2))
+    touchline = jnp.abs(final[:, 1])
+    y_rate = jnp.where(
+        touchline > task.PITCH_HALF_WIDTH - 0.1,
+        1.0,
+        jnp.exp(
+            -((touchline - task.PITCH_HALF_WIDTH) ** 2) / (2.0 * (0.7 * task.PITCH_HALF_WIDTH) ** 2)
+        ),
+    )
+    reach_rate = 1.0 - jnp.exp(-(reach_cycles**2) / (2.0 * 30.0**2))
+    across = jnp.where(
+        jnp.abs(vels[:, 0]) > 1e-6, (task.PITCH_HALF_LENGTH - ball_pos[0]) / vels[:, 0], -1.0
+    )
+    own_goal = (rest[:, 0] > task.PITCH_HALF_LENGTH) & (
+        jnp.abs(ball_pos[1] + across * vels[:, 1]) < task.GOAL_HALF_WIDTH + 1.0
+    )
+    score = jnp.where(own_goal, -1.0, goal_rate * y_rate * reach_rate)
+    return accels[jnp.argmax(score)]
+
+
+def tackles(key, state, reach_cycles):
+    """(tackling, success, foul, push): which defender (goalie, defender) tackles this
+    cycle, whether it succeeds, whether it is a foul tackle, and the ball acceleration. As
+    agent2d's Bhv_BasicTackle: when the success chance is at least 0.8, the ball is beyond
+    its own reach, and an attacker can kick it or the attackers reach it 3 cycles before
+    both defenders; outside its penalty area on a ball an attacker can kick it tackles with
+    a foul (the larger area, and no freeze after a success)."""
+    defenders = jnp.array([GOALIE, DEFENDER])
+    pos, body, ball = state.pos[defenders], state.body[defenders], state.ball_pos
+    attackers = state.pos[jnp.array([AGENT, TEAMMATE])]
+    attacker_kicks = jnp.any(physics.norm(attackers - ball) <= task.KICKABLE_AREA)
+    foul = attacker_kicks & ~rules.in_penalty_area(ball)
+    chance = tackle_probability(pos, body, ball, jnp.where(foul, FOUL_EXPONENT, TACKLE_EXPONENT))
+    attackers_reach = jnp.minimum(reach_cycles[AGENT], reach_cycles[TEAMMATE])
+    outrun = jnp.all(attackers_reach < reach_cycles[defenders] - 3)
+    out_of_reach = physics.norm(pos - ball) > REACH_RADII
+    tackling = (
+        (chance >= MIN_TACKLE_PROBABILITY)
+        & out_of_reach
+        & (attacker_kicks | outrun)
+        & (state.frozen[defenders] == 0)
+    )
+    # One tackle a cycle, by the likelier tackler (both in range of one ball is rare).
+    tackler = jnp.argmax(jnp.where(tackling, chance, -1.0))
+    tackling = tackling & (jnp.arange(2) == tackler)
+    success = tackling & (jax.random.uniform(key, (2,)) < chance)
+    push = tackle_push(pos[tackler], body[tackler], ball, state.ball_vel, attackers)
+    return tackling, success, foul, jnp.where(jnp.any(success), push, 0.0)

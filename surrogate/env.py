@@ -48,6 +48,8 @@ class EnvState:
     steps: jax.Array  # agent decisions since the trial started
     untouched: jax.Array  # cycles since a player was last within kickable distance
     take_time: jax.Array  # cycles a defender has held the ball
+    frozen: jax.Array  # (4,) cycles each player still stands after a tackle
+    dribbling: jax.Array  # (2,) cycles the agent and teammate still run after a dribble kick
     last_action_ok: jax.Array  # the last action was possible (HFO's feature 22)
     # The teammate's decision, kept while it holds the ball so that a shot or pass of several
     # kicks is one decision (`teammate.teammate_command`):
@@ -92,25 +94,36 @@ def observe(state):
 
 def _simulate_cycle(key, state, agent_action, params):
     """One cycle: every player's command, kicks, movement, then the referee."""
-    kick_key, move_key, draw_key = jax.random.split(key, 3)
+    kick_key, move_key, draw_key, tackle_key = jax.random.split(key, 4)
+    defenders = jnp.array([GOALIE, DEFENDER])
     points, cycles = controllers.intercepts(state.pos, state.ball_pos, state.ball_vel)
     # The best shot depends only on the ball and the defenders: one search serves both shooters.
-    shot = controllers.best_shot(
-        state.ball_pos, state.pos[jnp.array([GOALIE, DEFENDER])], defense.REACH_RADII
-    )
+    shot = controllers.best_shot(state.ball_pos, state.pos[defenders], defense.REACH_RADII)
     agent = actions.agent_command(agent_action, state, points, shot, params.agent)
     mate = teammate.teammate_command(state, params.style, points, cycles, shot)
     goalie = defense.goalie_command(state, params.defense, points, cycles)
     defender = defense.defender_command(state, params.defense, points, cycles)
+    tackling, tackled, foul, push = defense.tackles(tackle_key, state, cycles)
+    # A tackler (and a frozen player) neither turns nor dashes this cycle.
+    still = (state.frozen > 0).at[defenders].max(tackling)
     zero_kick = jnp.zeros(2)
     command = physics.Command(
-        turn=jnp.stack([agent[0], mate[0], goalie[0], defender[0]]),
-        dash=jnp.stack([agent[1], mate[1], goalie[1], defender[1]]),
+        turn=jnp.where(still, 0.0, jnp.stack([agent[0], mate[0], goalie[0], defender[0]])),
+        dash=jnp.where(still, 0.0, jnp.stack([agent[1], mate[1], goalie[1], defender[1]])),
         kick=jnp.stack([agent[2], mate[2], zero_kick, zero_kick]),
         kicks=jnp.stack([agent[3], mate[3], False, False]),
     )
     ball_vel = physics.apply_kicks(
-        kick_key, command, state.pos, state.body, state.ball_pos, state.ball_vel
+        kick_key, command, state.pos, state.body, state.ball_pos, state.ball_vel, push
+    )
+    dribbling = jnp.where(
+        jnp.stack([agent[4], mate[5]]),
+        controllers.DRIBBLE_RUN_CYCLES,
+        jnp.maximum(state.dribbling - 1, 0),
+    )
+    frozen = jnp.maximum(state.frozen - 1, 0)
+    frozen = frozen.at[defenders].set(
+        jnp.where(tackling & ~(foul & tackled), defense.TACKLE_CYCLES, frozen[defenders])
     )
     pos, vel, body, stamina, ball_pos, ball_vel = physics.move(
         move_key, command, state.pos, state.vel, state.body, state.stamina, state.ball_pos, ball_vel
@@ -135,6 +148,8 @@ def _simulate_cycle(key, state, agent_action, params):
         ball_vel=ball_vel,
         cycle=cycle,
         take_time=take_time,
+        frozen=frozen,
+        dribbling=dribbling,
         untouched=untouched,
         mate_draw=jnp.where(mate[3], state.mate_draw, jax.random.uniform(draw_key)),
         mate_shooting=mate[3] & mate[4],
@@ -174,6 +189,8 @@ class HalfField2v2:
             steps=jnp.zeros((), jnp.int32),
             untouched=jnp.zeros((), jnp.int32),
             take_time=jnp.zeros((), jnp.int32),
+            frozen=jnp.zeros((NUM_PLAYERS,), jnp.int32),
+            dribbling=jnp.zeros((2,), jnp.int32),
             last_action_ok=jnp.ones((), bool),
             mate_draw=jax.random.uniform(draw_key),
             mate_shooting=jnp.zeros((), bool),

@@ -99,11 +99,12 @@ def _accel_keeping_direction(wanted_vel, ball_vel, max_accel):
     return jnp.where(on_line[..., None], limit(accel, max_accel), fallback)
 
 
-def apply_kicks(key, command, player_pos, player_body, ball_pos, ball_vel):
-    """Ball velocity after this cycle's kicks. As in rcssserver (`Stadium::kickTaken` pushes
-    each kick's acceleration, noise included, onto the ball; `MPObject::_inc` limits the sum),
-    the kicks of every kickable kicker add up: each aims as if it kicked alone, so two
-    players kicking the same ball send it somewhere neither wanted."""
+def apply_kicks(key, command, player_pos, player_body, ball_pos, ball_vel, push=None):
+    """Ball velocity after this cycle's kicks and `push` (the defenders' tackles). As in
+    rcssserver (`Stadium::kickTaken` and `tackleTaken` push each acceleration, noise included,
+    onto the ball; `MPObject::_inc` limits the sum), the kicks of every kickable kicker add
+    up: each aims as if it kicked alone, so two players kicking the same ball send it
+    somewhere neither wanted."""
     distance = norm(ball_pos - player_pos)
     kicking = command.kicks & (distance <= task.KICKABLE_AREA)
     effectiveness, dir_diff, dist_diff = kick_effectiveness(player_pos, player_body, ball_pos)
@@ -119,8 +120,12 @@ def apply_kicks(key, command, player_pos, player_body, ball_pos, ball_vel):
         unit(noise_angle)
         * (noise_radius * jax.random.uniform(radius_key, kicking.shape))[..., None]
     )
-    total = limit(jnp.sum(jnp.where(kicking[:, None], accel + noise, 0.0), axis=0), BALL_ACCEL_MAX)
-    return jnp.where(jnp.any(kicking), limit(ball_vel + total, BALL_SPEED_MAX), ball_vel)
+    push = jnp.zeros(2) if push is None else push
+    pushed = jnp.any(kicking) | jnp.any(push != 0.0)
+    total = jnp.sum(jnp.where(kicking[:, None], accel + noise, 0.0), axis=0) + push
+    return jnp.where(
+        pushed, limit(ball_vel + limit(total, BALL_ACCEL_MAX), BALL_SPEED_MAX), ball_vel
+    )
 
 
 def move_players(key, command, pos, vel, body, stamina):

@@ -58,8 +58,8 @@ def chases_ball(agent_kickable, reach_cycles, style):
 
 
 def teammate_command(state, style, intercept_points, reach_cycles, shot):
-    """This cycle's (turn, dash, kick velocity, kicks, shoots) for the teammate; `shot` is
-    this cycle's `controllers.best_shot` (target, margin). A shot once begun is finished
+    """This cycle's (turn, dash, kick velocity, kicks, shoots, dribble kick) for the teammate;
+    `shot` is this cycle's `controllers.best_shot` (target, margin). A shot once begun is finished
     (`state.mate_shooting`); it passes when `state.mate_draw`, one uniform draw per
     possession, is below the style's pass tendency."""
     pos, ball = state.pos, state.ball_pos
@@ -100,16 +100,19 @@ def teammate_command(state, style, intercept_points, reach_cycles, shot):
         me, state.vel[TEAMMATE], state.body[TEAMMATE], ball, state.ball_vel, wanted, speed_fraction
     )
 
-    # Without it: chase a ball it reaches first, else take up the support position.
-    chases = chases_ball(kickable[AGENT], reach_cycles, style)
+    # Without it, or running after its dribble kick: chase a ball it reaches first, else
+    # take up the support position.
+    running = state.dribbling[1] > 0
+    chases = chases_ball(kickable[AGENT], reach_cycles, style) | running
     target = jnp.where(chases, intercept_points[TEAMMATE], support_position(pos, ball, style))
     power = jnp.where(chases, physics.MAX_POWER, style.run_power)
     turn, dash = controllers.go_to(me, state.vel[TEAMMATE], state.body[TEAMMATE], target, power)
-    has_ball = kickable[TEAMMATE]
+    has_ball = kickable[TEAMMATE] & ~running
     return (
         jnp.where(has_ball, 0.0, turn),
         jnp.where(has_ball, 0.0, dash),
         kick,
         has_ball,
         shoots,
+        has_ball & ~shoots & ~passes,
     )

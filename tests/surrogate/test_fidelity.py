@@ -15,18 +15,23 @@ EPISODES = 400  # surrogate episodes a cell: a standard error of at most 0.025 a
 # Cells the surrogate misses today (issue 13 open; docs/fidelity.md has the figures). Strict:
 # a cell that starts meeting its targets fails here until it is taken off this list.
 KNOWN_MISSES = {  # surrogate vs real
-    ("base", "noop"): "goal .39/.22, captured .28/.57, oot .17/.08; 131 cycles/84",
-    ("base", "random"): "goal .34/.25, captured .56/.63; 95 cycles/77",
-    ("base", "passer"): "goal .48/.42, captured .39/.45",
-    ("base", "chaser"): "goal .62/.23, captured .30/.69",
-    ("base", "dribbler"): "goal .22/.08, captured .58/.51, oob .14/.39; 308 cycles/126",
-    ("base", "long_dribbler"): "captured .81/.51, oob .09/.47, oot .05/.00; 209 cycles/144",
-    ("helios", "noop"): "goal .35/.44, captured .21/.43, oot .32/.05; 141 cycles/80",
-    ("helios", "random"): "goal .55/.42, captured .38/.48",
-    ("helios", "passer"): "goal .56/.64, captured .34/.29",
-    ("helios", "chaser"): "goal .76/.25, captured .16/.66",
-    ("helios", "dribbler"): "goal .30/.11, captured .39/.52, oob .22/.34; 335 cycles/118",
-    ("helios", "long_dribbler"): "oob .12/.42, oot .38/.00; 595 cycles/144",
+    ("base", "noop"): "goal .31/.22, captured .20/.57, oob .30/.13, oot .19/.08; 133 cycles/84",
+    ("base", "scripted"): "captured .23/.40, oob .30/.11; 107 cycles/92",
+    ("base", "random"): "captured .43/.63, oob .27/.12; 97 cycles/77",
+    ("base", "passer"): "captured .25/.45, oob .34/.13; 104 cycles/89",
+    ("base", "chaser"): "goal .67/.23, captured .22/.69",
+    ("base", "dribbler"): "goal .26/.08, captured .35/.51; 164 cycles/126",
+    ("base", "long_dribbler"): "captured .63/.51, oob .31/.47; 198 cycles/144",
+    ("helios", "noop"): "goal .35/.44, captured .24/.43, oot .30/.05; 132 cycles/80",
+    ("helios", "scripted"): "oob .14/.08",
+    ("helios", "random"): "goal .49/.42, captured .40/.48",
+    ("helios", "passer"): "goal .55/.64, oob .21/.07",
+    ("helios", "chaser"): "goal .71/.25, captured .19/.66",
+    ("helios", "dribbler"): "goal .30/.11, captured .30/.52, oob .40/.34; 175 cycles/118",
+    (
+        "helios",
+        "long_dribbler",
+    ): "goal .18/.09, captured .40/.48, oob .26/.42, oot .16/.00; 581 cycles/144",
 }
 
 
