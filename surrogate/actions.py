@@ -105,5 +105,5 @@ def agent_command(action, state, intercept_points, shot, params):
     moves = (action >= A.GO_TO_BALL) | running
     target = jnp.where(running, intercept_points[AGENT], targets[action])
     turn, dash = controllers.go_to(me, state.vel[AGENT], state.body[AGENT], target)
-    dribbles = is_kick & ((kind == A.SHORT_DRIBBLE) & ~dribble_shoots | (kind == A.LONG_DRIBBLE))
+    dribbles = is_kick & (((kind == A.SHORT_DRIBBLE) & ~dribble_shoots) | (kind == A.LONG_DRIBBLE))
     return jnp.where(moves, turn, 0.0), jnp.where(moves, dash, 0.0), kick, is_kick, dribbles

@@ -116,7 +116,8 @@ def _clip_to_pitch(start, end):
     bounds = jnp.array([task.PITCH_HALF_LENGTH, task.PITCH_HALF_WIDTH])
     step = end - start
     room = jnp.where(step > 0, bounds - start, -bounds - start)
-    share = jnp.where(jnp.abs(step) > 1e-6, room / jnp.where(step == 0, 1.0, step), jnp.inf)
+    moving = jnp.abs(step) > 1e-6
+    share = jnp.where(moving, room / jnp.where(moving, step, 1.0), jnp.inf)
     return start + jnp.clip(jnp.min(share, axis=-1), 0.0, 1.0)[..., None] * step
 
 
@@ -154,7 +155,6 @@ def tackle_push(pos, body, ball_pos, ball_vel, attackers):
     final = _clip_to_pitch(
         ball_pos, jnp.where(reached[:, None], ball_pos + reach_travel[:, None] * vels, rest)
     )
-    reach_cycles = first
     goal = jnp.array(task.GOAL_CENTRE)
     off_goal = jnp.abs(physics.wrap_angle(physics.heading(goal - ball_pos) - physics.heading(vels)))
     goal_rate = 1.0 - jnp.exp(-(jnp.rad2deg(off_goal) ** 2) / (2.0 * 40.0**2))
@@ -166,7 +166,7 @@ def tackle_push(pos, body, ball_pos, ball_vel, attackers):
             -((touchline - task.PITCH_HALF_WIDTH) ** 2) / (2.0 * (0.7 * task.PITCH_HALF_WIDTH) ** 2)
         ),
     )
-    reach_rate = 1.0 - jnp.exp(-(reach_cycles**2) / (2.0 * 30.0**2))
+    reach_rate = 1.0 - jnp.exp(-(first**2) / (2.0 * 30.0**2))
     across = jnp.where(
         jnp.abs(vels[:, 0]) > 1e-6, (task.PITCH_HALF_LENGTH - ball_pos[0]) / vels[:, 0], -1.0
     )
@@ -197,7 +197,7 @@ def tackles(key, state, reach_cycles):
         (chance >= MIN_TACKLE_PROBABILITY)
         & out_of_reach
         & (attacker_kicks | outrun)
-        & (state.frozen[defenders] == 0)
+        & (state.frozen == 0)
     )
     # One tackle a cycle, by the likelier tackler (both in range of one ball is rare).
     tackler = jnp.argmax(jnp.where(tackling, chance, -1.0))

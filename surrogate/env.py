@@ -48,7 +48,7 @@ class EnvState:
     steps: jax.Array  # agent decisions since the trial started
     untouched: jax.Array  # cycles since a player was last within kickable distance
     take_time: jax.Array  # cycles a defender has held the ball
-    frozen: jax.Array  # (4,) cycles each player still stands after a tackle
+    frozen: jax.Array  # (2,) cycles the goalie and defender still stand after a tackle
     dribbling: jax.Array  # (2,) cycles the agent and teammate still run after a dribble kick
     last_action_ok: jax.Array  # the last action was possible (HFO's feature 22)
     # The teammate's decision, kept while it holds the ball so that a shot or pass of several
@@ -105,7 +105,7 @@ def _simulate_cycle(key, state, agent_action, params):
     defender = defense.defender_command(state, params.defense, points, cycles)
     tackling, tackled, foul, push = defense.tackles(tackle_key, state, cycles)
     # A tackler (and a frozen player) neither turns nor dashes this cycle.
-    still = (state.frozen > 0).at[defenders].max(tackling)
+    still = jnp.zeros(NUM_PLAYERS, bool).at[defenders].set((state.frozen > 0) | tackling)
     zero_kick = jnp.zeros(2)
     command = physics.Command(
         turn=jnp.where(still, 0.0, jnp.stack([agent[0], mate[0], goalie[0], defender[0]])),
@@ -121,9 +121,8 @@ def _simulate_cycle(key, state, agent_action, params):
         controllers.DRIBBLE_RUN_CYCLES,
         jnp.maximum(state.dribbling - 1, 0),
     )
-    frozen = jnp.maximum(state.frozen - 1, 0)
-    frozen = frozen.at[defenders].set(
-        jnp.where(tackling & ~(foul & tackled), defense.TACKLE_CYCLES, frozen[defenders])
+    frozen = jnp.where(
+        tackling & ~(foul & tackled), defense.TACKLE_CYCLES, jnp.maximum(state.frozen - 1, 0)
     )
     pos, vel, body, stamina, ball_pos, ball_vel = physics.move(
         move_key, command, state.pos, state.vel, state.body, state.stamina, state.ball_pos, ball_vel
@@ -189,7 +188,7 @@ class HalfField2v2:
             steps=jnp.zeros((), jnp.int32),
             untouched=jnp.zeros((), jnp.int32),
             take_time=jnp.zeros((), jnp.int32),
-            frozen=jnp.zeros((NUM_PLAYERS,), jnp.int32),
+            frozen=jnp.zeros((2,), jnp.int32),
             dribbling=jnp.zeros((2,), jnp.int32),
             last_action_ok=jnp.ones((), bool),
             mate_draw=jax.random.uniform(draw_key),

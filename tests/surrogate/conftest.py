@@ -130,7 +130,7 @@ def make_state(
         steps=jnp.asarray(steps, jnp.int32),
         untouched=jnp.asarray(untouched, jnp.int32),
         take_time=jnp.asarray(take_time, jnp.int32),
-        frozen=jnp.zeros((4,), jnp.int32),
+        frozen=jnp.zeros((2,), jnp.int32),
         dribbling=jnp.zeros((2,), jnp.int32),
         last_action_ok=jnp.ones((), bool),
         mate_draw=jnp.asarray(mate_draw, jnp.float32),

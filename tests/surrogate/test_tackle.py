@@ -105,7 +105,7 @@ def test_a_plain_tackle_freezes_the_tackler_in_the_env(sim, ball, frozen):
     states = [_held_state(sim, (ball[0] + 1.2, ball[1]), math.pi, ball)] * 16
     keys = jax.random.split(jax.random.key(1), 16)
     _, after, *_ = sim.run_step(states, [task.Action.GO_TO_BALL] * 16, keys=keys)
-    stands = after.frozen[:, DEFENDER] == defense.TACKLE_CYCLES
+    stands = after.frozen[:, 1] == defense.TACKLE_CYCLES  # [goalie, defender]
     if frozen:
         assert np.all(stands)
     else:
