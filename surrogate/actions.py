@@ -61,8 +61,11 @@ def agent_command(action, state, intercept_points, shot, params):
         & (shot_margin >= params.dribble_shot_safety)
     )
     short_target, long_target = (
-        controllers.dribble_target(me, ball, opponents, d, 0.0, params.dribble_safety)
-        for d in (params.short_dribble_distance, params.long_dribble_distance)
+        controllers.dribble_target(me, ball, opponents, d, 0.0, params.dribble_safety, to_goal)
+        for d, to_goal in (
+            (params.short_dribble_distance, False),
+            (params.long_dribble_distance, True),
+        )
     )
     kicks = jnp.stack(
         [

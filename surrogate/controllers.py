@@ -14,6 +14,7 @@ TURN_THRESHOLD = jnp.deg2rad(25.0)
 ARRIVED_DISTANCE = 0.5
 INTERCEPT_HORIZON = 30
 DRIBBLE_ANGLES = jnp.deg2rad(jnp.array([0.0, 30.0, -30.0, 60.0, -60.0, 90.0, -90.0]))
+FIELD_VALUE_RADIUS = 40.0  # agent2d's field evaluator counts goal distance inside this
 DRIBBLE_PACE = 0.7  # metres per cycle the ball rolls ahead of a dribbler...
 DRIBBLE_RUN_CYCLES = 3  # ...who runs after it this long before kicking again (agent2d's 2-4 dashes)
 # Where agent2d's kick table may park the ball between kicks (rcsc KickTable's near and far
@@ -171,20 +172,30 @@ def best_shot(ball_pos, opponents, reach_radii, num_targets=9, horizon=12):
     return targets[best], margin[best]
 
 
-def dribble_target(pos, ball_pos, opponents, distance, wing_angle, safety):
-    """Where to push the ball: the candidate direction within 90 degrees of the goal that
-    gains most ground while every opponent is `safety` metres farther from the spot than the
-    dribbler (agent2d's dribble search, reduced to seven directions), turned `wing_angle`
-    toward the player's own wing."""
-    to_goal = physics.heading(jnp.array(task.GOAL_CENTRE) - pos)
+def field_value(point):
+    """agent2d's value of the ball at `point` (SampleFieldEvaluator): its x, plus how far it
+    is inside 40 m of the goal centre; far from the goal only forward progress counts."""
+    goal_distance = physics.norm(point - jnp.array(task.GOAL_CENTRE))
+    return point[..., 0] + jnp.maximum(0.0, FIELD_VALUE_RADIUS - goal_distance)
+
+
+def dribble_target(pos, ball_pos, opponents, distance, wing_angle, safety, toward_goal=False):
+    """Where to push the ball: of seven directions (agent2d's dribble search, reduced), the best
+    spot while every opponent is `safety` metres farther from it than the dribbler. agent2d's
+    own dribbles and HFO's DRIBBLE (its short-dribble generator) look around straight ahead,
+    turned `wing_angle` toward the player's wing, for the most `field_value`; with
+    `toward_goal` (HFO's DRIBBLE_TO the goal, Body_Dribble) around the goal's direction, for
+    the spot nearest the goal."""
+    goal = jnp.array(task.GOAL_CENTRE)
     wing = jnp.where(pos[1] >= 0.0, 1.0, -1.0)
-    angles = to_goal + wing * wing_angle + DRIBBLE_ANGLES
+    ahead = physics.heading(goal - pos) if toward_goal else 0.0
+    angles = ahead + wing * wing_angle + DRIBBLE_ANGLES
     targets = clamp_to_field(ball_pos + physics.unit(angles) * distance, 2.0)
     my_time = physics.norm(targets - pos)
     opponent_time = jnp.min(physics.norm(targets[:, None] - opponents[None]), axis=1)
     safe = opponent_time > my_time + safety
-    progress = -physics.norm(targets - jnp.array(task.GOAL_CENTRE))
-    score = jnp.where(safe, progress, progress - 1e3 - 10.0 * (my_time - opponent_time))
+    value = -physics.norm(targets - goal) if toward_goal else field_value(targets)
+    score = jnp.where(safe, value, value - 1e3 - 10.0 * (my_time - opponent_time))
     return targets[jnp.argmax(score)]
 
 

@@ -42,8 +42,13 @@ UNREACHED_CYCLES = 1000.0
 class DefenseParams:
     """How the defence plays (agent2d's RoleCenterBack and RoleGoalie, simplified)."""
 
-    block_fraction: float = 0.4  # formation: this far along the ball's way to goal...
-    block_max_x: float = 47.5  # ...but no deeper than this
+    # Its block, a formation on the ball's position: x = block_depth + block_follow * ball x,
+    # no deeper than block_max_x; y = block_spread * ball y. As designed, 40% of the way
+    # from the ball to the goal centre (x = 21 + 0.6 ball x, y = 0.6 ball y).
+    block_depth: float = 0.4 * task.PITCH_HALF_LENGTH
+    block_follow: float = 0.6
+    block_spread: float = 0.6
+    block_max_x: float = 47.5
     press_cycles: float = 3.0  # the defender attacks any ball it reaches within this many cycles
     chase_slack: float = 3.0  # ...or a loose ball it reaches at most this much after attackers
     goalie_line_x: float = 49.8  # the goalie guards on this line...
@@ -55,7 +60,9 @@ class DefenseParams:
 FITTED_DEFENSE = DefenseParams().replace(**fitted.values().get("defense", {}))
 # Valid range of every DefenseParams field (the box the fit searches).
 DEFENSE_BOUNDS = {
-    "block_fraction": (0.1, 0.8),
+    "block_depth": (0.0, 40.0),
+    "block_follow": (0.0, 1.0),
+    "block_spread": (0.0, 1.0),
     "block_max_x": (40.0, 52.0),
     "press_cycles": (0.0, 10.0),
     "chase_slack": (-3.0, 8.0),
@@ -83,18 +90,23 @@ def goalie_command(state, params, intercept_points, reach_cycles):
     )
 
 
+def block_position(ball_pos, params):
+    """Where the defender waits when it does not attack: its formation on the ball."""
+    x = params.block_depth + params.block_follow * ball_pos[..., 0]
+    return jnp.stack(
+        [jnp.minimum(x, params.block_max_x), params.block_spread * ball_pos[..., 1]], axis=-1
+    )
+
+
 def defender_command(state, params, intercept_points, reach_cycles):
     """The defender's (turn, dash): attack a ball it can reach soon, else hold its block."""
-    goal = jnp.array(task.GOAL_CENTRE)
     ball = state.ball_pos
     attackers_reach = jnp.minimum(reach_cycles[AGENT], reach_cycles[TEAMMATE])
     attacks = (reach_cycles[DEFENDER] <= params.press_cycles) | (
         (reach_cycles[DEFENDER] <= reach_cycles[GOALIE])
         & (reach_cycles[DEFENDER] < attackers_reach + params.chase_slack)
     )
-    block = ball + (goal - ball) * params.block_fraction
-    block = block.at[0].set(jnp.minimum(block[0], params.block_max_x))
-    target = jnp.where(attacks, intercept_points[DEFENDER], block)
+    target = jnp.where(attacks, intercept_points[DEFENDER], block_position(ball, params))
     me = state.pos[DEFENDER]
     return controllers.go_to(me, state.vel[DEFENDER], state.body[DEFENDER], target)
 

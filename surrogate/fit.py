@@ -56,7 +56,13 @@ FORMATION_FIELDS = {
     ("y", "ball_x"): "support_drift",
     ("y", "ball_y"): "support_spread",
 }
-FITTED_DEFENSE_FIELDS = ("block_fraction", "press_cycles", "chase_slack", "goalie_slack")
+FITTED_DEFENSE_FIELDS = (
+    "block_depth",
+    "block_spread",
+    "press_cycles",
+    "chase_slack",
+    "goalie_slack",
+)
 FITTED_ACTION_FIELDS = tuple(actions.ACTION_BOUNDS)
 FITTED = tuple(
     [(name, field) for name in fidelity.COUNTERPARTS.values() for field in FITTED_STYLE_FIELDS]

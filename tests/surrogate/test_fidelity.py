@@ -15,23 +15,20 @@ EPISODES = 400  # surrogate episodes a cell: a standard error of at most 0.025 a
 # Cells the surrogate misses today (issue 13 open; docs/fidelity.md has the figures). Strict:
 # a cell that starts meeting its targets fails here until it is taken off this list.
 KNOWN_MISSES = {  # surrogate vs real
-    ("base", "noop"): "goal .31/.22, captured .20/.57, oob .30/.13, oot .19/.08; 133 cycles/84",
-    ("base", "scripted"): "captured .23/.40, oob .30/.11; 107 cycles/92",
-    ("base", "random"): "captured .43/.63, oob .27/.12; 97 cycles/77",
-    ("base", "passer"): "captured .25/.45, oob .34/.13; 104 cycles/89",
-    ("base", "chaser"): "goal .67/.23, captured .22/.69",
-    ("base", "dribbler"): "goal .26/.08, captured .35/.51; 164 cycles/126",
-    ("base", "long_dribbler"): "captured .63/.51, oob .31/.47; 198 cycles/144",
-    ("helios", "noop"): "goal .35/.44, captured .24/.43, oot .30/.05; 132 cycles/80",
-    ("helios", "scripted"): "oob .14/.08",
-    ("helios", "random"): "goal .49/.42, captured .40/.48",
-    ("helios", "passer"): "goal .55/.64, oob .21/.07",
-    ("helios", "chaser"): "goal .71/.25, captured .19/.66",
-    ("helios", "dribbler"): "goal .30/.11, captured .30/.52, oob .40/.34; 175 cycles/118",
-    (
-        "helios",
-        "long_dribbler",
-    ): "goal .18/.09, captured .40/.48, oob .26/.42, oot .16/.00; 581 cycles/144",
+    ("base", "noop"): "goal .15/.22, captured .28/.57, oob .38/.13, oot .18/.08; 139 cycles/84",
+    ("base", "scripted"): "goal .28/.48, oob .34/.11",
+    ("base", "random"): "goal .15/.25, captured .53/.63, oob .32/.12; 95 cycles/77",
+    ("base", "passer"): "goal .18/.42, captured .36/.45, oob .46/.13",
+    ("base", "chaser"): "goal .56/.23, captured .28/.69, oob .17/.08",
+    ("base", "dribbler"): "goal .16/.08, captured .29/.51, oob .53/.39",
+    ("base", "long_dribbler"): "captured .60/.51, oob .37/.47; 183 cycles/144",
+    ("helios", "noop"): "goal .35/.44, captured .24/.43, oot .30/.05; 125 cycles/80",
+    ("helios", "scripted"): "goal .43/.61, oob .26/.08",
+    ("helios", "random"): "captured .41/.48",
+    ("helios", "passer"): "goal .59/.64, oob .17/.07",
+    ("helios", "chaser"): "goal .52/.25, captured .33/.66, oob .15/.09; 84 cycles/73",
+    ("helios", "dribbler"): "goal .23/.11, captured .32/.52, oob .45/.34; 100 cycles/118",
+    ("helios", "long_dribbler"): "goal .16/.09, captured .23/.48, oot .18/.00; 570 cycles/144",
 }
 
 

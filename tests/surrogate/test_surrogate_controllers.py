@@ -53,3 +53,37 @@ def test_a_full_speed_shot_from_a_still_ball_takes_two_or_three_kicks(ball_offse
     kicks, speed = _kicks_until_released(ball, wanted, controllers.SHOT_SPEED_FRACTION)
     assert kicks in (2, 3)
     assert speed >= 0.95 * physics.BALL_SPEED_MAX
+
+
+def test_field_value_is_agent2d_sample_field_evaluator():
+    """x plus max(0, 40 - distance to the goal centre), written out."""
+    points = np.array([[0.0, 0.0], [10.0, -20.0], [40.0, -12.0], [50.0, 3.0]])
+    goal = np.array(task.GOAL_CENTRE)
+    want = points[:, 0] + np.maximum(0.0, 40.0 - np.linalg.norm(points - goal, axis=1))
+    np.testing.assert_allclose(controllers.field_value(jnp.asarray(points)), want, rtol=1e-6)
+
+
+FAR_OPPONENTS = jnp.array([[50.0, 30.0], [50.0, 32.0]])
+
+
+def test_a_free_dribble_keeps_its_lane_and_a_dribble_to_goal_turns_in():
+    """Far from the goal agent2d's dribble values forward progress only, so on the wing it
+    runs straight ahead; DRIBBLE_TO the goal heads for the goal."""
+    me = jnp.array([20.0, -15.0])
+    ahead = controllers.dribble_target(me, me, FAR_OPPONENTS, 5.0, 0.0, 1.0)
+    to_goal = controllers.dribble_target(me, me, FAR_OPPONENTS, 5.0, 0.0, 1.0, toward_goal=True)
+    np.testing.assert_allclose(ahead, [25.0, -15.0], atol=1e-5)
+    heading = np.arctan2(*(np.array(to_goal) - np.array(me))[::-1])
+    goal_heading = np.arctan2(15.0, task.PITCH_HALF_LENGTH - 20.0)
+    assert abs(heading - goal_heading) < np.deg2rad(1.0)
+
+
+def test_a_dribble_goes_around_a_defender_in_its_way():
+    """With a defender straight ahead, the chosen spot is one the defender is `safety` metres
+    farther from, and no step back."""
+    me = jnp.array([20.0, -15.0])
+    blocking = jnp.array([[26.0, -15.0], [50.0, 30.0]])
+    target = np.array(controllers.dribble_target(me, me, blocking, 5.0, 0.0, 1.0))
+    mine = np.linalg.norm(target - np.array(me))
+    theirs = np.linalg.norm(target - np.array(blocking[0]))
+    assert theirs > mine + 1.0 and target[0] >= 20.0 - 1e-4
