@@ -58,6 +58,7 @@ FORMATION_FIELDS = {
 }
 FITTED_DEFENSE_FIELDS = (
     "block_depth",
+    "block_follow",
     "block_spread",
     "press_cycles",
     "chase_slack",
