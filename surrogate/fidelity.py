@@ -264,12 +264,13 @@ def page(reference, fit, policies=None, current=None):
         f"{group}: " + ", ".join(f"{k} {v:.2f}" for k, v in fields.items())
         for group, fields in fit["candidate"].items()
     )
+    met = fit_meta["cells_met"]
     verdict = (
         "Accepted: the surrogate plays these values."
         if fit["accepted"]
-        else "Rejected: the candidate raised the loss on the fresh check, so the surrogate "
-        "plays its designed values."
-    )
+        else "Rejected: on the fresh check the candidate raised the loss or met the targets in "
+        "fewer cells, so the surrogate plays its designed values."
+    ) + f" Cells meeting every target: {met['designed']} designed, {met['fitted']} fitted."
     lines = [
         "# The surrogate and its fidelity to real HFO",
         "",

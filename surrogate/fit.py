@@ -305,13 +305,30 @@ def search(
     return np.asarray(values, np.float64), history
 
 
-def decide(fit):
+def cells_met(check, reference, source):
+    """How many cells of a fit's `check` (held-out ones too) meet every target (`fidelity.compare`)
+    with `source`'s rows ("designed" or "fitted")."""
+    return sum(
+        all(ok for *_, ok in fidelity.compare(reference["cells"][t][p], rows[source]).values())
+        for (t, p), rows in ((name.split("/"), rows) for name, rows in check.items())
+    )
+
+
+def decide(fit, reference):
     """Apply the search's candidate (`values`, what the surrogate plays) only if the fresh
-    check says it lowers the loss over the fitted cells; otherwise the surrogate stays as
-    designed (`values` empty) and the file says why."""
+    check says it lowers the loss over the fitted cells and meets the targets in at least as
+    many cells as the designed values do; otherwise the surrogate stays as designed (`values`
+    empty) and the file says why."""
     loss = fit["meta"]["loss"]
-    accepted = loss["fitted"] < loss["designed"]
-    return {**fit, "accepted": accepted, "values": fit["candidate"] if accepted else {}}
+    met = {source: cells_met(fit["check"], reference, source) for source in ("designed", "fitted")}
+    accepted = loss["fitted"] < loss["designed"] and met["fitted"] >= met["designed"]
+    meta = {**fit["meta"], "cells_met": met}
+    return {
+        **fit,
+        "meta": meta,
+        "accepted": accepted,
+        "values": fit["candidate"] if accepted else {},
+    }
 
 
 def run(
@@ -409,10 +426,12 @@ def run(
             for (t, p) in rows
         },
     }
-    fit = decide(fit)
+    fit = decide(fit, reference)
     Path(out_path).write_text(json.dumps(fit, indent=1) + "\n")
     print(fidelity.report(reference, {"surrogate as designed": before, "surrogate fitted": after}))
     print(f"loss (mean over fitted cells): designed {loss_before:.2f}, fitted {loss_after:.2f}")
+    met = fit["meta"]["cells_met"]
+    print(f"cells meeting every target: designed {met['designed']}, fitted {met['fitted']}")
     if not fit["accepted"]:
-        print(f"the candidate does not lower the loss: {out_path} keeps the designed values")
+        print(f"the candidate is no better: {out_path} keeps the designed values")
     return fit

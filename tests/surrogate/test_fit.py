@@ -125,3 +125,37 @@ def test_bad_fit_arguments_fail_before_any_play(args, message, tmp_path, monkeyp
         cli.main(["fit", "--out", str(tmp_path / "fit.json"), *args])
     assert message in str(error.value)
     assert not (tmp_path / "fit.json").exists()
+
+
+def _check_row(goal, cycles=100.0):
+    return {
+        "goal": goal,
+        "captured": 0.8 - goal,
+        "out_of_bounds": 0.1,
+        "out_of_time": 0.1,
+        "episodes": 400,
+        "cycles": cycles,
+        "steps": cycles,
+    }
+
+
+def test_a_candidate_is_kept_only_if_it_lowers_the_loss_and_meets_as_many_cells():
+    """decide: a lower loss that meets the targets in fewer cells is rejected."""
+    real = {**_check_row(0.5), "held_out": False}
+    reference = {"meta": {}, "cells": {"base": {"noop": real, "scripted": real}}}
+
+    def fit_file(designed, fitted_, loss_designed, loss_fitted):
+        check = {
+            f"base/{policy}": {"designed": _check_row(d), "fitted": _check_row(f)}
+            for policy, d, f in zip(("noop", "scripted"), designed, fitted_, strict=True)
+        }
+        loss = {"designed": loss_designed, "fitted": loss_fitted}
+        return {"meta": {"loss": loss}, "check": check, "candidate": {"agent2d": {"x": 1.0}}}
+
+    better = fit.decide(fit_file((0.5, 0.3), (0.5, 0.52), 10.0, 5.0), reference)
+    assert better["accepted"] and better["values"] == {"agent2d": {"x": 1.0}}
+    assert better["meta"]["cells_met"] == {"designed": 1, "fitted": 2}
+    fewer = fit.decide(fit_file((0.5, 0.52), (0.3, 0.44), 10.0, 5.0), reference)
+    assert not fewer["accepted"] and fewer["values"] == {}
+    higher = fit.decide(fit_file((0.5, 0.3), (0.5, 0.5), 5.0, 10.0), reference)
+    assert not higher["accepted"]
