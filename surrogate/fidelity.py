@@ -264,13 +264,18 @@ def page(reference, fit, policies=None, current=None):
         f"{group}: " + ", ".join(f"{k} {v:.2f}" for k, v in fields.items())
         for group, fields in fit["candidate"].items()
     )
-    met = fit_meta["cells_met"]
+    designed, fitted_ = (fit_meta["check_summary"][s] for s in ("designed", "fitted"))
     verdict = (
         "Accepted: the surrogate plays these values."
         if fit["accepted"]
-        else "Rejected: on the fresh check the candidate raised the loss or met the targets in "
-        "fewer cells, so the surrogate plays its designed values."
-    ) + f" Cells meeting every target: {met['designed']} designed, {met['fitted']} fitted."
+        else "Rejected: on the fresh check the candidate raised the loss, met the targets in "
+        "fewer cells or raised the held-out cells' loss, so the surrogate plays its designed "
+        "values."
+    ) + (
+        f" Cells meeting every target: {designed['cells_met']} designed, "
+        f"{fitted_['cells_met']} fitted; held-out cells' loss {designed['held_out_loss']:.1f} "
+        f"designed, {fitted_['held_out_loss']:.1f} fitted."
+    )
     lines = [
         "# The surrogate and its fidelity to real HFO",
         "",

@@ -238,12 +238,17 @@ def view_residuals(real_view, measured_view):
     return VIEW_CAP * np.tanh(np.array(residuals) / VIEW_CAP)
 
 
-def cell_loss(real, row):
-    """One cell's loss: squared residuals in units of each target's tolerance."""
+def outcome_loss(real, row):
+    """A cell's outcomes and episode length: squared residuals in units of their tolerances."""
     outcomes = np.array([(row[o] - real[o]) / fidelity.OUTCOME_TOLERANCE for o in OUTCOMES])
     length = np.log(row["cycles"] / real["cycles"]) / fidelity.LENGTH_TOLERANCE
+    return float(np.sum(outcomes**2) + length**2)
+
+
+def cell_loss(real, row):
+    """One cell's loss: `outcome_loss` and the team view's residuals, half weighted."""
     view = view_residuals(real["team_view"], row["team_view"])
-    return float(np.sum(outcomes**2) + length**2 + VIEW_WEIGHT * np.mean(view**2))
+    return outcome_loss(real, row) + VIEW_WEIGHT * float(np.mean(view**2))
 
 
 def losses(rows, reference):
@@ -305,24 +310,34 @@ def search(
     return np.asarray(values, np.float64), history
 
 
-def cells_met(check, reference, source):
-    """How many cells of a fit's `check` (held-out ones too) meet every target (`fidelity.compare`)
-    with `source`'s rows ("designed" or "fitted")."""
-    return sum(
-        all(ok for *_, ok in fidelity.compare(reference["cells"][t][p], rows[source]).values())
-        for (t, p), rows in ((name.split("/"), rows) for name, rows in check.items())
-    )
+def check_summary(check, reference, source):
+    """Of a fit's `check` rows from `source` ("designed" or "fitted"): how many cells (held-out
+    ones too) meet every target (`fidelity.compare`), and the mean `outcome_loss` of the cells
+    held out of the fit."""
+    met, held_out = 0, []
+    for name, rows in check.items():
+        teammate, policy = name.split("/")
+        real = reference["cells"][teammate][policy]
+        met += all(ok for *_, ok in fidelity.compare(real, rows[source]).values())
+        if real.get("held_out"):
+            held_out.append(outcome_loss(real, rows[source]))
+    return {"cells_met": met, "held_out_loss": float(np.mean(held_out)) if held_out else 0.0}
 
 
 def decide(fit, reference):
     """Apply the search's candidate (`values`, what the surrogate plays) only if the fresh
-    check says it lowers the loss over the fitted cells and meets the targets in at least as
-    many cells as the designed values do; otherwise the surrogate stays as designed (`values`
-    empty) and the file says why."""
+    check says it lowers the loss over the fitted cells, meets the targets in at least as many
+    cells, and does not raise the loss of the cells held out of the fit (a fit that learns its
+    policies by heart); otherwise the surrogate stays as designed (`values` empty)."""
     loss = fit["meta"]["loss"]
-    met = {source: cells_met(fit["check"], reference, source) for source in ("designed", "fitted")}
-    accepted = loss["fitted"] < loss["designed"] and met["fitted"] >= met["designed"]
-    meta = {**fit["meta"], "cells_met": met}
+    summary = {s: check_summary(fit["check"], reference, s) for s in ("designed", "fitted")}
+    designed, fitted_ = summary["designed"], summary["fitted"]
+    accepted = (
+        loss["fitted"] < loss["designed"]
+        and fitted_["cells_met"] >= designed["cells_met"]
+        and fitted_["held_out_loss"] <= designed["held_out_loss"]
+    )
+    meta = {**fit["meta"], "check_summary": summary}
     return {
         **fit,
         "meta": meta,
@@ -430,8 +445,11 @@ def run(
     Path(out_path).write_text(json.dumps(fit, indent=1) + "\n")
     print(fidelity.report(reference, {"surrogate as designed": before, "surrogate fitted": after}))
     print(f"loss (mean over fitted cells): designed {loss_before:.2f}, fitted {loss_after:.2f}")
-    met = fit["meta"]["cells_met"]
-    print(f"cells meeting every target: designed {met['designed']}, fitted {met['fitted']}")
+    for source, summary in fit["meta"]["check_summary"].items():
+        print(
+            f"{source}: {summary['cells_met']} cells meet every target, "
+            f"held-out cells' loss {summary['held_out_loss']:.2f}"
+        )
     if not fit["accepted"]:
         print(f"the candidate is no better: {out_path} keeps the designed values")
     return fit

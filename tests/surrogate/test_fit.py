@@ -28,7 +28,10 @@ def test_env_params_put_each_candidate_value_in_its_field():
         if group == "agent2d":  # base's counterpart: not in helios' params
             continue
         np.testing.assert_allclose(
-            getattr(groups[group], field), low + candidates[:, i] * (high - low), rtol=1e-6
+            getattr(groups[group], field),
+            low + candidates[:, i] * (high - low),
+            rtol=1e-6,
+            atol=1e-5 * (high - low),  # float32 near zero
         )
     free = [f for f in styles.FIELDS if ("helios", f) not in fit.FITTED]
     for field in free:
@@ -139,23 +142,34 @@ def _check_row(goal, cycles=100.0):
     }
 
 
-def test_a_candidate_is_kept_only_if_it_lowers_the_loss_and_meets_as_many_cells():
-    """decide: a lower loss that meets the targets in fewer cells is rejected."""
+def test_a_candidate_is_kept_only_if_it_is_better_everywhere_the_check_looks():
+    """decide: a lower loss is rejected if it meets the targets in fewer cells, or if it
+    raises the loss of the cells held out of the fit."""
     real = {**_check_row(0.5), "held_out": False}
-    reference = {"meta": {}, "cells": {"base": {"noop": real, "scripted": real}}}
+    held_out = {**real, "held_out": True}
+    reference = {
+        "meta": {},
+        "cells": {"base": {"noop": real, "scripted": real, "chaser": held_out}},
+    }
 
-    def fit_file(designed, fitted_, loss_designed, loss_fitted):
+    def fit_file(designed, fitted_, loss_designed=10.0, loss_fitted=5.0):
         check = {
             f"base/{policy}": {"designed": _check_row(d), "fitted": _check_row(f)}
-            for policy, d, f in zip(("noop", "scripted"), designed, fitted_, strict=True)
+            for policy, d, f in zip(("noop", "scripted", "chaser"), designed, fitted_, strict=True)
         }
         loss = {"designed": loss_designed, "fitted": loss_fitted}
         return {"meta": {"loss": loss}, "check": check, "candidate": {"agent2d": {"x": 1.0}}}
 
-    better = fit.decide(fit_file((0.5, 0.3), (0.5, 0.52), 10.0, 5.0), reference)
+    better = fit.decide(fit_file((0.5, 0.3, 0.4), (0.5, 0.52, 0.45)), reference)
     assert better["accepted"] and better["values"] == {"agent2d": {"x": 1.0}}
-    assert better["meta"]["cells_met"] == {"designed": 1, "fitted": 2}
-    fewer = fit.decide(fit_file((0.5, 0.52), (0.3, 0.44), 10.0, 5.0), reference)
-    assert not fewer["accepted"] and fewer["values"] == {}
-    higher = fit.decide(fit_file((0.5, 0.3), (0.5, 0.5), 5.0, 10.0), reference)
+    summary = better["meta"]["check_summary"]
+    assert (summary["designed"]["cells_met"], summary["fitted"]["cells_met"]) == (1, 3)
+    assert summary["fitted"]["held_out_loss"] == pytest.approx(
+        fit.outcome_loss(held_out, _check_row(0.45))
+    )
+    fewer_met = fit.decide(fit_file((0.5, 0.52, 0.4), (0.3, 0.44, 0.4)), reference)
+    assert not fewer_met["accepted"] and fewer_met["values"] == {}
+    held_out_worse = fit.decide(fit_file((0.5, 0.3, 0.45), (0.5, 0.52, 0.35)), reference)
+    assert not held_out_worse["accepted"]
+    higher = fit.decide(fit_file((0.5, 0.3, 0.4), (0.5, 0.5, 0.45), 5.0, 10.0), reference)
     assert not higher["accepted"]
