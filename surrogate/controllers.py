@@ -120,8 +120,7 @@ def smart_kick(pos, vel, body, ball_pos, ball_vel, wanted_vel, speed_fraction):
 
 def ball_path(ball_pos, ball_vel, horizon=INTERCEPT_HORIZON):
     """Ball positions for the next `horizon` cycles without kicks (rcssserver decay)."""
-    decay = physics.BALL_DECAY ** jnp.arange(1, horizon + 1)
-    travelled = (1.0 - decay) / (1.0 - physics.BALL_DECAY)
+    travelled = physics.ball_travel(jnp.arange(1, horizon + 1))
     return ball_pos + travelled[:, None] * ball_vel
 
 
@@ -159,9 +158,7 @@ def best_shot(ball_pos, opponents, reach_radii, num_targets=9, horizon=12):
     offsets = targets - ball_pos
     line_distance = physics.norm(offsets)
     cycles = jnp.arange(1, horizon + 1)
-    travelled = (
-        physics.BALL_SPEED_MAX * (1.0 - physics.BALL_DECAY**cycles) / (1.0 - physics.BALL_DECAY)
-    )
+    travelled = physics.BALL_SPEED_MAX * physics.ball_travel(cycles)
     directions = offsets / line_distance[:, None]
     path = ball_pos + directions[:, None] * travelled[None, :, None]
     before_line = travelled[None, :] <= line_distance[:, None] + 1.0

@@ -40,6 +40,12 @@ class Command:
     kicks: jax.Array  # bool: this player kicks (only effective when kickable)
 
 
+def ball_travel(cycles):
+    """How far a ball goes in `cycles` cycles per m/cycle of its first speed (rcssserver's
+    decay: (1 - d^n) / (1 - d))."""
+    return (1.0 - BALL_DECAY**cycles) / (1.0 - BALL_DECAY)
+
+
 def wrap_angle(angle):
     """Angle in [-pi, pi)."""
     return (angle + jnp.pi) % (2 * jnp.pi) - jnp.pi
