@@ -25,8 +25,6 @@ class ActionParams:
     short_dribble_distance: float = 3.0  # DRIBBLE pushes the ball this far ahead...
     long_dribble_distance: float = 8.0  # ...DRIBBLE_TO the goal this far
     dribble_safety: float = 3.0  # metres of room HFO's dribble search keeps from defenders
-    dribble_shot_range: float = 30.0  # DRIBBLE shoots first within this range of the goal...
-    dribble_shot_safety: float = 0.0  # ...when defenders miss the shot by this many cycles
 
 
 # Valid range of every ActionParams field (the box the fit searches).
@@ -34,8 +32,6 @@ ACTION_BOUNDS = {
     "short_dribble_distance": (0.5, 6.0),
     "long_dribble_distance": (2.0, 15.0),
     "dribble_safety": (0.0, 6.0),
-    "dribble_shot_range": (0.0, 35.0),
-    "dribble_shot_safety": (-3.0, 6.0),
 }
 # The agent's actions as in real HFO: as designed, with the committed fit.
 FITTED_ACTIONS = ActionParams().replace(**fitted.values().get("actions", {}))
@@ -44,22 +40,16 @@ FITTED_ACTIONS = ActionParams().replace(**fitted.values().get("actions", {}))
 def agent_command(action, state, intercept_points, shot, params):
     """(turn, dash, kick velocity, kicks, dribble kick) of the agent for a resolved `action`
     (traced int); `shot` is this cycle's `controllers.best_shot` (target, margin), `params`
-    ActionParams."""
+    ActionParams. HFO's SHOOT kicks for the safest course, however unsafe."""
     pos, ball = state.pos, state.ball_pos
     me, mate = pos[AGENT], pos[TEAMMATE]
     opponents = pos[jnp.array(OPPONENTS)]
     nearest_opponent = opponents[jnp.argmin(physics.norm(opponents - me))]
 
-    shot_target, shot_margin = shot
-    shot = physics.unit(physics.heading(shot_target - ball)) * physics.BALL_SPEED_MAX
-    # HFO's DRIBBLE shoots first when a safe shot exists (agent2d's doPreprocess), and
-    # blasts the ball at the goal when a defender can kick it too (its force kick). Its
-    # DRIBBLE_TO (the long dribble) is agent2d's Body_Dribble alone: it never shoots.
-    contested = jnp.any(physics.norm(opponents - ball) <= task.KICKABLE_AREA)
-    dribble_shoots = contested | (
-        (physics.norm(jnp.array(task.GOAL_CENTRE) - me) < params.dribble_shot_range)
-        & (shot_margin >= params.dribble_shot_safety)
-    )
+    # HFO's DRIBBLE never shoots: its doPreprocess may kick for a shot (or a force kick), but
+    # the short dribble of its action chain comes after and replaces that command (rcsc's
+    # ActionEffector keeps the last body command).
+    shot = physics.unit(physics.heading(shot[0] - ball)) * physics.BALL_SPEED_MAX
     short_target, long_target = (
         controllers.dribble_target(me, ball, opponents, d, 0.0, params.dribble_safety, to_goal)
         for d, to_goal in (
@@ -70,7 +60,7 @@ def agent_command(action, state, intercept_points, shot, params):
     kicks = jnp.stack(
         [
             shot,
-            jnp.where(dribble_shoots, shot, controllers.dribble_kick(ball, short_target)),
+            controllers.dribble_kick(ball, short_target),
             controllers.dribble_kick(ball, long_target),
             controllers.kick_velocity(ball, mate, PASS_END_SPEED),
         ]
@@ -79,9 +69,8 @@ def agent_command(action, state, intercept_points, shot, params):
     running = (state.dribbling[0] > 0) & ((action == A.SHORT_DRIBBLE) | (action == A.LONG_DRIBBLE))
     is_kick = (action <= A.PASS) & ~running
     kind = jnp.minimum(action, A.PASS)
-    shoots = (kind == A.SHOOT) | ((kind == A.SHORT_DRIBBLE) & dribble_shoots)
     speed_fraction = jnp.select(
-        [shoots, kind == A.PASS],
+        [kind == A.SHOOT, kind == A.PASS],
         [controllers.SHOT_SPEED_FRACTION, controllers.PASS_SPEED_FRACTION],
         0.0,
     )
@@ -108,5 +97,5 @@ def agent_command(action, state, intercept_points, shot, params):
     moves = (action >= A.GO_TO_BALL) | running
     target = jnp.where(running, intercept_points[AGENT], targets[action])
     turn, dash = controllers.go_to(me, state.vel[AGENT], state.body[AGENT], target)
-    dribbles = is_kick & (((kind == A.SHORT_DRIBBLE) & ~dribble_shoots) | (kind == A.LONG_DRIBBLE))
+    dribbles = is_kick & ((kind == A.SHORT_DRIBBLE) | (kind == A.LONG_DRIBBLE))
     return jnp.where(moves, turn, 0.0), jnp.where(moves, dash, 0.0), kick, is_kick, dribbles

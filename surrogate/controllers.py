@@ -7,7 +7,7 @@ built from rcssserver's three basic commands, the way agent2d's behaviours are.
 import jax.numpy as jnp
 
 from otlpp_jax import task
-from surrogate import physics
+from surrogate import physics, rules
 
 # A player turns before dashing when its target lies further off its body than this.
 TURN_THRESHOLD = jnp.deg2rad(25.0)
@@ -30,6 +30,22 @@ KICK_STATES = jnp.concatenate(
 SHOT_SPEED_FRACTION = 0.99
 PASS_SPEED_FRACTION = 0.96
 PARK_GAIN = 0.15  # m/cycle a parking kick must add to the shot's speed
+# agent2d's reach estimates (FieldAnalyzer, ShootGenerator): a player's top speed from full
+# dashes (rcsc realSpeedMax: dash power rate x max power / (1 - decay)), the cycles it loses
+# accelerating from rest to it, and how it turns.
+REAL_SPEED_MAX = min(
+    physics.DASH_POWER_RATE * physics.MAX_POWER / (1.0 - physics.PLAYER_DECAY),
+    physics.PLAYER_SPEED_MAX,
+)
+DASH_LAG = physics.PLAYER_DECAY / (1.0 - physics.PLAYER_DECAY)
+TURN_MARGIN = jnp.deg2rad(15.0)
+BACK_DASH_DISTANCE = 5.0
+MAX_TURNS = 3
+GOALIE_CONTROL_SHARE = 0.9  # dashes end this share of the control area short of the ball
+FIELD_CONTROL_SHARE = 0.8
+CATCH_BUFFER = 0.15
+SHOT_WATCH_MIN_X = task.PITCH_HALF_LENGTH - rules.PENALTY_AREA_LENGTH - 30.0
+NO_DEFENDER_MARGIN = 100.0  # the margin of a course no defender is watched on
 
 
 def go_to(pos, vel, body, target, power=physics.MAX_POWER):
@@ -120,7 +136,7 @@ def smart_kick(pos, vel, body, ball_pos, ball_vel, wanted_vel, speed_fraction):
 
 def ball_path(ball_pos, ball_vel, horizon=INTERCEPT_HORIZON):
     """Ball positions for the next `horizon` cycles without kicks (rcssserver decay)."""
-    travelled = physics.ball_travel(jnp.arange(1, horizon + 1))
+    travelled = physics.travel(jnp.arange(1, horizon + 1))
     return ball_pos + travelled[:, None] * ball_vel
 
 
@@ -147,26 +163,78 @@ def clamp_to_field(point, margin=1.0):
     return jnp.stack([x, y], axis=-1)
 
 
-def best_shot(ball_pos, opponents, reach_radii, num_targets=9, horizon=12):
-    """The shot course (target on the goal line, at full speed) that defenders come closest
-    to missing, and its margin: how many cycles every defender is short of the ball's path
-    before it crosses the line (agent2d's ShootGenerator, reduced to nine targets, inset from
-    the posts as agent2d does)."""
+def reach_steps(pos, vel, body, point, cycle, control, dist_thr):
+    """agent2d's estimate of the steps a player needs to reach `point` (ShootGenerator's
+    maybeGoalieCatch and opponentCanReach): from where its own momentum takes it by `cycle`,
+    dashes from rest to within `control` of the point (0.9 or 0.8 of its control area after
+    the first cycle), plus its turns (FieldAnalyzer::predict_player_turn_cycle: while the
+    point lies more than 15 degrees, or the angle `dist_thr` subtends, off its body, one
+    turn each, backwards within 5 m) and one cycle more when it turns at all."""
+    inertia = pos + vel * physics.travel(cycle, physics.PLAYER_DECAY)[..., None]
+    offset = point - inertia
+    distance = physics.norm(offset)
+    dash_distance = jnp.maximum(distance - jnp.where(cycle > 1, control, 0.0), 0.0)
+    dashes = jnp.where(dash_distance > 0.0, dash_distance / REAL_SPEED_MAX + DASH_LAG, 0.0)
+    angle = jnp.abs(physics.wrap_angle(physics.heading(offset) - body))
+    angle = jnp.where((distance < BACK_DASH_DISTANCE) & (angle > jnp.pi / 2), jnp.pi - angle, angle)
+    margin = jnp.where(
+        dist_thr < distance,
+        jnp.maximum(TURN_MARGIN, jnp.arcsin(jnp.minimum(dist_thr / distance, 1.0))),
+        jnp.pi,
+    )
+    speed = physics.norm(vel)
+    turns = jnp.zeros_like(angle)
+    for _ in range(MAX_TURNS):
+        turning = angle > margin
+        turns = turns + turning
+        angle = angle - jnp.where(
+            turning, physics.MAX_MOMENT / (1.0 + physics.INERTIA_MOMENT * speed), 0.0
+        )
+        speed = speed * physics.PLAYER_DECAY
+    return dashes + turns + (turns > 0), distance
+
+
+def best_shot(ball_pos, pos, vel, body, num_targets=9, horizon=16):
+    """The shot course (target on the goal line, at full speed) agent2d's ShootGenerator
+    rates safest, and its margin: the fewest steps (`reach_steps`) any defender has to spare
+    reaching the ball's path before it crosses the line; positive when neither reaches it, as
+    agent2d requires of a shot. `pos`, `vel`, `body` are the goalie's and the defender's, in
+    that order: the goalie must reach the path in time (at once within its catch area + 0.15
+    m), a field player a cycle early; defenders behind the course, wider than the penalty
+    area or more than 30 m before it are not counted (nine courses; agent2d tries 25 speeds
+    and courses, the surrogate full speed only)."""
     inset = jnp.minimum(1.5, 0.6 + 0.042 * physics.norm(jnp.array(task.GOAL_CENTRE) - ball_pos))
     ys = jnp.linspace(-1.0, 1.0, num_targets) * (task.GOAL_HALF_WIDTH - inset)
     targets = jnp.stack([jnp.full_like(ys, task.PITCH_HALF_LENGTH), ys], axis=-1)
     offsets = targets - ball_pos
     line_distance = physics.norm(offsets)
     cycles = jnp.arange(1, horizon + 1)
-    travelled = physics.BALL_SPEED_MAX * physics.ball_travel(cycles)
+    travelled = physics.BALL_SPEED_MAX * physics.travel(cycles)
     directions = offsets / line_distance[:, None]
-    path = ball_pos + directions[:, None] * travelled[None, :, None]
-    before_line = travelled[None, :] <= line_distance[:, None] + 1.0
-    gap = physics.norm(path[:, :, None] - opponents[None, None]) - reach_radii
-    spare = gap / physics.PLAYER_SPEED_MAX - cycles[None, :, None]
-    margin = jnp.min(jnp.where(before_line[..., None], spare, jnp.inf), axis=(1, 2))
+    path = ball_pos + directions[:, None] * travelled[None, :, None]  # (targets, cycles, 2)
+    before_line = travelled[None, :] < line_distance[:, None]
+    is_goalie = jnp.array([True, False])
+    control = jnp.where(is_goalie, rules.GOALIE_CATCH_AREA, task.KICKABLE_AREA)
+    share = jnp.where(is_goalie, GOALIE_CONTROL_SHARE, FIELD_CONTROL_SHARE)
+    steps, distance = reach_steps(
+        pos[None, None],
+        vel[None, None],
+        body[None, None],
+        path[:, :, None],
+        cycles[None, :, None],
+        share * control,
+        control + jnp.where(is_goalie, 0.1, 0.0),
+    )
+    caught = distance - control - jnp.where(is_goalie, CATCH_BUFFER, 0.0) < 0.001
+    spare = jnp.where(caught, -1.0, steps) - cycles[None, :, None] + jnp.where(is_goalie, 0.0, 1.0)
+    ahead = jnp.sum((pos - ball_pos)[None] * directions[:, None], axis=-1) > 0.0  # (targets, 2)
+    watched = (pos[:, 0] >= SHOT_WATCH_MIN_X) & (
+        jnp.abs(pos[:, 1]) <= rules.PENALTY_AREA_HALF_WIDTH
+    )
+    counted = before_line[..., None] & (ahead & watched)[:, None, :]
+    margin = jnp.min(jnp.where(counted, spare, jnp.inf), axis=(1, 2))
     best = jnp.argmax(margin)
-    return targets[best], margin[best]
+    return targets[best], jnp.minimum(margin[best], NO_DEFENDER_MARGIN)
 
 
 def field_value(point):

@@ -145,7 +145,7 @@ def tackle_push(pos, body, ball_pos, ball_vel, attackers):
     )
     vels = physics.limit(ball_vel + accels, physics.BALL_SPEED_MAX)
     cycles = jnp.arange(1, TACKLE_HORIZON + 1)
-    travelled = physics.ball_travel(cycles)
+    travelled = physics.travel(cycles)
     # Paths as separate x and y planes (directions, cycles): XLA's CPU backend vectorises
     # these far better than a trailing axis of 2.
     path_x = ball_pos[0] + travelled[None] * vels[:, 0:1]
@@ -160,7 +160,7 @@ def tackle_push(pos, body, ball_pos, ball_vel, attackers):
     )
     first = jnp.min(jnp.where(reaches & (cycles < leaves[:, None]), cycles, UNREACHED_CYCLES), 1)
     reached = first < UNREACHED_CYCLES
-    reach_travel = physics.ball_travel(jnp.minimum(first, TACKLE_HORIZON))
+    reach_travel = physics.travel(jnp.minimum(first, TACKLE_HORIZON))
     rest = ball_pos + vels / (1.0 - physics.BALL_DECAY)
     final = _clip_to_pitch(
         ball_pos, jnp.where(reached[:, None], ball_pos + reach_travel[:, None] * vels, rest)

@@ -98,7 +98,9 @@ def _simulate_cycle(key, state, agent_action, params):
     defenders = jnp.array([GOALIE, DEFENDER])
     points, cycles = controllers.intercepts(state.pos, state.ball_pos, state.ball_vel)
     # The best shot depends only on the ball and the defenders: one search serves both shooters.
-    shot = controllers.best_shot(state.ball_pos, state.pos[defenders], defense.REACH_RADII)
+    shot = controllers.best_shot(
+        state.ball_pos, state.pos[defenders], state.vel[defenders], state.body[defenders]
+    )
     agent = actions.agent_command(agent_action, state, points, shot, params.agent)
     mate = teammate.teammate_command(state, params.style, points, cycles, shot)
     goalie = defense.goalie_command(state, params.defense, points, cycles)

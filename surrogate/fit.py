@@ -40,6 +40,8 @@ FITTED_STYLE_FIELDS = (
     "shoot_range",
     "shot_safety",
     "pass_tendency",
+    "pass_opening",
+    "pass_lead",
     "dribble_distance",
     "dribble_safety",
     "marking_response",

@@ -40,10 +40,10 @@ class Command:
     kicks: jax.Array  # bool: this player kicks (only effective when kickable)
 
 
-def ball_travel(cycles):
-    """How far a ball goes in `cycles` cycles per m/cycle of its first speed (rcssserver's
-    decay: (1 - d^n) / (1 - d))."""
-    return (1.0 - BALL_DECAY**cycles) / (1.0 - BALL_DECAY)
+def travel(cycles, decay=BALL_DECAY):
+    """How far a ball (or, with PLAYER_DECAY, a player) goes in `cycles` cycles per m/cycle
+    of its first speed without being kicked or dashing (rcssserver's decay: (1 - d^n) / (1 - d))."""
+    return (1.0 - decay**cycles) / (1.0 - decay)
 
 
 def wrap_angle(angle):

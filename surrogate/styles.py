@@ -23,7 +23,7 @@ class TeammateStyle:
     shot_safety: float  # ...and defenders miss the shot's path by at least this many cycles
     pass_tendency: float  # chance per decision with the ball of passing to an open agent
     pass_opening: float  # smallest pass opening angle it passes through
-    pass_lead: float  # passes only when the agent is more than this much nearer the goal
+    pass_lead: float  # passes only when that leaves the ball this much more field value
     dribble_distance: float  # how far ahead it kicks the ball when dribbling
     dribble_angle: float  # how far its dribble line turns from the goal toward the wing
     dribble_safety: float  # metres of room it wants from defenders before dribbling somewhere
@@ -66,13 +66,14 @@ assert set(FIELDS) == set(STYLE_BOUNDS)
 
 # The styles as designed; `otlpp fit` moves agent2d's and helios' toward real HFO (STYLES).
 DESIGNED_STYLES = {
-    # Balanced agent2d: shoots from middle range, dribbles toward goal, supports at an angle.
+    # Balanced agent2d: shoots from middle range, dribbles toward goal, supports at an angle;
+    # like agent2d's action chain, it always passes when the pass is worth more.
     "agent2d": TeammateStyle(
         shoot_range=20.0,
-        shot_safety=-0.5,
-        pass_tendency=0.08,
+        shot_safety=0.0,
+        pass_tendency=1.0,
         pass_opening=0.3,
-        pass_lead=-8.0,
+        pass_lead=5.0,
         dribble_distance=3.0,
         dribble_angle=0.0,
         dribble_safety=1.5,
@@ -88,7 +89,7 @@ DESIGNED_STYLES = {
     ),
     # A finisher that feeds runs: waits 12 m ahead in the middle, leaves loose balls to the
     # agent unless it is 5 m nearer, barely dribbles, shoots from 26 m through any gap, and
-    # passes half the time, but only to an agent more than 4 m nearer the goal than it is.
+    # passes half the time, but only when the spot ahead of the agent is worth 4 m more.
     "helios": TeammateStyle(
         shoot_range=26.0,
         shot_safety=-3.0,

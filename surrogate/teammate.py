@@ -13,6 +13,8 @@ from surrogate.features import AGENT, OPPONENTS, TEAMMATE
 SHOT_SPEED = physics.BALL_SPEED_MAX
 PASS_END_SPEED = 1.6  # agent2d direct passes arrive between realSpeedMax (1.05) and 2.17 m/cycle
 FIELD_MARGIN = 3.0
+# agent2d's leading passes lead the receiver by at most 4 x 1.1 m (StrictCheckPassGenerator)
+LEADING_PASS_DISTANCE = 4.4
 # agent2d chases any ball it reaches this soon, and none a defender reaches this much sooner
 CHASE_CYCLES = 3
 
@@ -75,21 +77,28 @@ def teammate_command(state, style, intercept_points, reach_cycles, shot):
         (goal_distance < style.shoot_range) & (shot_margin >= style.shot_safety)
     )
     pass_open = features.pass_opening_angle(me, agent, [pos[i] for i in OPPONENTS])
-    agent_goal_distance = physics.norm(jnp.array(task.GOAL_CENTRE) - agent)
-    passes = (
-        (pass_open >= style.pass_opening)
-        & (agent_goal_distance < goal_distance - style.pass_lead)
-        & (state.mate_draw < style.pass_tendency)
-    )
     dribble_target = controllers.dribble_target(
         me, ball, opponents, style.dribble_distance, style.dribble_angle, style.dribble_safety
+    )
+    # agent2d's leading pass: to the spot a few metres from the receiver that its field
+    # evaluator values most, chosen over the dribble when it is worth more by `pass_lead`.
+    pass_target = controllers.dribble_target(
+        agent, agent, opponents, LEADING_PASS_DISTANCE, 0.0, style.dribble_safety
+    )
+    passes = (
+        (pass_open >= style.pass_opening)
+        & (
+            controllers.field_value(pass_target)
+            > controllers.field_value(dribble_target) + style.pass_lead
+        )
+        & (state.mate_draw < style.pass_tendency)
     )
     wanted = jnp.where(
         shoots,
         physics.unit(physics.heading(shot_target - ball)) * SHOT_SPEED,
         jnp.where(
             passes,
-            controllers.kick_velocity(ball, agent, PASS_END_SPEED),
+            controllers.kick_velocity(ball, pass_target, PASS_END_SPEED),
             controllers.dribble_kick(ball, dribble_target),
         ),
     )

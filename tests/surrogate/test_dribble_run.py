@@ -51,3 +51,17 @@ def test_a_dribble_kick_starts_the_run_in_the_env(sim):
     _, after, *_ = sim.run_step([_state(sim, POSITIONS, (0, 0))], [A.SHORT_DRIBBLE])
     assert after.dribbling[0, AGENT] == controllers.DRIBBLE_RUN_CYCLES
     assert after.dribbling[0, TEAMMATE] == 0
+
+
+def test_hfo_dribble_dribbles_even_with_a_safe_shot(sim):
+    """HFO's DRIBBLE: the action chain's dribble replaces the shot its doPreprocess may have
+    kicked for (rcsc keeps the last body command); SHOOT shoots."""
+    ball, positions = (40.0, 0.0), ((39.4, 0.0), (5.0, 30.0), (52.0, 0.0), (45.0, 30.0))
+    state = sim.make_state(ball, pos=positions)
+    points = jnp.tile(jnp.asarray(ball), (4, 1))
+    safe_shot = (jnp.array([52.5, 3.0]), jnp.float32(5.0))
+    params = actions.ActionParams()
+    dribble = actions.agent_command(A.SHORT_DRIBBLE, state, points, safe_shot, params)
+    assert bool(dribble[4]) and float(jnp.linalg.norm(dribble[2])) < 1.5
+    shoot = actions.agent_command(A.SHOOT, state, points, safe_shot, params)
+    assert bool(shoot[3]) and not bool(shoot[4])  # a kick (or its parking kick), no dribble

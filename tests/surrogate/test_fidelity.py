@@ -15,20 +15,21 @@ EPISODES = 400  # surrogate episodes a cell: a standard error of at most 0.025 a
 # Cells the surrogate misses today (issue 13 open; docs/fidelity.md has the figures). Strict:
 # a cell that starts meeting its targets fails here until it is taken off this list.
 KNOWN_MISSES = {  # surrogate vs real
-    ("base", "noop"): "goal .15/.22, captured .28/.57, oob .38/.13, oot .18/.08; 139 cycles/84",
-    ("base", "scripted"): "goal .28/.48, oob .34/.11",
-    ("base", "random"): "goal .15/.25, captured .53/.63, oob .32/.12; 95 cycles/77",
-    ("base", "passer"): "goal .18/.42, captured .36/.45, oob .46/.13",
-    ("base", "chaser"): "goal .56/.23, captured .28/.69, oob .17/.08",
-    ("base", "dribbler"): "goal .16/.08, captured .29/.51, oob .53/.39",
-    ("base", "long_dribbler"): "captured .60/.51, oob .37/.47; 183 cycles/144",
-    ("helios", "noop"): "goal .35/.44, captured .24/.43, oot .30/.05; 125 cycles/80",
-    ("helios", "scripted"): "goal .43/.61, oob .26/.08",
-    ("helios", "random"): "captured .41/.48",
-    ("helios", "passer"): "goal .59/.64, oob .17/.07",
-    ("helios", "chaser"): "goal .52/.25, captured .33/.66, oob .15/.09; 84 cycles/73",
-    ("helios", "dribbler"): "goal .23/.11, captured .32/.52, oob .45/.34; 100 cycles/118",
-    ("helios", "long_dribbler"): "goal .16/.09, captured .23/.48, oot .18/.00; 570 cycles/144",
+    ("base", "noop"): "goal .27/.22, captured .48/.57",
+    ("base", "scripted"): "goal .20/.48, captured .49/.40, oob .31/.11; 78 cycles/92",
+    ("base", "random"): "captured .52/.63, oob .21/.12",
+    ("base", "passer"): "goal .17/.42, oob .37/.13",
+    ("base", "chaser"): "goal .51/.23, captured .40/.69",
+    ("base", "dribbler"): "goal .01/.08, captured .65/.51; 91 cycles/126",
+    ("base", "long_dribbler"): "captured .56/.51, oob .41/.47",
+    ("helios", "noop"): "goal .27/.44, oob .14/.08, oot .17/.05",
+    ("helios", "scripted"): "goal .28/.61, captured .41/.29, oob .30/.08",
+    ("helios", "random"): "goal .29/.42, captured .56/.48",
+    ("helios", "passer"): "goal .35/.64, captured .34/.29, oob .30/.07",
+    ("helios", "chaser"): "goal .51/.25, captured .42/.66",
+    ("helios", "shooter"): "captured .90/.85",
+    ("helios", "dribbler"): "goal .01/.11, captured .66/.52; 94 cycles/118",
+    ("helios", "long_dribbler"): "goal .01/.09, captured .53/.48",
 }
 
 

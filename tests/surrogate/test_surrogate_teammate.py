@@ -1,34 +1,57 @@
-"""The scripted teammate's pass rule: it passes only to an agent far enough ahead of it."""
+"""The scripted teammate's pass rule: agent2d's leading pass, chosen over the dribble only when
+its spot near the agent is worth `pass_lead` more field value than the dribble's."""
 
 import numpy as np
 
 from otlpp_jax import task
+from surrogate import teammate
 
-# The teammate has the ball 22.5 m from the goal centre, the agent is 16.0 m from it (6.5 m
-# nearer), the defence is far off the passing line, and the teammate is too far out to shoot.
+# The teammate has the ball at (30, 0), the agent waits at (40, 10), the defence is far from
+# both, and the teammate is too far out to shoot (shoot_range 8).
 BALL = (30.0, 0.0)
 POSITIONS = ((40.0, 10.0), (29.6, 0.0), (52.5, 0.0), (45.0, -25.0))
-LEAD_M = 22.5 - float(np.hypot(52.5 - 40.0, 10.0))
+DRIBBLE_DISTANCE = 3.0
 
 
-def _kick_angle_to_agent(sim, pass_lead):
-    """Angle (radians) between the ball's velocity after one step and the teammate-to-agent
-    line, for an always-passing teammate that needs the agent `pass_lead` metres nearer."""
+def field_value(point):
+    """agent2d's SampleFieldEvaluator, written out: x plus how far inside 40 m of the goal."""
+    return point[0] + max(0.0, 40.0 - float(np.hypot(52.5 - point[0], point[1])))
+
+
+def _spots(centre, distance):
+    angles = np.deg2rad([0.0, 30.0, -30.0, 60.0, -60.0, 90.0, -90.0])
+    return [np.add(centre, distance * np.array([np.cos(a), np.sin(a)])) for a in angles]
+
+
+# The leading pass's spot: the best of the seven around the agent; the dribble's: straight at
+# the goal from the ball (both far from the defence).
+LEAD_SPOT = max(_spots(POSITIONS[0], teammate.LEADING_PASS_DISTANCE), key=field_value)
+LEAD_VALUE = field_value(LEAD_SPOT) - max(map(field_value, _spots(BALL, DRIBBLE_DISTANCE)))
+
+
+def _kick_angle_to_lead_spot(sim, pass_lead):
+    """Angle (radians) between the ball's velocity after one step and the line from the ball
+    to the leading pass's spot, for an always-passing teammate needing `pass_lead` more value."""
     params = sim.style_params("agent2d")
     style = params.style.replace(
-        pass_tendency=1.0, pass_opening=0.0, pass_lead=pass_lead, shoot_range=8.0
+        pass_tendency=1.0,
+        pass_opening=0.0,
+        pass_lead=pass_lead,
+        shoot_range=8.0,
+        dribble_distance=DRIBBLE_DISTANCE,
+        dribble_angle=0.0,
     )
     state = sim.make_state(BALL, pos=POSITIONS)
     out = sim.run_step([state], [task.Action.NOOP], params=params.replace(style=style))
     velocity = out[1].ball_vel[0]
-    to_agent = np.subtract(POSITIONS[0], BALL)
-    cosine = velocity @ to_agent / (np.linalg.norm(velocity) * np.linalg.norm(to_agent))
+    to_spot = np.subtract(LEAD_SPOT, BALL)
+    cosine = velocity @ to_spot / (np.linalg.norm(velocity) * np.linalg.norm(to_spot))
     return float(np.arccos(np.clip(cosine, -1.0, 1.0)))
 
 
-def test_passes_only_when_the_agent_leads_by_pass_lead(sim):
-    assert 6.0 < LEAD_M < 7.0
-    # Needs less lead than the agent has: the ball goes to the agent.
-    assert _kick_angle_to_agent(sim, LEAD_M - 1.0) < 0.1
-    # Needs more: it dribbles toward the goal instead, well off the line to the agent.
-    assert _kick_angle_to_agent(sim, LEAD_M + 1.0) > 0.4
+def test_passes_ahead_of_the_agent_only_when_worth_pass_lead_more_than_the_dribble(sim):
+    assert 15.0 < LEAD_VALUE < 22.0
+    # Needs less than the pass is worth: the ball goes to the spot ahead of the agent.
+    assert _kick_angle_to_lead_spot(sim, LEAD_VALUE - 1.0) < 0.1
+    # Needs more: it dribbles toward the goal instead, well off the line to that spot.
+    assert _kick_angle_to_lead_spot(sim, LEAD_VALUE + 1.0) > 0.4

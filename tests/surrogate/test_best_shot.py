@@ -1,0 +1,139 @@
+"""The shot check (`controllers.best_shot`) against a plain-loop port of agent2d's: whether a
+defender reaches a shot before it crosses the goal line (ShootGenerator::createShoot,
+maybeGoalieCatch and opponentCanReach, FieldAnalyzer::predict_player_turn_cycle, rcsc's
+dash distance table), on the same nine courses at full speed."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from otlpp_jax import task
+from surrogate import controllers
+
+BALL_DECAY, PLAYER_DECAY = 0.94, 0.4
+BALL_SPEED = 3.0
+REAL_SPEED_MAX = 1.0  # 100 x 0.006 / (1 - 0.4)
+CATCHABLE_AREA = math.hypot(1.0 / 2.0, 1.2)  # rcsc ServerParam::catchableArea()
+KICKABLE_AREA = 1.085
+# rcsc PlayerType's dash distance table: metres covered after n full dashes from rest.
+DASH_TABLE = np.cumsum([REAL_SPEED_MAX * (1.0 - PLAYER_DECAY**n) for n in range(1, 51)])
+
+
+def _cycles_to_reach(distance):
+    if distance <= 0.001:
+        return 0
+    n = int(np.searchsorted(DASH_TABLE, distance - 0.001))
+    return n + 1
+
+
+def _turns(body, speed, angle, distance, dist_thr):
+    """FieldAnalyzer::predict_player_turn_cycle, back dashes allowed (degrees inside)."""
+    diff = abs((math.degrees(angle - body) + 180.0) % 360.0 - 180.0)
+    if distance < 5.0 and diff > 90.0:
+        diff = abs(diff - 180.0)
+    margin = 180.0
+    if dist_thr < distance:
+        margin = max(15.0, math.degrees(math.asin(dist_thr / distance)))
+    turns = 0
+    while diff > margin:
+        diff -= 180.0 / (1.0 + 5.0 * speed)
+        speed *= PLAYER_DECAY
+        turns += 1
+    return turns
+
+
+def _reaches(ball, velocity, reach_step, pos, vel, body, goalie):
+    """maybeGoalieCatch / opponentCanReach, for opponents seen this cycle (pos count 0)."""
+    for cycle in range(1, reach_step):
+        travel = (1.0 - BALL_DECAY**cycle) / (1.0 - BALL_DECAY)
+        point = ball + velocity * travel
+        inertia = pos + vel * (1.0 - PLAYER_DECAY**cycle) / (1.0 - PLAYER_DECAY)
+        distance = float(np.linalg.norm(point - inertia))
+        in_area = point[0] >= 36.0 and abs(point[1]) <= 20.16
+        control = CATCHABLE_AREA if goalie and in_area else KICKABLE_AREA
+        if distance - control - (0.15 if goalie else 0.0) < 0.001:
+            return True
+        dash = distance
+        if cycle > 1:
+            dash = (dash - control * 0.9) * 0.999 if goalie else dash - control * 0.8
+        dashes = _cycles_to_reach(dash)
+        angle = math.atan2(*(point - inertia)[::-1])
+        speed = float(np.linalg.norm(vel))
+        turns = _turns(body, speed, angle, distance, control + (0.1 if goalie else 0.0))
+        steps = dashes + turns + (1 if turns else 0)
+        # The goalie reaches on time inside its penalty area; anyone else a cycle early.
+        early = 0 if goalie and in_area else 1
+        if steps <= cycle - early:
+            return True
+    return False
+
+
+def agent2d_safe_courses(ball, targets, pos, vel, body):
+    """Which courses neither the goalie (opponent 0) nor the defender reaches (createShoot)."""
+    safe = []
+    for target in targets:
+        offset = target - ball
+        distance = float(np.linalg.norm(offset))
+        velocity = offset / distance * BALL_SPEED
+        reach_step = math.ceil(math.log(1 - distance * (1 - BALL_DECAY) / BALL_SPEED, BALL_DECAY))
+        blocked = False
+        for i in range(2):
+            to_opponent = pos[i] - ball
+            if pos[i][0] < 6.0 or abs(pos[i][1]) > 20.16 or to_opponent @ offset <= 0.0:
+                continue
+            blocked |= _reaches(ball, velocity, reach_step, pos[i], vel[i], body[i], i == 0)
+        safe.append(not blocked)
+    return np.array(safe)
+
+
+def _situations(count, seed=0):
+    rng = np.random.default_rng(seed)
+    ball = np.stack([rng.uniform(25.0, 48.0, count), rng.uniform(-15.0, 15.0, count)], -1)
+    goalie = np.stack([rng.uniform(46.0, 52.0, count), rng.uniform(-7.0, 7.0, count)], -1)
+    defender = ball + rng.uniform(-6.0, 6.0, (count, 2))
+    pos = np.stack([goalie, defender], 1)
+    vel = rng.uniform(-0.4, 0.4, (count, 2, 2))
+    body = rng.uniform(-np.pi, np.pi, (count, 2))
+    return ball, pos, vel, body
+
+
+def _targets(ball):
+    """best_shot's nine courses for a ball (its inset from the posts)."""
+    inset = min(1.5, 0.6 + 0.042 * float(np.linalg.norm(np.array(task.GOAL_CENTRE) - ball)))
+    ys = np.linspace(-1.0, 1.0, 9) * (task.GOAL_HALF_WIDTH - inset)
+    return np.stack([np.full(9, task.PITCH_HALF_LENGTH), ys], -1)
+
+
+def test_a_shot_is_safe_where_agent2d_finds_a_course_no_defender_reaches():
+    ball, pos, vel, body = _situations(300)
+    targets, margins = jax.jit(jax.vmap(controllers.best_shot))(
+        jnp.asarray(ball), jnp.asarray(pos), jnp.asarray(vel), jnp.asarray(body)
+    )
+    agree, chosen_safe, safe_count = 0, 0, 0
+    for i in range(len(ball)):
+        courses = _targets(ball[i])
+        safe = agent2d_safe_courses(ball[i], courses, pos[i], vel[i], body[i])
+        agree += bool(margins[i] > 0) == bool(safe.any())
+        if margins[i] > 0:
+            safe_count += 1
+            chosen = int(np.argmin(np.abs(courses[:, 1] - float(targets[i, 1]))))
+            chosen_safe += bool(safe[chosen])
+    # Both kinds of situation occur, and the two checks agree on nearly all of them (the
+    # surrogate counts dashes as a continuous time and gives the goalie its catch area
+    # everywhere).
+    assert 0.2 < np.mean(margins > 0) < 0.9
+    assert agree / len(ball) >= 0.95
+    assert chosen_safe / safe_count >= 0.95
+
+
+def test_the_margin_counts_a_turn_for_a_goalie_facing_away_from_the_course():
+    ball = jnp.array([40.0, 10.0])
+    pos = jnp.array([[50.0, 4.0], [5.0, 30.0]])  # the defender is out of the picture
+    facing_ball = jnp.arctan2(10.0 - 4.0, 40.0 - 50.0)
+    facing_far_post = -jnp.pi / 2  # along the goal line, where the best course crosses it
+    still = jnp.zeros((2, 2))
+    _, turning = controllers.best_shot(ball, pos, still, jnp.array([facing_ball, 0.0]))
+    _, ready = controllers.best_shot(ball, pos, still, jnp.array([facing_far_post, 0.0]))
+    assert float(turning) - float(ready) > 1.0
