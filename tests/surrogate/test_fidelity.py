@@ -82,11 +82,10 @@ def test_surrogate_meets_the_targets(measured, teammate, policy):
     assert not missed, f"{teammate} x {policy}: {missed}"
 
 
-# The committed fit keeps the designed formations (its formation + search candidate met fewer
-# cells): the surrogate's teammates stand 10-17 m further forward and follow the ball 1:1.
-FORMATION_MISSES = {  # centred x constant and x gain, surrogate vs real
-    "base": "x 30.3/20.8 m, gain .94/.58",
-    "helios": "x 36.0/18.9 m, gain .97/.49",
+# The committed fit's formations: helios waits where real helios does; base's y drifts with the
+# ball's x more than real base's.
+FORMATION_MISSES = {  # surrogate vs real
+    "base": "y drift -.23/-.16 (x 20.8/20.8 m, gain .54/.58)",
 }
 
 
