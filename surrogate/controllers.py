@@ -194,15 +194,15 @@ def reach_steps(pos, vel, body, point, cycle, control, dist_thr):
     return dashes + turns + (turns > 0), distance
 
 
-def best_shot(ball_pos, pos, vel, body, num_targets=9, horizon=16):
+def best_shot(ball_pos, pos, vel, body, control_areas, num_targets=9, horizon=16):
     """The shot course (target on the goal line, at full speed) agent2d's ShootGenerator
     rates safest, and its margin: the fewest steps (`reach_steps`) any defender has to spare
     reaching the ball's path before it crosses the line; positive when neither reaches it, as
-    agent2d requires of a shot. `pos`, `vel`, `body` are the goalie's and the defender's, in
-    that order: the goalie must reach the path in time (at once within its catch area + 0.15
-    m), a field player a cycle early; defenders behind the course, wider than the penalty
-    area or more than 30 m before it are not counted (nine courses; agent2d tries 25 speeds
-    and courses, the surrogate full speed only)."""
+    agent2d requires of a shot. `pos`, `vel`, `body` and `control_areas` (catch area, kickable
+    area) are the goalie's and the defender's, in that order: the goalie must reach the path
+    in time (at once within its catch area + 0.15 m), a field player a cycle early; defenders
+    behind the course, wider than the penalty area or more than 30 m before it are not
+    counted (nine courses; agent2d tries 25 speeds and courses, the surrogate full speed only)."""
     inset = jnp.minimum(1.5, 0.6 + 0.042 * physics.norm(jnp.array(task.GOAL_CENTRE) - ball_pos))
     ys = jnp.linspace(-1.0, 1.0, num_targets) * (task.GOAL_HALF_WIDTH - inset)
     targets = jnp.stack([jnp.full_like(ys, task.PITCH_HALF_LENGTH), ys], axis=-1)
@@ -214,7 +214,6 @@ def best_shot(ball_pos, pos, vel, body, num_targets=9, horizon=16):
     path = ball_pos + directions[:, None] * travelled[None, :, None]  # (targets, cycles, 2)
     before_line = travelled[None, :] < line_distance[:, None]
     is_goalie = jnp.array([True, False])
-    control = jnp.where(is_goalie, rules.GOALIE_CATCH_AREA, task.KICKABLE_AREA)
     share = jnp.where(is_goalie, GOALIE_CONTROL_SHARE, FIELD_CONTROL_SHARE)
     steps, distance = reach_steps(
         pos[None, None],
@@ -222,10 +221,10 @@ def best_shot(ball_pos, pos, vel, body, num_targets=9, horizon=16):
         body[None, None],
         path[:, :, None],
         cycles[None, :, None],
-        share * control,
-        control + jnp.where(is_goalie, 0.1, 0.0),
+        share * control_areas,
+        control_areas + jnp.where(is_goalie, 0.1, 0.0),
     )
-    caught = distance - control - jnp.where(is_goalie, CATCH_BUFFER, 0.0) < 0.001
+    caught = distance - control_areas - jnp.where(is_goalie, CATCH_BUFFER, 0.0) < 0.001
     spare = jnp.where(caught, -1.0, steps) - cycles[None, :, None] + jnp.where(is_goalie, 0.0, 1.0)
     ahead = jnp.sum((pos - ball_pos)[None] * directions[:, None], axis=-1) > 0.0  # (targets, 2)
     watched = (pos[:, 0] >= SHOT_WATCH_MIN_X) & (

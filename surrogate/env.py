@@ -99,7 +99,11 @@ def _simulate_cycle(key, state, agent_action, params):
     points, cycles = controllers.intercepts(state.pos, state.ball_pos, state.ball_vel)
     # The best shot depends only on the ball and the defenders: one search serves both shooters.
     shot = controllers.best_shot(
-        state.ball_pos, state.pos[defenders], state.vel[defenders], state.body[defenders]
+        state.ball_pos,
+        state.pos[defenders],
+        state.vel[defenders],
+        state.body[defenders],
+        defense.REACH_RADII,
     )
     agent = actions.agent_command(agent_action, state, points, shot, params.agent)
     mate = teammate.teammate_command(state, params.style, points, cycles, shot)

@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from otlpp_jax import task
-from surrogate import controllers
+from surrogate import controllers, defense
 
 BALL_DECAY, PLAYER_DECAY = 0.94, 0.4
 BALL_SPEED = 3.0
@@ -108,8 +108,12 @@ def _targets(ball):
 
 def test_a_shot_is_safe_where_agent2d_finds_a_course_no_defender_reaches():
     ball, pos, vel, body = _situations(300)
-    targets, margins = jax.jit(jax.vmap(controllers.best_shot))(
-        jnp.asarray(ball), jnp.asarray(pos), jnp.asarray(vel), jnp.asarray(body)
+    targets, margins = jax.jit(jax.vmap(controllers.best_shot, in_axes=(0, 0, 0, 0, None)))(
+        jnp.asarray(ball),
+        jnp.asarray(pos),
+        jnp.asarray(vel),
+        jnp.asarray(body),
+        defense.REACH_RADII,
     )
     agree, chosen_safe, safe_count = 0, 0, 0
     for i in range(len(ball)):
@@ -134,6 +138,10 @@ def test_the_margin_counts_a_turn_for_a_goalie_facing_away_from_the_course():
     facing_ball = jnp.arctan2(10.0 - 4.0, 40.0 - 50.0)
     facing_far_post = -jnp.pi / 2  # along the goal line, where the best course crosses it
     still = jnp.zeros((2, 2))
-    _, turning = controllers.best_shot(ball, pos, still, jnp.array([facing_ball, 0.0]))
-    _, ready = controllers.best_shot(ball, pos, still, jnp.array([facing_far_post, 0.0]))
+    _, turning = controllers.best_shot(
+        ball, pos, still, jnp.array([facing_ball, 0.0]), defense.REACH_RADII
+    )
+    _, ready = controllers.best_shot(
+        ball, pos, still, jnp.array([facing_far_post, 0.0]), defense.REACH_RADII
+    )
     assert float(turning) - float(ready) > 1.0
