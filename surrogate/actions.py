@@ -24,14 +24,15 @@ class ActionParams:
 
     short_dribble_distance: float = 3.0  # DRIBBLE pushes the ball this far ahead...
     long_dribble_distance: float = 8.0  # ...DRIBBLE_TO the goal this far
-    dribble_safety: float = 3.0  # metres of room HFO's dribble search keeps from defenders
+    # Metres of room HFO's dribble keeps from defenders beyond agent2d's own check (0).
+    dribble_safety: float = 0.0
 
 
 # Valid range of every ActionParams field (the box the fit searches).
 ACTION_BOUNDS = {
     "short_dribble_distance": (0.5, 6.0),
     "long_dribble_distance": (2.0, 15.0),
-    "dribble_safety": (0.0, 6.0),
+    "dribble_safety": (-2.0, 6.0),
 }
 # The agent's actions as in real HFO: as designed, with the committed fit.
 FITTED_ACTIONS = ActionParams().replace(**fitted.values().get("actions", {}))
@@ -50,17 +51,27 @@ def agent_command(action, state, intercept_points, shot, params):
     # the short dribble of its action chain comes after and replaces that command (rcsc's
     # ActionEffector keeps the last body command).
     shot = physics.unit(physics.heading(shot[0] - ball)) * physics.BALL_SPEED_MAX
-    short_target, long_target = (
-        controllers.dribble_target(me, ball, opponents, d, 0.0, params.dribble_safety, to_goal)
+    defenders = jnp.array(OPPONENTS)
+    dribbler = (me, state.vel[AGENT], state.body[AGENT])
+    defence = (opponents, state.vel[defenders], state.body[defenders])
+    (short_target, short_safe), (long_target, _) = (
+        controllers.dribble_target(dribbler, ball, defence, d, 0.0, params.dribble_safety, to_goal)
         for d, to_goal in (
             (params.short_dribble_distance, False),
             (params.long_dribble_distance, True),
         )
     )
+    # HFO's DRIBBLE is agent2d's action chain with dribbles only: with no safe dribble worth
+    # more than the ball where it is, the chain holds the ball (its default HoldBall).
+    holds = ~short_safe | (controllers.field_value(short_target) <= controllers.field_value(ball))
     kicks = jnp.stack(
         [
             shot,
-            controllers.dribble_kick(ball, short_target),
+            jnp.where(
+                holds,
+                controllers.hold_kick(me, state.vel[AGENT], ball, opponents),
+                controllers.dribble_kick(ball, short_target),
+            ),
             controllers.dribble_kick(ball, long_target),
             controllers.kick_velocity(ball, mate, PASS_END_SPEED),
         ]
@@ -97,5 +108,5 @@ def agent_command(action, state, intercept_points, shot, params):
     moves = (action >= A.GO_TO_BALL) | running
     target = jnp.where(running, intercept_points[AGENT], targets[action])
     turn, dash = controllers.go_to(me, state.vel[AGENT], state.body[AGENT], target)
-    dribbles = is_kick & ((kind == A.SHORT_DRIBBLE) | (kind == A.LONG_DRIBBLE))
+    dribbles = is_kick & (((kind == A.SHORT_DRIBBLE) & ~holds) | (kind == A.LONG_DRIBBLE))
     return jnp.where(moves, turn, 0.0), jnp.where(moves, dash, 0.0), kick, is_kick, dribbles

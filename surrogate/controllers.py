@@ -4,6 +4,8 @@ Each returns one player's `Command` fields (turn, dash, kick velocity, kicks) fo
 built from rcssserver's three basic commands, the way agent2d's behaviours are.
 """
 
+import functools
+
 import jax.numpy as jnp
 
 from otlpp_jax import task
@@ -39,6 +41,7 @@ REAL_SPEED_MAX = min(
 )
 DASH_LAG = physics.PLAYER_DECAY / (1.0 - physics.PLAYER_DECAY)
 TURN_MARGIN = jnp.deg2rad(15.0)
+DRIBBLE_TURN_MARGIN = jnp.deg2rad(10.0)  # a dribbler turns until within 10 degrees
 BACK_DASH_DISTANCE = 5.0
 MAX_TURNS = 3
 GOALIE_CONTROL_SHARE = 0.9  # dashes end this share of the control area short of the ball
@@ -46,6 +49,21 @@ FIELD_CONTROL_SHARE = 0.8
 CATCH_BUFFER = 0.15
 SHOT_WATCH_MIN_X = task.PITCH_HALF_LENGTH - rules.PENALTY_AREA_LENGTH - 30.0
 NO_DEFENDER_MARGIN = 100.0  # the margin of a course no defender is watched on
+# agent2d's strict pass check (StrictCheckPassGenerator), reduced: leading passes to 8
+# directions at 2.2 and 4.4 m from the receiver (it tries 24 x 4 at 1.1 m steps); the ball
+# speeds the receiver controls (kickable area + 1.8 or 1.5 of a dash, at most a full-speed
+# kick after 3 or 4 cycles); opponents watched for this many cycles.
+PASS_LEAD_ANGLES = jnp.linspace(0.0, 2 * jnp.pi, 8, endpoint=False)
+PASS_LEAD_DISTANCES = jnp.array([2.2, 4.4])
+DIRECT_PASS_MAX_RECEIVE = min(
+    physics.BALL_SPEED_MAX * physics.BALL_DECAY**3, task.KICKABLE_AREA + 0.6 * 1.8
+)
+LEADING_PASS_MAX_RECEIVE = min(
+    physics.BALL_SPEED_MAX * physics.BALL_DECAY**4, task.KICKABLE_AREA + 0.6 * 1.5
+)
+PASS_MAX_DISTANCE = 0.8 * physics.BALL_SPEED_MAX / (1.0 - physics.BALL_DECAY)
+PASS_RECEIVER_TURN_ANGLE = jnp.deg2rad(30.0)
+PASS_HORIZON = 20
 
 
 def go_to(pos, vel, body, target, power=physics.MAX_POWER):
@@ -163,26 +181,25 @@ def clamp_to_field(point, margin=1.0):
     return jnp.stack([x, y], axis=-1)
 
 
-def reach_steps(pos, vel, body, point, cycle, control, dist_thr):
-    """agent2d's estimate of the steps a player needs to reach `point` (ShootGenerator's
-    maybeGoalieCatch and opponentCanReach): from where its own momentum takes it by `cycle`,
-    dashes from rest to within `control` of the point (0.9 or 0.8 of its control area after
-    the first cycle), plus its turns (FieldAnalyzer::predict_player_turn_cycle: while the
-    point lies more than 15 degrees, or the angle `dist_thr` subtends, off its body, one
-    turn each, backwards within 5 m) and one cycle more when it turns at all."""
-    inertia = pos + vel * physics.travel(cycle, physics.PLAYER_DECAY)[..., None]
-    offset = point - inertia
-    distance = physics.norm(offset)
-    dash_distance = jnp.maximum(distance - jnp.where(cycle > 1, control, 0.0), 0.0)
-    dashes = jnp.where(dash_distance > 0.0, dash_distance / REAL_SPEED_MAX + DASH_LAG, 0.0)
-    angle = jnp.abs(physics.wrap_angle(physics.heading(offset) - body))
-    angle = jnp.where((distance < BACK_DASH_DISTANCE) & (angle > jnp.pi / 2), jnp.pi - angle, angle)
+def dash_steps(distance):
+    """Cycles of full dashes from rest a player needs to cover `distance` metres (rcsc's
+    PlayerType::cyclesToReachDistance, as a continuous time)."""
+    return jnp.where(distance > 0.0, distance / REAL_SPEED_MAX + DASH_LAG, 0.0)
+
+
+def turn_steps(angle, distance, dist_thr, speed, back_dash=True, min_margin=TURN_MARGIN):
+    """Turns before a player faces a point `distance` metres away, `angle` off its body
+    (FieldAnalyzer::predict_player_turn_cycle): while the point lies more than `min_margin`
+    (15 degrees), or the angle `dist_thr` subtends, off its body, one turn each (slower when
+    it moves), backwards within 5 m when `back_dash`."""
+    angle = jnp.abs(angle)
+    back = back_dash & (distance < BACK_DASH_DISTANCE) & (angle > jnp.pi / 2)
+    angle = jnp.where(back, jnp.pi - angle, angle)
     margin = jnp.where(
         dist_thr < distance,
-        jnp.maximum(TURN_MARGIN, jnp.arcsin(jnp.minimum(dist_thr / distance, 1.0))),
+        jnp.maximum(min_margin, jnp.arcsin(jnp.minimum(dist_thr / distance, 1.0))),
         jnp.pi,
     )
-    speed = physics.norm(vel)
     turns = jnp.zeros_like(angle)
     for _ in range(MAX_TURNS):
         turning = angle > margin
@@ -191,6 +208,20 @@ def reach_steps(pos, vel, body, point, cycle, control, dist_thr):
             turning, physics.MAX_MOMENT / (1.0 + physics.INERTIA_MOMENT * speed), 0.0
         )
         speed = speed * physics.PLAYER_DECAY
+    return turns
+
+
+def reach_steps(pos, vel, body, point, cycle, control, dist_thr):
+    """agent2d's estimate of the steps an opponent needs to reach `point` (ShootGenerator's
+    opponentCanReach, StrictCheckPassGenerator's predictOpponentReachStep): from where its
+    own momentum takes it by `cycle`, dashes from rest to within `control` metres of the
+    point, plus its turns (`turn_steps`) and one cycle more when it turns at all."""
+    inertia = pos + vel * physics.travel(cycle, physics.PLAYER_DECAY)[..., None]
+    offset = point - inertia
+    distance = physics.norm(offset)
+    dashes = dash_steps(jnp.maximum(distance - control, 0.0))
+    angle = physics.wrap_angle(physics.heading(offset) - body)
+    turns = turn_steps(angle, distance, dist_thr, physics.norm(vel))
     return dashes + turns + (turns > 0), distance
 
 
@@ -221,7 +252,7 @@ def best_shot(ball_pos, pos, vel, body, control_areas, num_targets=9, horizon=16
         body[None, None],
         path[:, :, None],
         cycles[None, :, None],
-        share * control_areas,
+        jnp.where(cycles[None, :, None] > 1, share * control_areas, 0.0),
         control_areas + jnp.where(is_goalie, 0.1, 0.0),
     )
     caught = distance - control_areas - jnp.where(is_goalie, CATCH_BUFFER, 0.0) < 0.001
@@ -236,6 +267,116 @@ def best_shot(ball_pos, pos, vel, body, control_areas, num_targets=9, horizon=16
     return targets[best], jnp.minimum(margin[best], NO_DEFENDER_MARGIN)
 
 
+def _pass_step(distance, min_step, extra_steps, min_receive, max_receive):
+    """(ball steps, first speed, valid) of agent2d's pass over `distance` metres
+    (createPassCommon): the fewest steps from `min_step` on, at most `extra_steps` more, whose
+    first speed a kick gives and whose arrival speed the receiver controls."""
+    steps = jnp.ceil(min_step)[..., None] + jnp.arange(extra_steps + 1)
+    decay = physics.BALL_DECAY
+    first = distance[..., None] * (1.0 - decay) / (1.0 - decay**steps)
+    received = first * decay**steps
+    # Slower passes only arrive slower: agent2d stops at the first too slow to kick or receive.
+    fast_enough = (first >= REAL_SPEED_MAX) & (received >= min_receive[..., None])
+    valid = fast_enough & (first <= physics.BALL_SPEED_MAX) & (received <= max_receive[..., None])
+    chosen = jnp.argmax(valid, axis=-1)
+    pick = functools.partial(jnp.take_along_axis, indices=chosen[..., None], axis=-1)
+    return pick(steps)[..., 0], pick(first)[..., 0], jnp.any(valid, axis=-1)
+
+
+def _leading_receiver_steps(pos, vel, body, points, ball_pos):
+    """Steps the receiver needs to a leading pass's spot (predictReceiverReachStep, 'L'): its
+    turns, 5% longer dashes, a turn more for a spot behind it or 30 degrees off its body, and
+    a step per 3.3 m it stands off the ball's line (createLeadingPass)."""
+    inertia = pos + vel / (1.0 - physics.PLAYER_DECAY)
+    offset = points - inertia
+    distance = physics.norm(offset)
+    body_angle = physics.wrap_angle(physics.heading(offset) - body)
+    turns = turn_steps(body_angle, distance, task.KICKABLE_AREA, physics.norm(vel), False)
+    dash_angle = physics.heading(points - pos)
+    turns = turns + (
+        (jnp.abs(dash_angle) > jnp.pi / 2)
+        | (jnp.abs(physics.wrap_angle(dash_angle - body)) > PASS_RECEIVER_TURN_ANGLE)
+    )
+    line = physics.unit(physics.heading(points - ball_pos))
+    off_line = jnp.abs(line[..., 0] * (pos - ball_pos)[1] - line[..., 1] * (pos - ball_pos)[0])
+    return dash_steps(1.05 * distance) + turns + (turns > 0) + jnp.floor(0.3 * off_line)
+
+
+def pass_courses(ball_pos, ball_vel, kicker_accel, receiver, opponents):
+    """agent2d's passes to the agent (StrictCheckPassGenerator, reduced): the direct pass to
+    its feet and leading passes to 16 spots around it, each at the fastest speed it can
+    receive; a pass is safe when no opponent reaches the ball's path before the receiver
+    does (`reach_steps`, a pass's margins: the opponent's control area plus 0.5 m, 0.2 m
+    past x 25). `receiver` and `opponents` are (pos, vel, body), the opponents (goalie,
+    defender) in that order; `kicker_accel` is the most a kick adds to the ball now. Returns
+    (spots, first speeds, safe), one row per pass."""
+    pos, vel, body = receiver
+    inertia = pos + vel / (1.0 - physics.PLAYER_DECAY)
+    angles = physics.heading(pos - ball_pos) + PASS_LEAD_ANGLES
+    ring = (inertia + PASS_LEAD_DISTANCES[:, None, None] * physics.unit(angles)[None]).reshape(
+        -1, 2
+    )
+    points = jnp.concatenate([inertia[None], ring])
+    distance = physics.norm(points - ball_pos)
+    direct = jnp.arange(points.shape[0]) == 0
+    min_ball_step = jnp.log1p(
+        -jnp.minimum(distance * (1.0 - physics.BALL_DECAY) / physics.BALL_SPEED_MAX, 0.999)
+    ) / jnp.log(physics.BALL_DECAY)
+    receiver_steps = jnp.where(
+        direct, 0.0, _leading_receiver_steps(pos, vel, body, points, ball_pos)
+    )
+    step, first, valid = _pass_step(
+        distance,
+        jnp.maximum(jnp.where(direct, 3.0, 4.0), jnp.maximum(min_ball_step, receiver_steps)),
+        3,
+        jnp.where(direct, REAL_SPEED_MAX, 0.001),
+        jnp.where(direct, DIRECT_PASS_MAX_RECEIVE, LEADING_PASS_MAX_RECEIVE),
+    )
+    edge = jnp.where(direct, 1.5, 3.0)
+    on_field = (points[:, 0] <= task.PITCH_HALF_LENGTH - edge) & (
+        jnp.abs(points[:, 1]) <= task.PITCH_HALF_WIDTH - edge
+    )
+    valid = valid & on_field & (distance >= jnp.where(direct, 2.2 * task.KICKABLE_AREA, 3.0))
+    valid = valid & (distance <= PASS_MAX_DISTANCE)
+    # Kicks before the ball leaves (FieldAnalyzer::predict_kick_count): one when a kick gets
+    # the speed now, else by the speed.
+    directions = (points - ball_pos) / jnp.maximum(distance, 1e-6)[:, None]
+    one_kick = first <= _fastest_along(directions, ball_vel, kicker_accel)
+    kicks = jnp.where(one_kick, 1, jnp.where(first > 2.5, 3, jnp.where(first > 1.5, 2, 1)))
+    # The ball's path (points, cycles), and each opponent's reach (points, cycles, opponents).
+    cycles = jnp.arange(1, PASS_HORIZON + 1)
+    path = ball_pos + directions[:, None] * (first[:, None] * physics.travel(cycles))[..., None]
+    opponent_pos, opponent_vel, opponent_body = opponents
+    is_goalie = jnp.array([True, False])
+    control = jnp.where(
+        is_goalie & rules.in_penalty_area(path)[..., None],
+        rules.GOALIE_CATCH_AREA,
+        task.KICKABLE_AREA,
+    )
+    buffer = jnp.where(points[:, 0] < 25.0, 0.5, 0.2)[:, None, None]
+    steps, gap = reach_steps(
+        opponent_pos[None, None],
+        opponent_vel[None, None],
+        opponent_body[None, None],
+        path[:, :, None],
+        cycles[None, :, None],
+        control + buffer,
+        control,
+    )
+    reaches = (gap - control - CATCH_BUFFER < 0.001) | (steps <= cycles[None, :, None])
+    watched = cycles[None, :] <= (step + kicks - 1)[:, None]
+    intercepted = jnp.any(reaches & watched[..., None], axis=(1, 2))
+    return points, first, valid & ~intercepted
+
+
+def best_pass(ball_pos, ball_vel, kicker_accel, receiver, opponents):
+    """Of `pass_courses`, the safe pass whose spot `field_value` rates highest (agent2d's
+    chain evaluates where the ball ends): (spot, first speed, safe)."""
+    points, first, safe = pass_courses(ball_pos, ball_vel, kicker_accel, receiver, opponents)
+    best = jnp.argmax(jnp.where(safe, field_value(points), -jnp.inf))
+    return points[best], first[best], safe[best]
+
+
 def field_value(point):
     """agent2d's value of the ball at `point` (SampleFieldEvaluator): its x, plus how far it
     is inside 40 m of the goal centre; far from the goal only forward progress counts."""
@@ -243,24 +384,81 @@ def field_value(point):
     return point[..., 0] + jnp.maximum(0.0, FIELD_VALUE_RADIUS - goal_distance)
 
 
-def dribble_target(pos, ball_pos, opponents, distance, wing_angle, safety, toward_goal=False):
-    """Where to push the ball: of seven directions (agent2d's dribble search, reduced), the best
-    spot while every opponent is `safety` metres farther from it than the dribbler. agent2d's
-    own dribbles and HFO's DRIBBLE (its short-dribble generator) look around straight ahead,
-    turned `wing_angle` toward the player's wing, for the most `field_value`; with
-    `toward_goal` (HFO's DRIBBLE_TO the goal, Body_Dribble) around the goal's direction, for
-    the spot nearest the goal."""
-    goal = jnp.array(task.GOAL_CENTRE)
+def dribble_courses(dribbler, ball_pos, opponents, distance, wing_angle, safety, toward_goal=False):
+    """Where a dribble may push the ball, seven directions (agent2d's dribble search,
+    reduced), and for each the steps the nearest opponent is ahead of the dribbler there:
+    the spot is safe when that is negative, as agent2d's ShortDribbleGenerator checks it
+    (checkOpponent): no opponent within 20 m and not 4 m behind the ball reaches it, counting
+    `reach_steps` to half its control area + 0.2 m + `safety` metres (and a step sooner short
+    of x 30), before the dribbler's kick, turns and dashes get there. The directions are
+    straight ahead, turned `wing_angle` toward the player's wing; with `toward_goal` (HFO's
+    DRIBBLE_TO the goal, Body_Dribble) around the goal's direction. `dribbler` and
+    `opponents` are (pos, vel, body); the opponents (goalie, defender) in that order.
+    Returns (spots, steps ahead)."""
+    pos, vel, body = dribbler
     wing = jnp.where(pos[1] >= 0.0, 1.0, -1.0)
-    ahead = physics.heading(goal - pos) if toward_goal else 0.0
-    angles = ahead + wing * wing_angle + DRIBBLE_ANGLES
+    forward = physics.heading(jnp.array(task.GOAL_CENTRE) - pos) if toward_goal else 0.0
+    angles = forward + wing * wing_angle + DRIBBLE_ANGLES
     targets = clamp_to_field(ball_pos + physics.unit(angles) * distance, 2.0)
-    my_time = physics.norm(targets - pos)
-    opponent_time = jnp.min(physics.norm(targets[:, None] - opponents[None]), axis=1)
-    safe = opponent_time > my_time + safety
+    offsets = targets - pos
+    turns = turn_steps(
+        physics.wrap_angle(physics.heading(offsets) - body),
+        physics.norm(offsets),
+        0.0,
+        physics.norm(vel) * physics.PLAYER_DECAY,
+        False,
+        DRIBBLE_TURN_MARGIN,
+    )
+    my_steps = 1.0 + turns + dash_steps(physics.norm(offsets))  # (spots,)
+    opponent_pos, opponent_vel, opponent_body = opponents
+    is_goalie = jnp.array([True, False])
+    area = jnp.where(
+        is_goalie & rules.in_penalty_area(targets)[:, None],
+        rules.GOALIE_CATCH_AREA,
+        task.KICKABLE_AREA,
+    )
+    steps, gap = reach_steps(
+        opponent_pos[None],
+        opponent_vel[None],
+        opponent_body[None],
+        targets[:, None],
+        my_steps[:, None],
+        0.5 * area + 0.2 + safety,
+        area,
+    )
+    bonus = (targets[:, 0] < 30.0).astype(jnp.float32) + (targets[:, 0] < 0.0)
+    directions = physics.unit(angles)
+    behind = jnp.sum((opponent_pos[None] - ball_pos) * directions[:, None], axis=-1) < -4.0
+    watched = ~behind & (physics.norm(opponent_pos - pos) <= 20.0)[None]
+    # Steps an opponent is ahead of the dribbler (safe while negative for every opponent).
+    deficit = jnp.where(gap - area < 0.001, jnp.inf, my_steps[:, None] - (steps - bonus[:, None]))
+    return targets, jnp.max(jnp.where(watched, deficit, -jnp.inf), axis=1)
+
+
+def dribble_target(dribbler, ball_pos, opponents, distance, wing_angle, safety, toward_goal=False):
+    """(spot, safe): of `dribble_courses`, the safe spot agent2d's dribbles and HFO's DRIBBLE
+    value most (`field_value`), or with `toward_goal` the one nearest the goal; failing a
+    safe one, the one an opponent is least ahead at."""
+    targets, ahead = dribble_courses(
+        dribbler, ball_pos, opponents, distance, wing_angle, safety, toward_goal
+    )
+    safe = ahead < 0.0
+    goal = jnp.array(task.GOAL_CENTRE)
     value = -physics.norm(targets - goal) if toward_goal else field_value(targets)
-    score = jnp.where(safe, value, value - 1e3 - 10.0 * (my_time - opponent_time))
-    return targets[jnp.argmax(score)]
+    best = jnp.argmax(jnp.where(safe, value, value - 1e3 - 10.0 * jnp.minimum(ahead, 100.0)))
+    return targets[best], safe[best]
+
+
+def hold_kick(pos, vel, ball_pos, opponents):
+    """agent2d's Body_HoldBall, reduced: the ball velocity that parks the ball, next cycle, on
+    the spot of the kick table's rings (`KICK_STATES`) around the holder farthest from the
+    nearest opponent, where no tackle from in front reaches it."""
+    spots = pos + vel + KICK_STATES
+    room = jnp.min(physics.norm(spots[:, None] - opponents[None]), axis=1)
+    wanted = spots[jnp.argmax(room)] - ball_pos
+    # A ball already there is stopped (a zero velocity has no direction to aim at).
+    still = physics.norm(wanted) < 1e-3
+    return jnp.where(still, 1e-3 * physics.unit(physics.heading(pos - ball_pos)), wanted)
 
 
 def away_from(pos, other, distance=10.0):

@@ -22,11 +22,11 @@ class TeammateStyle:
     shoot_range: float  # shoots when this close to the goal centre...
     shot_safety: float  # ...and defenders miss the shot's path by at least this many cycles
     pass_tendency: float  # chance per decision with the ball of passing to an open agent
-    pass_opening: float  # smallest pass opening angle it passes through
+    pass_opening: float  # smallest pass opening angle it passes through (beyond agent2d's check)
     pass_lead: float  # passes only when that leaves the ball this much more field value
     dribble_distance: float  # how far ahead it kicks the ball when dribbling
     dribble_angle: float  # how far its dribble line turns from the goal toward the wing
-    dribble_safety: float  # metres of room it wants from defenders before dribbling somewhere
+    dribble_safety: float  # metres of room from defenders beyond agent2d's dribble check
     # Where it waits (its formation): x = support_depth + support_follow * ball x;
     # y = support_offset + support_drift * ball x + support_spread * ball y, plus
     # support_width towards the side the ball is not on.
@@ -50,7 +50,7 @@ STYLE_BOUNDS = {
     "pass_lead": (-10.0, 20.0),
     "dribble_distance": (1.0, 10.0),
     "dribble_angle": (0.0, 1.2),
-    "dribble_safety": (0.0, 5.0),
+    "dribble_safety": (-2.0, 5.0),
     "support_depth": (-15.0, 20.0),
     "support_follow": (0.0, 1.2),
     "support_offset": (-15.0, 15.0),
@@ -72,11 +72,11 @@ DESIGNED_STYLES = {
         shoot_range=20.0,
         shot_safety=0.0,
         pass_tendency=1.0,
-        pass_opening=0.3,
+        pass_opening=0.0,
         pass_lead=5.0,
         dribble_distance=3.0,
         dribble_angle=0.0,
-        dribble_safety=1.5,
+        dribble_safety=0.0,
         support_depth=6.0,
         support_follow=1.0,
         support_offset=0.0,

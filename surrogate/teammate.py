@@ -11,10 +11,7 @@ from surrogate import controllers, features, physics
 from surrogate.features import AGENT, OPPONENTS, TEAMMATE
 
 SHOT_SPEED = physics.BALL_SPEED_MAX
-PASS_END_SPEED = 1.6  # agent2d direct passes arrive between realSpeedMax (1.05) and 2.17 m/cycle
 FIELD_MARGIN = 3.0
-# agent2d's leading passes lead the receiver by at most 4 x 1.1 m (StrictCheckPassGenerator)
-LEADING_PASS_DISTANCE = 4.4
 # agent2d chases any ball it reaches this soon, and none a defender reaches this much sooner
 CHASE_CYCLES = 3
 
@@ -77,30 +74,47 @@ def teammate_command(state, style, intercept_points, reach_cycles, shot):
         (goal_distance < style.shoot_range) & (shot_margin >= style.shot_safety)
     )
     pass_open = features.pass_opening_angle(me, agent, [pos[i] for i in OPPONENTS])
-    dribble_target = controllers.dribble_target(
-        me, ball, opponents, style.dribble_distance, style.dribble_angle, style.dribble_safety
+    defenders = jnp.array(OPPONENTS)
+    defence = (opponents, state.vel[defenders], state.body[defenders])
+    dribble_target, dribble_safe = controllers.dribble_target(
+        (me, state.vel[TEAMMATE], state.body[TEAMMATE]),
+        ball,
+        defence,
+        style.dribble_distance,
+        style.dribble_angle,
+        style.dribble_safety,
     )
-    # agent2d's leading pass: to the spot a few metres from the receiver that its field
-    # evaluator values most, chosen over the dribble when it is worth more by `pass_lead`.
-    pass_target = controllers.dribble_target(
-        agent, agent, opponents, LEADING_PASS_DISTANCE, 0.0, style.dribble_safety
+    # agent2d's action chain keeps the best of: a safe dribble, or holding the ball where it is.
+    dribbles = dribble_safe & (
+        controllers.field_value(dribble_target) > controllers.field_value(ball)
+    )
+    keep_value = controllers.field_value(jnp.where(dribbles, dribble_target, ball))
+    # agent2d's strict pass: of the passes no defender intercepts, the one to the spot its
+    # field evaluator values most, chosen when worth `pass_lead` more than keeping the ball.
+    kick_accel = physics.max_kick_accel(
+        physics.kick_effectiveness(me, state.body[TEAMMATE], ball)[0]
+    )
+    pass_target, pass_speed, pass_safe = controllers.best_pass(
+        ball,
+        state.ball_vel,
+        kick_accel,
+        (agent, state.vel[AGENT], state.body[AGENT]),
+        defence,
     )
     passes = (
-        (pass_open >= style.pass_opening)
-        & (
-            controllers.field_value(pass_target)
-            > controllers.field_value(dribble_target) + style.pass_lead
-        )
+        pass_safe
+        & (pass_open >= style.pass_opening)
+        & (controllers.field_value(pass_target) > keep_value + style.pass_lead)
         & (state.mate_draw < style.pass_tendency)
     )
-    wanted = jnp.where(
-        shoots,
-        physics.unit(physics.heading(shot_target - ball)) * SHOT_SPEED,
-        jnp.where(
-            passes,
-            controllers.kick_velocity(ball, pass_target, PASS_END_SPEED),
+    wanted = jnp.select(
+        [shoots, passes, dribbles],
+        [
+            physics.unit(physics.heading(shot_target - ball)) * SHOT_SPEED,
+            physics.unit(physics.heading(pass_target - ball)) * pass_speed,
             controllers.dribble_kick(ball, dribble_target),
-        ),
+        ],
+        controllers.hold_kick(me, state.vel[TEAMMATE], ball, opponents),
     )
     speed_fraction = jnp.select(
         [shoots, passes], [controllers.SHOT_SPEED_FRACTION, controllers.PASS_SPEED_FRACTION], 0.0
@@ -123,5 +137,5 @@ def teammate_command(state, style, intercept_points, reach_cycles, shot):
         kick,
         has_ball,
         shoots,
-        has_ball & ~shoots & ~passes,
+        has_ball & ~shoots & ~passes & dribbles,
     )

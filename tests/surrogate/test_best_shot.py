@@ -8,40 +8,18 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
+from agent2d_port import (
+    BALL_DECAY,
+    BALL_SPEED,
+    CATCHABLE_AREA,
+    KICKABLE_AREA,
+    PLAYER_DECAY,
+    cycles_to_reach,
+    turns,
+)
 
 from otlpp_jax import task
 from surrogate import controllers, defense
-
-BALL_DECAY, PLAYER_DECAY = 0.94, 0.4
-BALL_SPEED = 3.0
-REAL_SPEED_MAX = 1.0  # 100 x 0.006 / (1 - 0.4)
-CATCHABLE_AREA = math.hypot(1.0 / 2.0, 1.2)  # rcsc ServerParam::catchableArea()
-KICKABLE_AREA = 1.085
-# rcsc PlayerType's dash distance table: metres covered after n full dashes from rest.
-DASH_TABLE = np.cumsum([REAL_SPEED_MAX * (1.0 - PLAYER_DECAY**n) for n in range(1, 51)])
-
-
-def _cycles_to_reach(distance):
-    if distance <= 0.001:
-        return 0
-    n = int(np.searchsorted(DASH_TABLE, distance - 0.001))
-    return n + 1
-
-
-def _turns(body, speed, angle, distance, dist_thr):
-    """FieldAnalyzer::predict_player_turn_cycle, back dashes allowed (degrees inside)."""
-    diff = abs((math.degrees(angle - body) + 180.0) % 360.0 - 180.0)
-    if distance < 5.0 and diff > 90.0:
-        diff = abs(diff - 180.0)
-    margin = 180.0
-    if dist_thr < distance:
-        margin = max(15.0, math.degrees(math.asin(dist_thr / distance)))
-    turns = 0
-    while diff > margin:
-        diff -= 180.0 / (1.0 + 5.0 * speed)
-        speed *= PLAYER_DECAY
-        turns += 1
-    return turns
 
 
 def _reaches(ball, velocity, reach_step, pos, vel, body, goalie):
@@ -58,11 +36,11 @@ def _reaches(ball, velocity, reach_step, pos, vel, body, goalie):
         dash = distance
         if cycle > 1:
             dash = (dash - control * 0.9) * 0.999 if goalie else dash - control * 0.8
-        dashes = _cycles_to_reach(dash)
+        dashes = cycles_to_reach(dash)
         angle = math.atan2(*(point - inertia)[::-1])
         speed = float(np.linalg.norm(vel))
-        turns = _turns(body, speed, angle, distance, control + (0.1 if goalie else 0.0))
-        steps = dashes + turns + (1 if turns else 0)
+        n_turn = turns(body, speed, angle, distance, control + (0.1 if goalie else 0.0))
+        steps = dashes + n_turn + (1 if n_turn else 0)
         # The goalie reaches on time inside its penalty area; anyone else a cycle early.
         early = 0 if goalie and in_area else 1
         if steps <= cycle - early:

@@ -63,15 +63,22 @@ def test_field_value_is_agent2d_sample_field_evaluator():
     np.testing.assert_allclose(controllers.field_value(jnp.asarray(points)), want, rtol=1e-6)
 
 
-FAR_OPPONENTS = jnp.array([[50.0, 30.0], [50.0, 32.0]])
+FAR_OPPONENTS = (jnp.array([[50.0, 30.0], [50.0, 32.0]]), jnp.zeros((2, 2)), jnp.zeros(2))
+
+
+def _dribbler(pos):
+    return (pos, jnp.zeros(2), jnp.asarray(0.0))
 
 
 def test_a_free_dribble_keeps_its_lane_and_a_dribble_to_goal_turns_in():
     """Far from the goal agent2d's dribble values forward progress only, so on the wing it
     runs straight ahead; DRIBBLE_TO the goal heads for the goal."""
     me = jnp.array([20.0, -15.0])
-    ahead = controllers.dribble_target(me, me, FAR_OPPONENTS, 5.0, 0.0, 1.0)
-    to_goal = controllers.dribble_target(me, me, FAR_OPPONENTS, 5.0, 0.0, 1.0, toward_goal=True)
+    ahead, safe = controllers.dribble_target(_dribbler(me), me, FAR_OPPONENTS, 5.0, 0.0, 1.0)
+    to_goal, _ = controllers.dribble_target(
+        _dribbler(me), me, FAR_OPPONENTS, 5.0, 0.0, 1.0, toward_goal=True
+    )
+    assert bool(safe)
     np.testing.assert_allclose(ahead, [25.0, -15.0], atol=1e-5)
     heading = np.arctan2(*(np.array(to_goal) - np.array(me))[::-1])
     goal_heading = np.arctan2(15.0, task.PITCH_HALF_LENGTH - 20.0)
@@ -79,11 +86,15 @@ def test_a_free_dribble_keeps_its_lane_and_a_dribble_to_goal_turns_in():
 
 
 def test_a_dribble_goes_around_a_defender_in_its_way():
-    """With a defender straight ahead, the chosen spot is one the defender is `safety` metres
-    farther from, and no step back."""
+    """With a defender 6 m straight ahead, the chosen spot is a safe one off its line, and no
+    step back."""
     me = jnp.array([20.0, -15.0])
-    blocking = jnp.array([[26.0, -15.0], [50.0, 30.0]])
-    target = np.array(controllers.dribble_target(me, me, blocking, 5.0, 0.0, 1.0))
-    mine = np.linalg.norm(target - np.array(me))
-    theirs = np.linalg.norm(target - np.array(blocking[0]))
-    assert theirs > mine + 1.0 and target[0] >= 20.0 - 1e-4
+    blocking = (
+        jnp.array([[50.0, 30.0], [26.0, -15.0]]),
+        jnp.zeros((2, 2)),
+        jnp.array([0.0, np.pi]),
+    )
+    target, safe = controllers.dribble_target(_dribbler(me), me, blocking, 5.0, 0.0, 0.0)
+    target = np.array(target)
+    assert bool(safe)
+    assert abs(target[1] + 15.0) > 2.0 and target[0] >= 20.0 - 1e-4

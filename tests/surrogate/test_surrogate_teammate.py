@@ -1,10 +1,10 @@
-"""The scripted teammate's pass rule: agent2d's leading pass, chosen over the dribble only when
-its spot near the agent is worth `pass_lead` more field value than the dribble's."""
+"""The scripted teammate's pass rule: agent2d's strict pass to the best spot near the agent,
+chosen over the dribble only when that spot is worth `pass_lead` more field value than the
+dribble's."""
 
 import numpy as np
 
 from otlpp_jax import task
-from surrogate import teammate
 
 # The teammate has the ball at (30, 0), the agent waits at (40, 10), the defence is far from
 # both, and the teammate is too far out to shoot (shoot_range 8).
@@ -18,15 +18,21 @@ def field_value(point):
     return point[0] + max(0.0, 40.0 - float(np.hypot(52.5 - point[0], point[1])))
 
 
-def _spots(centre, distance):
-    angles = np.deg2rad([0.0, 30.0, -30.0, 60.0, -60.0, 90.0, -90.0])
-    return [np.add(centre, distance * np.array([np.cos(a), np.sin(a)])) for a in angles]
+def _spots(centre, distances, angles):
+    return [np.add(centre, d * np.array([np.cos(a), np.sin(a)])) for d in distances for a in angles]
 
 
-# The leading pass's spot: the best of the seven around the agent; the dribble's: straight at
-# the goal from the ball (both far from the defence).
-LEAD_SPOT = max(_spots(POSITIONS[0], teammate.LEADING_PASS_DISTANCE), key=field_value)
-LEAD_VALUE = field_value(LEAD_SPOT) - max(map(field_value, _spots(BALL, DRIBBLE_DISTANCE)))
+# The pass's spot: the best of the agent's feet and 8 directions at 2.2 and 4.4 m around it,
+# counted from the line ball -> agent (all safe: the defence is far); the dribble's: the best
+# of seven directions 3 m ahead of the ball.
+FROM_BALL = np.arctan2(POSITIONS[0][1] - BALL[1], POSITIONS[0][0] - BALL[0])
+LEAD_SPOT = max(
+    [np.array(POSITIONS[0])]
+    + _spots(POSITIONS[0], (2.2, 4.4), FROM_BALL + np.deg2rad(np.arange(0.0, 360.0, 45.0))),
+    key=field_value,
+)
+DRIBBLE_SPOTS = _spots(BALL, (DRIBBLE_DISTANCE,), np.deg2rad([0, 30, -30, 60, -60, 90, -90]))
+LEAD_VALUE = field_value(LEAD_SPOT) - max(map(field_value, DRIBBLE_SPOTS))
 
 
 def _kick_angle_to_lead_spot(sim, pass_lead):

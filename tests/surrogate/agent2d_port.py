@@ -1,0 +1,168 @@
+"""Plain-loop ports of agent2d's opponent checks (HFO's src/chain_action), the independent
+references the surrogate's vectorised checks are tested against: rcsc's integer dash table,
+FieldAnalyzer::predict_player_turn_cycle, StrictCheckPassGenerator and
+ShortDribbleGenerator::checkOpponent, for players seen this cycle (pos count 0)."""
+
+import math
+
+import numpy as np
+
+BALL_DECAY, PLAYER_DECAY = 0.94, 0.4
+BALL_SPEED = 3.0
+REAL_SPEED_MAX = 1.0  # 100 x 0.006 / (1 - 0.4)
+CATCHABLE_AREA = math.hypot(1.0 / 2.0, 1.2)  # rcsc ServerParam::catchableArea()
+KICKABLE_AREA = 1.085
+PENALTY_AREA_X, PENALTY_AREA_HALF_WIDTH = 36.0, 20.16
+# rcsc PlayerType's dash distance table: metres covered after n full dashes from rest.
+DASH_TABLE = np.cumsum([REAL_SPEED_MAX * (1.0 - PLAYER_DECAY**n) for n in range(1, 51)])
+
+
+def cycles_to_reach(distance):
+    """PlayerType::cyclesToReachDistance."""
+    if distance <= 0.001:
+        return 0
+    return int(np.searchsorted(DASH_TABLE, distance - 0.001)) + 1
+
+
+def turns(body, speed, angle, distance, dist_thr, back_dash=True, min_margin=15.0):
+    """FieldAnalyzer::predict_player_turn_cycle (degrees inside)."""
+    diff = abs((math.degrees(angle - body) + 180.0) % 360.0 - 180.0)
+    if back_dash and distance < 5.0 and diff > 90.0:
+        diff = abs(diff - 180.0)
+    margin = 180.0
+    if dist_thr < distance:
+        margin = max(min_margin, math.degrees(math.asin(dist_thr / distance)))
+    count = 0
+    while diff > margin:
+        diff -= 180.0 / (1.0 + 5.0 * speed)
+        speed *= PLAYER_DECAY
+        count += 1
+    return count
+
+
+def heading(vector):
+    return math.atan2(vector[1], vector[0])
+
+
+def in_penalty_area(point):
+    return point[0] >= PENALTY_AREA_X and abs(point[1]) <= PENALTY_AREA_HALF_WIDTH
+
+
+def inertia_point(pos, vel, cycles):
+    return pos + vel * (1.0 - PLAYER_DECAY**cycles) / (1.0 - PLAYER_DECAY)
+
+
+def opponent_reach_step(ball, velocity, point, max_cycle, pos, vel, body, goalie):
+    """StrictCheckPassGenerator::predictOpponentReachStep for a direct or leading pass."""
+    for cycle in range(1, max_cycle + 1):
+        ball_at = ball + velocity * (1.0 - BALL_DECAY**cycle) / (1.0 - BALL_DECAY)
+        control = CATCHABLE_AREA if goalie and in_penalty_area(ball_at) else KICKABLE_AREA
+        inertia = inertia_point(pos, vel, cycle)
+        target_dist = float(np.linalg.norm(inertia - ball_at))
+        if target_dist - control - 0.15 < 0.001:
+            return cycle
+        dash_dist = target_dist - control - (0.5 if point[0] < 25.0 else 0.2)
+        if dash_dist > REAL_SPEED_MAX * cycle:
+            continue
+        n_dash = cycles_to_reach(dash_dist)
+        if n_dash > cycle:
+            continue
+        speed = float(np.linalg.norm(vel))
+        n_turn = turns(body, speed, heading(ball_at - inertia), target_dist, control)
+        if n_turn + n_dash + (1 if n_turn else 0) <= cycle:
+            return cycle
+    return 1000
+
+
+def leading_receiver_step(point, ball, pos, vel, body):
+    """predictReceiverReachStep ('L') plus createLeadingPass's off-line penalty."""
+    inertia = pos + vel / (1.0 - PLAYER_DECAY)
+    target_dist = float(np.linalg.norm(point - inertia))
+    n_turn = turns(
+        body,
+        float(np.linalg.norm(vel)),
+        heading(point - inertia),
+        target_dist,
+        KICKABLE_AREA,
+        back_dash=False,
+    )
+    dash_angle = math.degrees(heading(point - pos))
+    off_body = abs((dash_angle - math.degrees(body) + 180.0) % 360.0 - 180.0)
+    if abs(dash_angle) > 90.0 or off_body > 30.0:
+        n_turn += 1
+    n_dash = cycles_to_reach(target_dist * 1.05)
+    line = (point - ball) / np.linalg.norm(point - ball)
+    off_line = abs(line[0] * (pos - ball)[1] - line[1] * (pos - ball)[0])
+    return n_turn + n_dash + (1 if n_turn else 0) + math.floor(off_line * 0.3)
+
+
+def pass_is_safe(ball, point, direct, receiver, opponents, one_kick_speed):
+    """createDirectPass / createLeadingPass and createPassCommon for one receive point:
+    the fastest receivable ball speed, then no opponent (goalie first) reaches it in time."""
+    pos, vel, body = receiver
+    distance = float(np.linalg.norm(point - ball))
+    if direct:
+        if not 2.2 * KICKABLE_AREA <= distance <= 40.0:
+            return False
+        min_step, extra, receiver_step = 3, 2, 0
+        min_receive = REAL_SPEED_MAX
+        max_receive = min(BALL_SPEED * BALL_DECAY**3, KICKABLE_AREA + 0.6 * 1.8)
+    else:
+        if not 3.0 <= distance <= 40.0 or point[0] > 49.5 or abs(point[1]) > 31.0:
+            return False
+        min_step, extra = 4, 3
+        receiver_step = leading_receiver_step(point, ball, pos, vel, body)
+        min_receive = 0.001
+        max_receive = min(BALL_SPEED * BALL_DECAY**4, KICKABLE_AREA + 0.6 * 1.5)
+    min_ball_step = math.ceil(
+        math.log(1.0 - distance * (1.0 - BALL_DECAY) / BALL_SPEED) / math.log(BALL_DECAY)
+    )
+    start = max(min_step, min_ball_step, receiver_step)
+    for step in range(start, start + extra + 1):
+        first = distance * (1.0 - BALL_DECAY) / (1.0 - BALL_DECAY**step)
+        if first < REAL_SPEED_MAX:
+            return False
+        if first > BALL_SPEED:
+            continue
+        received = first * BALL_DECAY**step
+        if received < min_receive:
+            return False
+        if received > max_receive:
+            continue
+        kicks = 1 if one_kick_speed >= first else 3 if first > 2.5 else 2 if first > 1.5 else 1
+        velocity = (point - ball) / distance * first
+        reach = min(
+            opponent_reach_step(ball, velocity, point, step + kicks + 4, p, v, b, i == 0)
+            for i, (p, v, b) in enumerate(zip(*opponents, strict=True))
+        )
+        return reach > step + kicks - 1
+    return False
+
+
+def dribble_is_safe(ball, trap, dribbler, opponents):
+    """ShortDribbleGenerator::checkOpponent for a trap point the dribbler reaches after one
+    kick, its turns (to within 10 degrees) and its dashes."""
+    pos, vel, body = dribbler
+    speed = float(np.linalg.norm(vel)) * PLAYER_DECAY
+    diff = abs((math.degrees(heading(trap - pos) - body) + 180.0) % 360.0 - 180.0)
+    n_turn = 0
+    while diff > 10.0:
+        diff = max(diff - 180.0 / (1.0 + 5.0 * speed), 0.0)
+        speed *= PLAYER_DECAY
+        n_turn += 1
+    dribble_step = 1 + n_turn + cycles_to_reach(float(np.linalg.norm(trap - pos)))
+    direction = (trap - ball) / np.linalg.norm(trap - ball)
+    for i, (p, v, b) in enumerate(zip(*opponents, strict=True)):
+        if np.linalg.norm(p - pos) > 20.0 or (p - ball) @ direction < -4.0:
+            continue
+        control = CATCHABLE_AREA if i == 0 and in_penalty_area(trap) else KICKABLE_AREA
+        opp_pos = inertia_point(p, v, dribble_step)
+        target_dist = float(np.linalg.norm(opp_pos - trap))
+        if target_dist - control < 0.001:
+            return False
+        n_dash = cycles_to_reach(target_dist - control * 0.5 - 0.2)
+        n_turn = turns(b, float(np.linalg.norm(v)), heading(trap - opp_pos), target_dist, control)
+        bonus = (1 if trap[0] < 30.0 else 0) + (1 if trap[0] < 0.0 else 0)
+        if n_turn + n_dash + (1 if n_turn else 0) - bonus <= dribble_step:
+            return False
+    return True

@@ -1,0 +1,131 @@
+"""The teammate's pass check (`controllers.pass_courses`) and the dribble check
+(`controllers.dribble_courses`) against plain-loop ports of agent2d's
+(StrictCheckPassGenerator, ShortDribbleGenerator::checkOpponent; `agent2d_port`), course by
+course on random situations, and the ball holding that replaces an unsafe dribble."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from agent2d_port import dribble_is_safe, pass_is_safe
+
+from otlpp_jax import task
+from surrogate import actions, controllers, physics
+
+A = task.Action
+
+
+def _situations(count, seed):
+    """A kicker with the ball, the agent 8-25 m away, the goalie near its goal and the
+    defender somewhere between or around them; everyone moving a little, facing anywhere."""
+    rng = np.random.default_rng(seed)
+    ball = np.stack([rng.uniform(5.0, 40.0, count), rng.uniform(-20.0, 20.0, count)], -1)
+    angle = rng.uniform(-np.pi / 2, np.pi / 2, count)
+    agent = ball + rng.uniform(8.0, 25.0, count)[:, None] * np.stack(
+        [np.cos(angle), np.sin(angle)], -1
+    )
+    goalie = np.stack([rng.uniform(46.0, 52.0, count), rng.uniform(-7.0, 7.0, count)], -1)
+    share = rng.uniform(0.0, 1.0, count)[:, None]
+    defender = ball + share * (agent - ball) + rng.normal(0.0, 4.0, (count, 2))
+    vel = rng.uniform(-0.3, 0.3, (count, 3, 2))
+    body = rng.uniform(-np.pi, np.pi, (count, 3))
+    return ball, agent, np.stack([goalie, defender], 1), vel, body
+
+
+def test_a_pass_is_safe_where_agent2d_finds_no_opponent_reaching_it_first():
+    ball, agent, defenders, vel, body = _situations(150, seed=1)
+    accel = 2.0  # a kicker with the ball well placed: one kick of up to 2 m/cycle
+    courses = jax.jit(jax.vmap(controllers.pass_courses, in_axes=(0, None, None, 0, 0)))
+    points, _, safe = courses(
+        jnp.asarray(ball),
+        jnp.zeros(2),
+        accel,
+        (jnp.asarray(agent), jnp.asarray(vel[:, 0]), jnp.asarray(body[:, 0])),
+        (jnp.asarray(defenders), jnp.asarray(vel[:, 1:]), jnp.asarray(body[:, 1:])),
+    )
+    points, safe = np.asarray(points), np.asarray(safe)
+    agree = []
+    for i in range(len(ball)):
+        receiver = (agent[i], vel[i, 0], body[i, 0])
+        opponents = (defenders[i], vel[i, 1:], body[i, 1:])
+        for j, point in enumerate(points[i]):
+            port = pass_is_safe(ball[i], point, j == 0, receiver, opponents, accel)
+            agree.append(port == bool(safe[i, j]))
+    # Both kinds occur, and the surrogate (dashes as a continuous time, 20 cycles watched)
+    # agrees with the port on nearly every course.
+    assert 0.2 < safe.mean() < 0.9
+    assert np.mean(agree) >= 0.9
+
+
+def test_a_pass_the_defender_stands_on_is_not_safe_and_one_it_cannot_reach_is():
+    ball, agent = jnp.array([20.0, 0.0]), (jnp.array([35.0, 0.0]), jnp.zeros(2), jnp.asarray(0.0))
+    goalie = (jnp.array([51.0, 0.0]), jnp.zeros(2), jnp.asarray(np.pi))
+
+    def safe_courses(defender):
+        opponents = tuple(jnp.stack(pair) for pair in zip(goalie, defender, strict=True))
+        return np.asarray(controllers.pass_courses(ball, jnp.zeros(2), 2.0, agent, opponents)[2])
+
+    on_the_line = safe_courses((jnp.array([27.0, 0.5]), jnp.zeros(2), jnp.asarray(np.pi)))
+    far_away = safe_courses((jnp.array([20.0, 30.0]), jnp.zeros(2), jnp.asarray(0.0)))
+    assert not on_the_line[0]  # the direct pass runs through the defender
+    assert far_away[0] and far_away.sum() >= 10
+
+
+def test_a_dribble_is_safe_where_agent2d_finds_no_opponent_reaching_its_trap_point():
+    ball, _, defenders, vel, body = _situations(200, seed=2)
+    # The dribbler stands just behind the ball; the defender within a few metres of it.
+    dribbler = ball - np.array([0.6, 0.0])
+    rng = np.random.default_rng(3)
+    defenders[:, 1] = ball + rng.uniform(-7.0, 7.0, (len(ball), 2))
+    courses = jax.jit(
+        jax.vmap(controllers.dribble_courses, in_axes=(0, 0, 0, None, None, None)),
+        static_argnums=(3, 4, 5),
+    )
+    targets, ahead = courses(
+        (jnp.asarray(dribbler), jnp.asarray(vel[:, 0]), jnp.asarray(body[:, 0])),
+        jnp.asarray(ball),
+        (jnp.asarray(defenders), jnp.asarray(vel[:, 1:]), jnp.asarray(body[:, 1:])),
+        3.0,
+        0.0,
+        0.0,
+    )
+    targets, safe = np.asarray(targets), np.asarray(ahead) < 0.0
+    agree = []
+    for i in range(len(ball)):
+        me = (dribbler[i], vel[i, 0], body[i, 0])
+        opponents = (defenders[i], vel[i, 1:], body[i, 1:])
+        for j, trap in enumerate(targets[i]):
+            agree.append(dribble_is_safe(ball[i], trap, me, opponents) == bool(safe[i, j]))
+    assert 0.2 < safe.mean() < 0.9
+    assert np.mean(agree) >= 0.9
+
+
+def test_safety_keeps_a_dribble_farther_from_the_defender():
+    me = (jnp.array([20.0, 0.0]), jnp.zeros(2), jnp.asarray(0.0))
+    opponents = (jnp.array([[51.0, 0.0], [26.5, 1.0]]), jnp.zeros((2, 2)), jnp.array([np.pi, 0.0]))
+    ball = jnp.array([20.6, 0.0])
+    _, bold = controllers.dribble_courses(me, ball, opponents, 3.0, 0.0, 0.0)
+    _, careful = controllers.dribble_courses(me, ball, opponents, 3.0, 0.0, 3.0)
+    assert int((bold < 0).sum()) > int((careful < 0).sum())
+
+
+def test_the_hold_parks_the_ball_on_the_far_side_from_the_defender():
+    me, ball = jnp.array([30.0, 0.0]), jnp.array([30.7, 0.0])
+    defender = jnp.array([[33.0, 0.0], [50.0, 0.0]])
+    wanted = controllers.hold_kick(me, jnp.zeros(2), ball, defender)
+    parked = ball + wanted
+    assert float(parked[0]) < float(me[0])  # behind the holder, away from the defender
+    assert float(physics.norm(parked - me)) <= task.KICKABLE_AREA
+
+
+def test_hfo_dribble_holds_the_ball_when_every_dribble_is_unsafe(sim):
+    """HFO's DRIBBLE (agent2d's action chain) keeps the ball when no safe dribble is worth
+    more than the ball where it is: the defender right in front, the goalie behind it."""
+    ball, positions = (30.6, 0.0), ((30.0, 0.0), (5.0, 30.0), (32.0, 0.0), (31.8, 1.2))
+    state = sim.make_state(ball, pos=positions)
+    points = jnp.tile(jnp.asarray(ball), (4, 1))
+    no_shot = (jnp.array([52.5, 0.0]), jnp.float32(-5.0))
+    out = actions.agent_command(A.SHORT_DRIBBLE, state, points, no_shot, actions.ActionParams())
+    assert bool(out[3]) and not bool(out[4])  # a kick, but not a dribble kick (no run after)
+    parked = jnp.asarray(ball) + out[2]  # where the kick wants the ball next cycle
+    assert float(parked[0]) < positions[0][0]  # behind the agent, away from the defence
+    assert float(physics.norm(parked - jnp.asarray(positions[0]))) <= task.KICKABLE_AREA
