@@ -69,7 +69,9 @@ def agent_command(action, state, intercept_points, shot, params):
             shot,
             jnp.where(
                 holds,
-                controllers.hold_kick(me, state.vel[AGENT], ball, opponents),
+                controllers.hold_kick(
+                    me, state.vel[AGENT], state.body[AGENT], ball, state.ball_vel, opponents
+                ),
                 controllers.dribble_kick(ball, short_target),
             ),
             controllers.dribble_kick(ball, long_target),

@@ -42,6 +42,8 @@ REAL_SPEED_MAX = min(
 DASH_LAG = physics.PLAYER_DECAY / (1.0 - physics.PLAYER_DECAY)
 TURN_MARGIN = jnp.deg2rad(15.0)
 DRIBBLE_TURN_MARGIN = jnp.deg2rad(10.0)  # a dribbler turns until within 10 degrees
+DRIBBLE_TRAP_AHEAD = 0.525  # agent2d's dribble traps the ball this far in front of the body
+HOLD_WATCH_DISTANCE = 4.05  # Body_HoldBall minds opponents this near the ball
 BACK_DASH_DISTANCE = 5.0
 MAX_TURNS = 3
 GOALIE_CONTROL_SHARE = 0.9  # dashes end this share of the control area short of the ball
@@ -64,6 +66,7 @@ LEADING_PASS_MAX_RECEIVE = min(
 PASS_MAX_DISTANCE = 0.8 * physics.BALL_SPEED_MAX / (1.0 - physics.BALL_DECAY)
 PASS_RECEIVER_TURN_ANGLE = jnp.deg2rad(30.0)
 PASS_HORIZON = 20
+PASS_EXTRA_STEPS = 3  # slower passes tried after the fastest: 2 more for a direct pass, 3 leading
 
 
 def go_to(pos, vel, body, target, power=physics.MAX_POWER):
@@ -271,13 +274,15 @@ def _pass_step(distance, min_step, extra_steps, min_receive, max_receive):
     """(ball steps, first speed, valid) of agent2d's pass over `distance` metres
     (createPassCommon): the fewest steps from `min_step` on, at most `extra_steps` more, whose
     first speed a kick gives and whose arrival speed the receiver controls."""
-    steps = jnp.ceil(min_step)[..., None] + jnp.arange(extra_steps + 1)
+    extra = jnp.arange(PASS_EXTRA_STEPS + 1)
+    steps = jnp.ceil(min_step)[..., None] + extra
     decay = physics.BALL_DECAY
     first = distance[..., None] * (1.0 - decay) / (1.0 - decay**steps)
     received = first * decay**steps
     # Slower passes only arrive slower: agent2d stops at the first too slow to kick or receive.
     fast_enough = (first >= REAL_SPEED_MAX) & (received >= min_receive[..., None])
     valid = fast_enough & (first <= physics.BALL_SPEED_MAX) & (received <= max_receive[..., None])
+    valid = valid & (extra <= extra_steps[..., None])
     chosen = jnp.argmax(valid, axis=-1)
     pick = functools.partial(jnp.take_along_axis, indices=chosen[..., None], axis=-1)
     return pick(steps)[..., 0], pick(first)[..., 0], jnp.any(valid, axis=-1)
@@ -308,8 +313,9 @@ def pass_courses(ball_pos, ball_vel, kicker_accel, receiver, opponents):
     receive; a pass is safe when no opponent reaches the ball's path before the receiver
     does (`reach_steps`, a pass's margins: the opponent's control area plus 0.5 m, 0.2 m
     past x 25). `receiver` and `opponents` are (pos, vel, body), the opponents (goalie,
-    defender) in that order; `kicker_accel` is the most a kick adds to the ball now. Returns
-    (spots, first speeds, safe), one row per pass."""
+    defender) in that order; `kicker_accel` is the most a kick adds to the ball now. No pass
+    goes to an agent beyond the offside line. Returns (spots, first speeds, safe), one row per
+    pass."""
     pos, vel, body = receiver
     inertia = pos + vel / (1.0 - physics.PLAYER_DECAY)
     angles = physics.heading(pos - ball_pos) + PASS_LEAD_ANGLES
@@ -328,7 +334,7 @@ def pass_courses(ball_pos, ball_vel, kicker_accel, receiver, opponents):
     step, first, valid = _pass_step(
         distance,
         jnp.maximum(jnp.where(direct, 3.0, 4.0), jnp.maximum(min_ball_step, receiver_steps)),
-        3,
+        jnp.where(direct, 2, 3),
         jnp.where(direct, REAL_SPEED_MAX, 0.001),
         jnp.where(direct, DIRECT_PASS_MAX_RECEIVE, LEADING_PASS_MAX_RECEIVE),
     )
@@ -338,6 +344,13 @@ def pass_courses(ball_pos, ball_vel, kicker_accel, receiver, opponents):
     )
     valid = valid & on_field & (distance >= jnp.where(direct, 2.2 * task.KICKABLE_AREA, 3.0))
     valid = valid & (distance <= PASS_MAX_DISTANCE)
+    # agent2d passes to no one beyond the offside line (updateReceiver): the second-deepest
+    # opponent's x, or the ball's next x, never below the halfway line (WorldModel's).
+    opponent_pos = opponents[0]
+    offside_x = jnp.maximum(
+        jnp.maximum(jnp.sort(opponent_pos[:, 0])[-2], 0.0), ball_pos[0] + ball_vel[0]
+    )
+    valid = valid & (pos[0] <= offside_x)
     # Kicks before the ball leaves (FieldAnalyzer::predict_kick_count): one when a kick gets
     # the speed now, else by the speed.
     directions = (points - ball_pos) / jnp.maximum(distance, 1e-6)[:, None]
@@ -346,7 +359,7 @@ def pass_courses(ball_pos, ball_vel, kicker_accel, receiver, opponents):
     # The ball's path (points, cycles), and each opponent's reach (points, cycles, opponents).
     cycles = jnp.arange(1, PASS_HORIZON + 1)
     path = ball_pos + directions[:, None] * (first[:, None] * physics.travel(cycles))[..., None]
-    opponent_pos, opponent_vel, opponent_body = opponents
+    _, opponent_vel, opponent_body = opponents
     is_goalie = jnp.array([True, False])
     control = jnp.where(
         is_goalie & rules.in_penalty_area(path)[..., None],
@@ -400,7 +413,7 @@ def dribble_courses(dribbler, ball_pos, opponents, distance, wing_angle, safety,
     forward = physics.heading(jnp.array(task.GOAL_CENTRE) - pos) if toward_goal else 0.0
     angles = forward + wing * wing_angle + DRIBBLE_ANGLES
     targets = clamp_to_field(ball_pos + physics.unit(angles) * distance, 2.0)
-    offsets = targets - pos
+    offsets = targets - (pos + vel)  # the kick cycle carries the dribbler on
     turns = turn_steps(
         physics.wrap_angle(physics.heading(offsets) - body),
         physics.norm(offsets),
@@ -409,7 +422,9 @@ def dribble_courses(dribbler, ball_pos, opponents, distance, wing_angle, safety,
         False,
         DRIBBLE_TURN_MARGIN,
     )
-    my_steps = 1.0 + turns + dash_steps(physics.norm(offsets))  # (spots,)
+    # It dashes until the ball lies DRIBBLE_TRAP_AHEAD in front of it (createSelfCache).
+    run = jnp.maximum(physics.norm(offsets) - DRIBBLE_TRAP_AHEAD, 0.0)
+    my_steps = 1.0 + turns + dash_steps(run)  # (spots,)
     opponent_pos, opponent_vel, opponent_body = opponents
     is_goalie = jnp.array([True, False])
     area = jnp.where(
@@ -449,14 +464,29 @@ def dribble_target(dribbler, ball_pos, opponents, distance, wing_angle, safety, 
     return targets[best], safe[best]
 
 
-def hold_kick(pos, vel, ball_pos, opponents):
-    """agent2d's Body_HoldBall, reduced: the ball velocity that parks the ball, next cycle, on
-    the spot of the kick table's rings (`KICK_STATES`) around the holder farthest from the
-    nearest opponent, where no tackle from in front reaches it."""
+def hold_kick(pos, vel, body, ball_pos, ball_vel, opponents):
+    """agent2d's Body_HoldBall, reduced: with no opponent within 4 m of the ball, stop the
+    ball where it is (it would turn, the ball at its feet); else kick it to the spot of the
+    kick table's rings (`KICK_STATES`) around the holder farthest from those opponents, among
+    the spots on the pitch one kick reaches and the next kick can stop the ball at."""
     spots = pos + vel + KICK_STATES
-    room = jnp.min(physics.norm(spots[:, None] - opponents[None]), axis=1)
-    wanted = spots[jnp.argmax(room)] - ball_pos
-    # A ball already there is stopped (a zero velocity has no direction to aim at).
+    near = physics.norm(opponents - ball_pos) <= HOLD_WATCH_DISTANCE
+    room = jnp.min(
+        jnp.where(near[None], physics.norm(spots[:, None] - opponents[None]), jnp.inf), axis=1
+    )
+    move = spots - ball_pos
+    accel = physics.max_kick_accel(physics.kick_effectiveness(pos, body, ball_pos)[0])
+    on_pitch = (
+        jnp.abs(spots[:, 0] - task.PITCH_HALF_LENGTH / 2) < task.PITCH_HALF_LENGTH / 2 - 0.2
+    ) & (jnp.abs(spots[:, 1]) < task.PITCH_HALF_WIDTH - 0.2)
+    feasible = (
+        (physics.norm(move - ball_vel) <= accel)
+        & (physics.BALL_DECAY * physics.norm(move) <= accel)
+        & on_pitch
+    )
+    best = jnp.argmax(jnp.where(feasible, room, -1.0))
+    wanted = jnp.where(jnp.any(near) & feasible[best], move[best], 0.0)
+    # A ball to stop (a zero velocity has no direction to aim at: a nudge toward the holder).
     still = physics.norm(wanted) < 1e-3
     return jnp.where(still, 1e-3 * physics.unit(physics.heading(pos - ball_pos)), wanted)
 

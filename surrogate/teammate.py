@@ -114,7 +114,9 @@ def teammate_command(state, style, intercept_points, reach_cycles, shot):
             physics.unit(physics.heading(pass_target - ball)) * pass_speed,
             controllers.dribble_kick(ball, dribble_target),
         ],
-        controllers.hold_kick(me, state.vel[TEAMMATE], ball, opponents),
+        controllers.hold_kick(
+            me, state.vel[TEAMMATE], state.body[TEAMMATE], ball, state.ball_vel, opponents
+        ),
     )
     speed_fraction = jnp.select(
         [shoots, passes], [controllers.SHOT_SPEED_FRACTION, controllers.PASS_SPEED_FRACTION], 0.0

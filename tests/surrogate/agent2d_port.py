@@ -96,10 +96,20 @@ def leading_receiver_step(point, ball, pos, vel, body):
     return n_turn + n_dash + (1 if n_turn else 0) + math.floor(off_line * 0.3)
 
 
-def pass_is_safe(ball, point, direct, receiver, opponents, one_kick_speed):
+def offside_line(ball, ball_vel, opponent_pos):
+    """WorldModel's offside line: the second-deepest opponent's x (not below 0), or the
+    ball's next x when that is farther."""
+    second = sorted(float(p[0]) for p in opponent_pos)[-2]
+    return max(max(second, 0.0), float(ball[0] + ball_vel[0]))
+
+
+def pass_is_safe(ball, point, direct, receiver, opponents, one_kick_speed, ball_vel=(0.0, 0.0)):
     """createDirectPass / createLeadingPass and createPassCommon for one receive point:
-    the fastest receivable ball speed, then no opponent (goalie first) reaches it in time."""
+    no receiver beyond the offside line (updateReceiver), the fastest receivable ball speed,
+    then no opponent (goalie first) reaches it in time."""
     pos, vel, body = receiver
+    if pos[0] > offside_line(ball, np.asarray(ball_vel), opponents[0]):
+        return False
     distance = float(np.linalg.norm(point - ball))
     if direct:
         if not 2.2 * KICKABLE_AREA <= distance <= 40.0:
@@ -141,16 +151,19 @@ def pass_is_safe(ball, point, direct, receiver, opponents, one_kick_speed):
 
 def dribble_is_safe(ball, trap, dribbler, opponents):
     """ShortDribbleGenerator::checkOpponent for a trap point the dribbler reaches after one
-    kick, its turns (to within 10 degrees) and its dashes."""
+    kick (which its momentum carries it through), its turns (to within 10 degrees) and the
+    dashes that leave the ball 0.525 m in front of it (createSelfCache)."""
     pos, vel, body = dribbler
     speed = float(np.linalg.norm(vel)) * PLAYER_DECAY
-    diff = abs((math.degrees(heading(trap - pos) - body) + 180.0) % 360.0 - 180.0)
+    after_kick = pos + vel
+    diff = abs((math.degrees(heading(trap - after_kick) - body) + 180.0) % 360.0 - 180.0)
     n_turn = 0
     while diff > 10.0:
         diff = max(diff - 180.0 / (1.0 + 5.0 * speed), 0.0)
         speed *= PLAYER_DECAY
         n_turn += 1
-    dribble_step = 1 + n_turn + cycles_to_reach(float(np.linalg.norm(trap - pos)))
+    run = max(float(np.linalg.norm(trap - after_kick)) - 0.525, 0.0)
+    dribble_step = 1 + n_turn + cycles_to_reach(run)
     direction = (trap - ball) / np.linalg.norm(trap - ball)
     for i, (p, v, b) in enumerate(zip(*opponents, strict=True)):
         if np.linalg.norm(p - pos) > 20.0 or (p - ball) @ direction < -4.0:

@@ -12,20 +12,18 @@ from otlpp_jax import task
 from surrogate import actions, controllers, physics
 
 A = task.Action
+STILL = jnp.zeros(2)
 
 
 def _situations(count, seed):
-    """A kicker with the ball, the agent 8-25 m away, the goalie near its goal and the
-    defender somewhere between or around them; everyone moving a little, facing anywhere."""
+    """A kicker with the ball, the agent up to 10 m ahead and 15 m aside, the goalie near its
+    goal and the defender 2-20 m ahead of the ball (the agent mostly onside); everyone moving
+    a little, facing anywhere."""
     rng = np.random.default_rng(seed)
-    ball = np.stack([rng.uniform(5.0, 40.0, count), rng.uniform(-20.0, 20.0, count)], -1)
-    angle = rng.uniform(-np.pi / 2, np.pi / 2, count)
-    agent = ball + rng.uniform(8.0, 25.0, count)[:, None] * np.stack(
-        [np.cos(angle), np.sin(angle)], -1
-    )
+    ball = np.stack([rng.uniform(5.0, 30.0, count), rng.uniform(-20.0, 20.0, count)], -1)
+    agent = ball + np.stack([rng.uniform(-5.0, 10.0, count), rng.uniform(-15.0, 15.0, count)], -1)
     goalie = np.stack([rng.uniform(46.0, 52.0, count), rng.uniform(-7.0, 7.0, count)], -1)
-    share = rng.uniform(0.0, 1.0, count)[:, None]
-    defender = ball + share * (agent - ball) + rng.normal(0.0, 4.0, (count, 2))
+    defender = ball + np.stack([rng.uniform(2.0, 20.0, count), rng.uniform(-12, 12, count)], -1)
     vel = rng.uniform(-0.3, 0.3, (count, 3, 2))
     body = rng.uniform(-np.pi, np.pi, (count, 3))
     return ball, agent, np.stack([goalie, defender], 1), vel, body
@@ -57,17 +55,30 @@ def test_a_pass_is_safe_where_agent2d_finds_no_opponent_reaching_it_first():
 
 
 def test_a_pass_the_defender_stands_on_is_not_safe_and_one_it_cannot_reach_is():
-    ball, agent = jnp.array([20.0, 0.0]), (jnp.array([35.0, 0.0]), jnp.zeros(2), jnp.asarray(0.0))
+    """A square pass 14 m across, the defender halfway along it or far off (onside both)."""
+    ball, agent = jnp.array([20.0, 0.0]), (jnp.array([20.0, 14.0]), jnp.zeros(2), jnp.asarray(0.0))
     goalie = (jnp.array([51.0, 0.0]), jnp.zeros(2), jnp.asarray(np.pi))
 
     def safe_courses(defender):
         opponents = tuple(jnp.stack(pair) for pair in zip(goalie, defender, strict=True))
         return np.asarray(controllers.pass_courses(ball, jnp.zeros(2), 2.0, agent, opponents)[2])
 
-    on_the_line = safe_courses((jnp.array([27.0, 0.5]), jnp.zeros(2), jnp.asarray(np.pi)))
-    far_away = safe_courses((jnp.array([20.0, 30.0]), jnp.zeros(2), jnp.asarray(0.0)))
+    on_the_line = safe_courses((jnp.array([20.3, 7.0]), jnp.zeros(2), jnp.asarray(-np.pi / 2)))
+    far_away = safe_courses((jnp.array([40.0, -30.0]), jnp.zeros(2), jnp.asarray(0.0)))
     assert not on_the_line[0]  # the direct pass runs through the defender
     assert far_away[0] and far_away.sum() >= 10
+
+
+def test_no_pass_goes_to_an_agent_beyond_the_offside_line():
+    """agent2d passes to no receiver beyond the second-deepest opponent (or the ball)."""
+    ball = jnp.array([20.0, 0.0])
+    opponents = (jnp.array([[51.0, 0.0], [30.0, 15.0]]), jnp.zeros((2, 2)), jnp.array([np.pi, 0.0]))
+
+    def any_safe(agent_x):
+        agent = (jnp.array([agent_x, -8.0]), jnp.zeros(2), jnp.asarray(0.0))
+        return bool(controllers.pass_courses(ball, jnp.zeros(2), 2.0, agent, opponents)[2].any())
+
+    assert any_safe(29.0) and not any_safe(31.0)
 
 
 def test_a_dribble_is_safe_where_agent2d_finds_no_opponent_reaching_its_trap_point():
@@ -108,13 +119,19 @@ def test_safety_keeps_a_dribble_farther_from_the_defender():
     assert int((bold < 0).sum()) > int((careful < 0).sum())
 
 
-def test_the_hold_parks_the_ball_on_the_far_side_from_the_defender():
+def test_the_hold_parks_the_ball_on_the_far_side_from_a_near_defender_and_stops_it_else():
     me, ball = jnp.array([30.0, 0.0]), jnp.array([30.7, 0.0])
-    defender = jnp.array([[33.0, 0.0], [50.0, 0.0]])
-    wanted = controllers.hold_kick(me, jnp.zeros(2), ball, defender)
-    parked = ball + wanted
-    assert float(parked[0]) < float(me[0])  # behind the holder, away from the defender
-    assert float(physics.norm(parked - me)) <= task.KICKABLE_AREA
+    facing_ball = jnp.asarray(0.0)
+
+    def parked(defender):
+        opponents = jnp.array([defender, [50.0, 0.0]])
+        return ball + controllers.hold_kick(me, jnp.zeros(2), facing_ball, ball, STILL, opponents)
+
+    near = parked([33.0, 0.0])
+    assert float(near[0]) < float(me[0])  # behind the holder, away from the defender
+    assert float(physics.norm(near - me)) <= task.KICKABLE_AREA
+    far = parked([40.0, 10.0])  # nobody within 4 m of the ball: the ball stays put
+    np.testing.assert_allclose(far, ball, atol=1e-2)
 
 
 def test_hfo_dribble_holds_the_ball_when_every_dribble_is_unsafe(sim):
