@@ -16,6 +16,9 @@ TURN_THRESHOLD = jnp.deg2rad(25.0)
 ARRIVED_DISTANCE = 0.5
 INTERCEPT_HORIZON = 30
 DRIBBLE_ANGLES = jnp.deg2rad(jnp.array([0.0, 30.0, -30.0, 60.0, -60.0, 90.0, -90.0]))
+# agent2d's ShortDribbleGenerator traps the ball after 2, 3 or 4 dashes: spots at these
+# shares of the dribble distance (the longest).
+DRIBBLE_DASH_SHARES = jnp.array([0.5, 0.75, 1.0])
 FIELD_VALUE_RADIUS = 40.0  # agent2d's field evaluator counts goal distance inside this
 DRIBBLE_PACE = 0.7  # metres per cycle the ball rolls ahead of a dribbler...
 DRIBBLE_RUN_CYCLES = 3  # ...who runs after it this long before kicking again (agent2d's 2-4 dashes)
@@ -69,15 +72,19 @@ PASS_HORIZON = 20
 PASS_EXTRA_STEPS = 3  # slower passes tried after the fastest: 2 more for a direct pass, 3 leading
 
 
-def go_to(pos, vel, body, target, power=physics.MAX_POWER):
-    """Turn toward `target`, or dash to it when facing it (agent2d's Body_GoToPoint)."""
+def go_to(pos, vel, body, target, power=physics.MAX_POWER, back_dash=False):
+    """Turn toward `target`, or dash to it when facing it (agent2d's Body_GoToPoint); with
+    `back_dash`, a target within 5 m behind the body is reached dashing backwards."""
     offset = target - (pos + vel)
     distance = physics.norm(offset)
     turn = physics.wrap_angle(physics.heading(offset) - body)
-    needs_turn = (jnp.abs(turn) > TURN_THRESHOLD) & (distance > 1.0)
+    backwards = (
+        back_dash & (distance < BACK_DASH_DISTANCE) & (jnp.abs(turn) > jnp.pi - TURN_THRESHOLD)
+    )
+    needs_turn = (jnp.abs(turn) > TURN_THRESHOLD) & (distance > 1.0) & ~backwards
     arrived = distance < ARRIVED_DISTANCE
     dash = jnp.where(needs_turn | arrived, 0.0, jnp.minimum(power, distance * 100.0))
-    return jnp.where(needs_turn & ~arrived, turn, 0.0), dash
+    return jnp.where(needs_turn & ~arrived, turn, 0.0), jnp.where(backwards, -dash, dash)
 
 
 def kick_velocity(ball_pos, target, end_speed):
@@ -182,6 +189,11 @@ def clamp_to_field(point, margin=1.0):
     x = jnp.clip(point[..., 0], margin, task.PITCH_HALF_LENGTH - margin)
     y = jnp.clip(point[..., 1], -task.PITCH_HALF_WIDTH + margin, task.PITCH_HALF_WIDTH - margin)
     return jnp.stack([x, y], axis=-1)
+
+
+def dash_reach(cycles):
+    """Metres full dashes from rest cover in `cycles` (the inverse of `dash_steps`)."""
+    return jnp.maximum(cycles - DASH_LAG, 0.0) * REAL_SPEED_MAX
 
 
 def dash_steps(distance):
@@ -399,7 +411,8 @@ def field_value(point):
 
 def dribble_courses(dribbler, ball_pos, opponents, distance, wing_angle, safety, toward_goal=False):
     """Where a dribble may push the ball, seven directions (agent2d's dribble search,
-    reduced), and for each the steps the nearest opponent is ahead of the dribbler there:
+    reduced) at three distances (its 2-4 dashes; DRIBBLE_TO the goal: the longest only), and
+    for each the steps the nearest opponent is ahead of the dribbler there:
     the spot is safe when that is negative, as agent2d's ShortDribbleGenerator checks it
     (checkOpponent): no opponent within 20 m and not 4 m behind the ball reaches it, counting
     `reach_steps` to half its control area + 0.2 m + `safety` metres (and a step sooner short
@@ -411,8 +424,10 @@ def dribble_courses(dribbler, ball_pos, opponents, distance, wing_angle, safety,
     pos, vel, body = dribbler
     wing = jnp.where(pos[1] >= 0.0, 1.0, -1.0)
     forward = physics.heading(jnp.array(task.GOAL_CENTRE) - pos) if toward_goal else 0.0
-    angles = forward + wing * wing_angle + DRIBBLE_ANGLES
-    targets = clamp_to_field(ball_pos + physics.unit(angles) * distance, 2.0)
+    shares = jnp.where(toward_goal, 1.0, DRIBBLE_DASH_SHARES)
+    angles = jnp.repeat(forward + wing * wing_angle + DRIBBLE_ANGLES, len(DRIBBLE_DASH_SHARES))
+    distances = jnp.tile(shares * distance, len(DRIBBLE_ANGLES))
+    targets = clamp_to_field(ball_pos + physics.unit(angles) * distances[:, None], 2.0)
     offsets = targets - (pos + vel)  # the kick cycle carries the dribbler on
     turns = turn_steps(
         physics.wrap_angle(physics.heading(offsets) - body),

@@ -19,6 +19,18 @@ from surrogate import controllers, fitted, physics, rules
 from surrogate.features import AGENT, DEFENDER, GOALIE, TEAMMATE
 
 GOALIE_MAX_Y = task.GOAL_HALF_WIDTH - 0.5
+# Bhv_GoalieBasicMove's tolerances: on its line within 0.5 m of x; at its y within 0.5 m or 8%
+# of the ball's distance; facing along the goal line within 7 degrees (it turns until within
+# 5); it turns to the line first unless an attacker is within 7 m of a ball within 20 m.
+GOALIE_X_MARGIN = 0.5
+GOALIE_Y_MARGIN_MIN = 0.5
+GOALIE_Y_MARGIN_SHARE = 0.08
+GOALIE_LINE_TOLERANCE = jnp.deg2rad(7.0)
+GOALIE_TURN_TOLERANCE = jnp.deg2rad(5.0)
+GOALIE_PRESSED_DISTANCE = 7.0
+GOALIE_WATCH_DISTANCE = 20.0
+SHOT_MIN_SPEED = 1.0  # m/cycle toward the goal line, and crossing it within the posts + 1 m
+SHOT_POST_MARGIN = 1.0
 # How far each defender (goalie, defender) reaches for the ball: catch area, kickable area.
 REACH_RADII = jnp.array([rules.GOALIE_CATCH_AREA, task.KICKABLE_AREA])
 # rcssserver's tackle (Player::tackle, protocol >= 12): the ball must lie in front of the body
@@ -72,9 +84,45 @@ DEFENSE_BOUNDS = {
 }
 
 
+def slide_intercept(pos, vel, body, ball_pos, ball_vel, control=rules.GOALIE_CATCH_AREA):
+    """(caught, along): whether the goalie reaches the ball's path in its penalty area (before
+    the ball crosses the goal line) dashing
+    only forwards or backwards along its body (rcsc's self intercept without a turn, which
+    Body_Intercept takes when it is soonest), and the signed metres along the body to go: to
+    the first such point, else to where it comes nearest the path (Bhv_GoalieChaseBall's
+    slide move)."""
+    cycles = jnp.arange(1, controllers.INTERCEPT_HORIZON + 1)
+    path = controllers.ball_path(ball_pos, ball_vel)
+    inertia = pos + vel * physics.travel(cycles, physics.PLAYER_DECAY)[:, None]
+    offset = path - inertia
+    direction = physics.unit(body)
+    along = offset @ direction
+    side = jnp.abs(offset[:, 0] * direction[1] - offset[:, 1] * direction[0])
+    short = jnp.maximum(jnp.abs(along) - controllers.dash_reach(cycles), 0.0)
+    in_play = rules.in_penalty_area(path) & jnp.cumprod(path[:, 0] <= task.PITCH_HALF_LENGTH)
+    gap = jnp.where(in_play, side**2 + short**2, jnp.inf)
+    caught = gap <= control**2
+    target = jnp.where(jnp.any(caught), jnp.argmax(caught), jnp.argmin(gap))
+    return jnp.any(caught), along[target]
+
+
+def shot_on_goal(ball_pos, ball_vel):
+    """Whether the ball rolls toward the goal mouth (Bhv_GoalieChaseBall's shoot moving)."""
+    moving_in = ball_vel[0] > SHOT_MIN_SPEED
+    crossing_y = ball_pos[1] + ball_vel[1] * (task.PITCH_HALF_LENGTH - ball_pos[0]) / jnp.where(
+        moving_in, ball_vel[0], 1.0
+    )
+    return moving_in & (jnp.abs(crossing_y) < task.GOAL_HALF_WIDTH + SHOT_POST_MARGIN)
+
+
 def goalie_command(state, params, intercept_points, reach_cycles):
-    """The goalie's (turn, dash): guard the line between the ball and goal, or come out."""
+    """The goalie's (turn, dash), agent2d's RoleGoalie reduced. It comes out for a ball it
+    reaches first in its penalty area (Bhv_GoalieChaseBall), sliding along its body to the
+    ball's path when it faces along the goal line; else it guards the line between ball and
+    goal facing along the goal line, moving sideways by dashing forwards or backwards
+    (Bhv_GoalieBasicMove)."""
     ball = state.ball_pos
+    me, vel, body = state.pos[GOALIE], state.vel[GOALIE], state.body[GOALIE]
     share = (params.goalie_pivot_x - params.goalie_line_x) / jnp.maximum(
         params.goalie_pivot_x - ball[0], 1.0
     )
@@ -84,10 +132,39 @@ def goalie_command(state, params, intercept_points, reach_cycles):
     comes_out = rules.in_penalty_area(intercept_points[GOALIE]) & (
         attackers_reach > reach_cycles[GOALIE] - params.goalie_slack
     )
-    target = jnp.where(comes_out, intercept_points[GOALIE], guard)
-    return controllers.go_to(
-        state.pos[GOALIE], state.vel[GOALIE], state.body[GOALIE], target, physics.MAX_POWER
+    along_line = jnp.abs(jnp.abs(physics.wrap_angle(body)) - jnp.pi / 2) < GOALIE_LINE_TOLERANCE
+    caught, along = slide_intercept(me, vel, body, ball, state.ball_vel)
+    slides = along_line & (caught | shot_on_goal(ball, state.ball_vel))
+    along_power = jnp.clip(along / physics.DASH_POWER_RATE, -physics.MAX_POWER, physics.MAX_POWER)
+    chase = controllers.go_to(me, vel, body, intercept_points[GOALIE], back_dash=True)
+
+    # Guarding: doCorrectX, doCorrectBodyDir, doGoToMovePoint, doCorrectBodyDir.
+    ball_distance = physics.norm(ball - me)
+    y_gap = guard_y - me[1]
+    at_y = jnp.abs(y_gap) < jnp.maximum(GOALIE_Y_MARGIN_MIN, GOALIE_Y_MARGIN_SHARE * ball_distance)
+    line_angle = jnp.where(ball[1] + state.ball_vel[1] >= 0.0, jnp.pi / 2, -jnp.pi / 2)
+    line_turn = physics.wrap_angle(line_angle - body)
+    attackers = state.pos[jnp.array([AGENT, TEAMMATE])]
+    pressed = (jnp.min(physics.norm(attackers - ball)) <= GOALIE_PRESSED_DISTANCE) & (
+        ball_distance <= GOALIE_WATCH_DISTANCE
     )
+    face_line = (jnp.abs(line_turn) >= GOALIE_TURN_TOLERANCE) & (~pressed | at_y)
+    sidestep = jnp.clip(
+        y_gap * jnp.sign(jnp.sin(body)) / physics.DASH_POWER_RATE,
+        -physics.MAX_POWER,
+        physics.MAX_POWER,
+    )
+    walk = controllers.go_to(me, vel, body, guard, back_dash=True)
+    off_line = jnp.abs(params.goalie_line_x - me[0]) >= GOALIE_X_MARGIN
+    guard_turn = jnp.select(
+        [off_line, face_line, ~at_y & along_line, ~at_y], [walk[0], line_turn, 0.0, walk[0]], 0.0
+    )
+    guard_dash = jnp.select(
+        [off_line, face_line, ~at_y & along_line, ~at_y], [walk[1], 0.0, sidestep, walk[1]], 0.0
+    )
+    turn = jnp.select([comes_out & slides, comes_out], [0.0, chase[0]], guard_turn)
+    dash = jnp.select([comes_out & slides, comes_out], [along_power, chase[1]], guard_dash)
+    return turn, dash
 
 
 def block_position(ball_pos, params):

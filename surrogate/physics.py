@@ -35,7 +35,7 @@ class Command:
     """One cycle's command per player (leading axis: players)."""
 
     turn: jax.Array  # wanted body turn, radians (limited by inertia)
-    dash: jax.Array  # dash power in [0, 100] along the body
+    dash: jax.Array  # dash power in [-100, 100] along the body (negative: backwards)
     kick: jax.Array  # (.., 2) wanted ball velocity after the kick, m/cycle
     kicks: jax.Array  # bool: this player kicks (only effective when kickable)
 
@@ -140,11 +140,15 @@ def move_players(key, command, pos, vel, body, stamina):
     speed = norm(vel)
     max_turn = MAX_MOMENT / (1.0 + INERTIA_MOMENT * speed)
     body = wrap_angle(body + jnp.clip(command.turn, -max_turn, max_turn))
-    effort_power = jnp.minimum(command.dash, stamina)
-    accel = limit(unit(body) * (DASH_POWER_RATE * effort_power)[:, None], PLAYER_ACCEL_MAX)
+    # rcssserver's Player::dash: a backward dash (negative power) accelerates at the full
+    # rate but costs twice its power in stamina.
+    backward = command.dash < 0.0
+    stamina_used = jnp.minimum(jnp.where(backward, -2.0, 1.0) * command.dash, stamina)
+    power = jnp.where(backward, -0.5, 1.0) * stamina_used
+    accel = limit(unit(body) * (DASH_POWER_RATE * power)[:, None], PLAYER_ACCEL_MAX)
     vel = limit(vel + accel, PLAYER_SPEED_MAX)
     noise = jax.random.uniform(key, vel.shape, minval=-1.0, maxval=1.0) * PLAYER_RAND
-    stamina = jnp.clip(stamina - effort_power + STAMINA_INC_MAX, 0.0, STAMINA_MAX)
+    stamina = jnp.clip(stamina - stamina_used + STAMINA_INC_MAX, 0.0, STAMINA_MAX)
     return pos + vel + noise * norm(vel)[:, None], vel, body, stamina
 
 

@@ -1,0 +1,151 @@
+"""The goalie as agent2d plays it (`surrogate.defense.goalie_command`): it guards facing along
+the goal line (Bhv_GoalieBasicMove), so it meets a shot by dashing forwards or backwards at
+once (Bhv_GoalieChaseBall), and backward dashes cost what rcssserver charges."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from otlpp_jax import task
+from surrogate import controllers, defense, physics, rules
+from surrogate.features import GOALIE
+
+
+def _command(dash, body=0.0):
+    players = 1
+    return physics.Command(
+        turn=jnp.zeros(players),
+        dash=jnp.full(players, dash),
+        kick=jnp.zeros((players, 2)),
+        kicks=jnp.zeros(players, bool),
+    )
+
+
+def test_a_backward_dash_accelerates_at_the_full_rate_for_twice_the_stamina():
+    """rcssserver's Player::dash with a negative power: full acceleration, reversed; stamina
+    spent is twice the power."""
+    pos, vel, body = jnp.zeros((1, 2)), jnp.zeros((1, 2)), jnp.array([math.pi / 2])
+    stamina = jnp.full(1, physics.STAMINA_MAX)
+    results = {
+        power: physics.move_players(jax.random.key(0), _command(power), pos, vel, body, stamina)
+        for power in (100.0, -100.0)
+    }
+    forward, backward = results[100.0], results[-100.0]
+    np.testing.assert_allclose(forward[1][0], [0.0, 0.6], atol=1e-5)
+    np.testing.assert_allclose(backward[1][0], [0.0, -0.6], atol=1e-5)
+    spent = physics.STAMINA_MAX + physics.STAMINA_INC_MAX - np.array([forward[3], backward[3]])
+    np.testing.assert_allclose(spent.ravel(), [100.0, 200.0], atol=1e-3)
+
+
+def test_go_to_backs_up_to_a_near_point_behind_and_turns_for_a_far_one():
+    pos, vel, body = jnp.array([50.0, 0.0]), jnp.zeros(2), jnp.float32(math.pi / 2)
+    near_behind, far_behind = jnp.array([50.0, -2.0]), jnp.array([50.0, -8.0])
+    turn, dash = controllers.go_to(pos, vel, body, near_behind, back_dash=True)
+    assert float(turn) == 0.0 and float(dash) < 0.0
+    turn, dash = controllers.go_to(pos, vel, body, near_behind)
+    assert abs(float(turn)) > 0.0 and float(dash) == 0.0
+    turn, dash = controllers.go_to(pos, vel, body, far_behind, back_dash=True)
+    assert abs(float(turn)) > 0.0 and float(dash) == 0.0
+
+
+def _shots(n, seed):
+    """Shots at the goal from 12-22 m; a goalie near its line facing along it, up to 9 m to
+    either side of the ball's path."""
+    rng = np.random.default_rng(seed)
+    distance = rng.uniform(12.0, 22.0, n)
+    angle = rng.uniform(-0.8, 0.8, n)
+    ball = np.stack([52.5 - distance * np.cos(angle), distance * np.sin(angle)], 1)
+    aim = np.stack([np.full(n, 52.5), rng.uniform(-6.5, 6.5, n)], 1)
+    offset = aim - ball
+    speed = rng.uniform(2.7, 3.0, n)[:, None]
+    ball_vel = offset / np.linalg.norm(offset, axis=1, keepdims=True) * speed
+    goalie_x = rng.uniform(49.3, 50.3, n)
+    path_y = ball[:, 1] + ball_vel[:, 1] * (goalie_x - ball[:, 0]) / ball_vel[:, 0]
+    goalie = np.stack([goalie_x, path_y + rng.uniform(-9.0, 9.0, n)], 1)
+    body = rng.choice([math.pi / 2, -math.pi / 2], n) + rng.uniform(-0.1, 0.1, n)
+    return ball, ball_vel, goalie, body
+
+
+def _reaches_by_dashing_along(ball, ball_vel, goalie, body, control=rules.GOALIE_CATCH_AREA):
+    """Plain-loop reference: does some constant dash power in [-100, 100] along the body
+    (rcssserver's player motion, no noise) bring the goalie within `control` of the ball
+    while the ball is in the penalty area, before it crosses the goal line?"""
+    direction = np.array([math.cos(body), math.sin(body)])
+    for power in np.linspace(-100.0, 100.0, 41):
+        pos, vel = goalie.copy(), np.zeros(2)
+        b, bv = ball.copy(), ball_vel.copy()
+        for _ in range(controllers.INTERCEPT_HORIZON):
+            vel = vel + physics.DASH_POWER_RATE * power * direction
+            speed = np.linalg.norm(vel)
+            if speed > physics.PLAYER_SPEED_MAX:
+                vel = vel * physics.PLAYER_SPEED_MAX / speed
+            pos = pos + vel
+            vel = vel * physics.PLAYER_DECAY
+            b = b + bv
+            bv = bv * physics.BALL_DECAY
+            if b[0] > task.PITCH_HALF_LENGTH:  # in the goal, or out
+                break
+            in_area = b[0] >= task.PITCH_HALF_LENGTH - rules.PENALTY_AREA_LENGTH and abs(b[1]) <= (
+                rules.PENALTY_AREA_HALF_WIDTH
+            )
+            if in_area and np.linalg.norm(b - pos) <= control:
+                return True
+    return False
+
+
+def test_the_slide_intercept_agrees_with_dashing_along_the_body():
+    """`defense.slide_intercept` against stepping every constant dash along the body."""
+    ball, ball_vel, goalie, body = _shots(200, seed=0)
+    caught, _ = jax.vmap(defense.slide_intercept, in_axes=(0, None, 0, 0, 0))(
+        *map(jnp.asarray, (goalie, np.zeros(2), body, ball, ball_vel))
+    )
+    cases = zip(ball, ball_vel, goalie, body, strict=True)
+    want = np.array([_reaches_by_dashing_along(*case) for case in cases])
+    assert 0.2 < want.mean() < 0.8  # both kinds of shot are in the sample
+    assert np.mean(np.asarray(caught) == want) >= 0.9
+
+
+def test_the_guarding_goalie_turns_to_face_along_the_goal_line(sim):
+    """At its guard point facing the field, with the ball still 20 m out at y > 0, the goalie
+    turns its body to +90 degrees (toward the ball's side), and to -90 for a ball at y < 0."""
+    params = sim.style_params("agent2d").defense
+    for ball_y, want in ((6.0, math.pi / 2), (-6.0, -math.pi / 2)):
+        ball = jnp.array([30.0, ball_y])
+        state = sim.make_state(ball, body=(0.0, 0.0, math.pi, 0.0))
+        share = (params.goalie_pivot_x - params.goalie_line_x) / (params.goalie_pivot_x - 30.0)
+        state = state.replace(pos=state.pos.at[GOALIE].set([params.goalie_line_x, ball_y * share]))
+        points, cycles = controllers.intercepts(state.pos, state.ball_pos, state.ball_vel)
+        turn, dash = defense.goalie_command(state, params, points, cycles)
+        assert float(dash) == 0.0
+        np.testing.assert_allclose(float(physics.wrap_angle(math.pi + turn - want)), 0.0, atol=1e-5)
+
+
+def _shot_outcome(sim, body, side):
+    """The status a NOOP step ends in after a 2.95 m/cycle shot from 17 m that passes `side`
+    metres from the goalie on its line (x 49.8), the goalie facing `body`."""
+    ball, aim = np.array([35.5, 3.0]), np.array([52.5, -1.0])
+    ball_vel = (aim - ball) / np.linalg.norm(aim - ball) * 2.95
+    path_y = ball[1] + ball_vel[1] * (49.8 - ball[0]) / ball_vel[0]
+    state = sim.make_state(ball, ball_vel, body=(0.0, 0.0, body, 0.0))
+    state = state.replace(pos=state.pos.at[GOALIE].set([49.8, path_y - side]))
+    for _ in range(3):
+        _, states, *_, info = sim.run_step([state], [task.Action.NOOP])
+        status = int(info["status"][0])
+        if status != task.Status.IN_GAME:
+            return status
+        state = jax.tree.map(lambda x: jnp.asarray(x[0]), states)
+    return status
+
+
+def test_a_goalie_facing_along_its_line_catches_a_shot_it_must_sidestep_for(sim):
+    """Facing along the goal line, toward the ball's path (+90 degrees) or away from it (-90),
+    the goalie dashes at once, forwards or backwards, and catches shots passing up to 6 m to
+    its side; facing the shooter it must turn first and lets the widest in (agent2d's goalie
+    faces along the line: Bhv_GoalieBasicMove)."""
+    sides = (2.0, 4.0, 5.0, 6.0)
+    for body in (math.pi / 2, -math.pi / 2):
+        outcomes = [_shot_outcome(sim, body, side) for side in sides]
+        assert outcomes == [task.Status.CAPTURED_BY_DEFENSE] * len(sides), body
+    assert _shot_outcome(sim, math.pi, 6.0) == task.Status.GOAL
