@@ -45,6 +45,13 @@ def _fit(args):
             raise SystemExit(
                 f"--{name.replace('_', '-')} must be positive, got {getattr(args, name)}"
             )
+    if args.scan_points < 2:
+        raise SystemExit(f"--scan-points must be >= 2, got {args.scan_points}")
+    unknown = [name for name in args.scan if name not in fit.field_names()]
+    if unknown:
+        raise SystemExit(
+            f"--scan: unknown field {', '.join(unknown)}; valid: {', '.join(fit.field_names())}"
+        )
     try:
         fidelity.load_reference(args.reference)
     except ValueError as error:
@@ -58,6 +65,8 @@ def _fit(args):
         args.check_episodes,
         args.seed,
         args.formation_iterations,
+        args.scan,
+        args.scan_points,
     )
 
 
@@ -143,6 +152,15 @@ def main(argv=None):
     fitting.add_argument("--episodes", type=int, default=128, help="per cell and candidate")
     fitting.add_argument("--check-episodes", type=int, default=2000, help="before/after check")
     fitting.add_argument("--seed", type=int, default=0)
+    fitting.add_argument(
+        "--scan",
+        action="append",
+        default=[],
+        metavar="GROUP.FIELD",
+        help="scan this fitted field across its box before the search (repeatable), "
+        "e.g. helios.shot_safety",
+    )
+    fitting.add_argument("--scan-points", type=int, default=5, help="values a scanned field tries")
     fitting.set_defaults(run=_fit)
 
     draw = commands.add_parser("render", help="draw one surrogate episode (.gif, .png or a dir)")

@@ -262,6 +262,32 @@ def losses(rows, reference):
     return total / len(rows)
 
 
+def field_names():
+    """Every FITTED parameter as `group.field`, the names `otlpp fit --scan` takes."""
+    return [f"{group}.{field}" for group, field in FITTED]
+
+
+def scan(values, fields, points, loss_of):
+    """A coarse coordinate scan before the search: for each `group.field` of `fields` in turn,
+    `points` values evenly across its box, the others at the current values, scored in one
+    call of `loss_of` (candidates -> losses); the best (the current values included) is kept.
+    The search's few random pairs miss a valley far along one field from a design point on
+    a bound (helios's shot_safety, 2026-12-17). Returns (values, history)."""
+    values = np.asarray(values, np.float64).copy()
+    history = []
+    for name in fields:
+        index = field_names().index(name)
+        candidates = np.repeat(values[None], points + 1, axis=0)
+        candidates[1:, index] = np.linspace(0.0, 1.0, points)
+        scores = np.asarray(loss_of(candidates), np.float64)
+        values = candidates[int(np.argmin(scores))]
+        group, field = FITTED[index]
+        history.append(
+            {"field": name, "losses": scores.tolist(), "value": physical(values)[group][field]}
+        )
+    return values, history
+
+
 def search(
     reference,
     generations=16,
@@ -272,8 +298,10 @@ def search(
     learning_rate=0.03,
     progress=True,
     formations=None,
+    start=None,
 ):
-    """Antithetic evolution strategies from the designed values; returns (values, history).
+    """Antithetic evolution strategies from `start` (the designed values unless given);
+    returns (values, history).
 
     Each generation plays the current values and `population / 2` pairs of them moved by
     +-sigma along random directions, all on the same episodes (common random numbers: a
@@ -281,7 +309,7 @@ def search(
     loss's gradient from the pairs and takes an Adam step, staying in [0, 1]."""
     rng = np.random.default_rng(seed)
     key = jax.random.key(seed)
-    values = jnp.asarray(designed_values(), jnp.float32)
+    values = jnp.asarray(designed_values() if start is None else start, jnp.float32)
     optimizer = optax.adam(learning_rate)
     opt_state = optimizer.init(values)
     pairs = max(1, population // 2)
@@ -357,19 +385,31 @@ def run(
     check_episodes,
     seed,
     formation_iterations=3,
+    scan_fields=(),
+    scan_points=5,
 ):
-    """`otlpp fit`: the formations, the search from them, the formations again at the search's
-    values; check before and after on `check_episodes` fresh episodes per cell (held-out
-    cells too), write the fit file, and print the table."""
+    """`otlpp fit`: the formations, a coarse scan of `scan_fields` (`scan`), the search from
+    there, the formations again at the search's values; check before and after on
+    `check_episodes` fresh episodes per cell (held-out cells too), write the fit file, and
+    print the table."""
     reference = fidelity.load_reference(reference_path)
     key = jax.random.key(seed + 2)
     formations, formation_history = fit_formations(
         reference, designed_values(), episodes, formation_iterations, key
     )
-    best, history = search(
-        reference, generations, population, episodes, seed, formations=formations
+    scan_key = jax.random.fold_in(key, 2)
+    start, scan_history = scan(
+        designed_values(),
+        scan_fields,
+        scan_points,
+        lambda candidates: losses(
+            measure(candidates, reference, episodes, scan_key, formations=formations), reference
+        ),
     )
-    if generations:
+    best, history = search(
+        reference, generations, population, episodes, seed, formations=formations, start=start
+    )
+    if generations or scan_fields:
         formations, more = fit_formations(
             reference, best, episodes, formation_iterations, jax.random.fold_in(key, 1)
         )
@@ -401,6 +441,11 @@ def run(
                 "fields": {f"{a}.{i}": field for (a, i), field in FORMATION_FIELDS.items()},
                 "iterations": formation_iterations,
                 "history": formation_history,
+            },
+            "scan": {
+                "method": "coordinate scan, evenly across each field's box, before the search",
+                "points": scan_points,
+                "history": scan_history,
             },
             "search": {
                 "method": "antithetic evolution strategies (Adam steps)",

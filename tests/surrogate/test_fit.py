@@ -2,6 +2,8 @@
 the reference and smaller at the truth a synthetic reference was made from, and the committed
 fit file is what the surrogate plays."""
 
+import itertools
+
 import jax
 import numpy as np
 import pytest
@@ -115,6 +117,8 @@ def test_committed_fit_is_what_the_surrogate_plays():
         (["--formation-iterations", "-1"], "--formation-iterations must be >= 0, got -1"),
         (["--generations", "-2"], "--generations must be >= 0, got -2"),
         (["--episodes", "0"], "--episodes must be positive, got 0"),
+        (["--scan", "helios.shot_range"], "--scan: unknown field helios.shot_range; valid: "),
+        (["--scan", "helios.shot_safety", "--scan-points", "1"], "--scan-points must be >= 2"),
     ],
 )
 def test_bad_fit_arguments_fail_before_any_play(args, message, tmp_path, monkeypatch):
@@ -128,6 +132,31 @@ def test_bad_fit_arguments_fail_before_any_play(args, message, tmp_path, monkeyp
         cli.main(["fit", "--out", str(tmp_path / "fit.json"), *args])
     assert message in str(error.value)
     assert not (tmp_path / "fit.json").exists()
+
+
+def test_the_scan_finds_the_grid_minimum_of_a_separable_loss():
+    """On a loss that is a sum over fields, scanning two fields lands on the grid point a
+    brute-force search over both grids finds; a field whose current value beats every grid
+    point keeps it."""
+    names = ["helios.shot_safety", "helios.shoot_range", "defense.press_cycles"]
+    index = [fit.field_names().index(name) for name in names]
+    want = np.array([0.3, 0.8, 0.43])  # press_cycles: its start, off the grid, is best
+
+    def loss_of(candidates):
+        return np.sum((candidates[:, index] - want) ** 2, axis=1)
+
+    start = fit.designed_values()
+    start[index[2]] = want[2]
+    values, history = fit.scan(start, names, 5, loss_of)
+    grid = np.linspace(0.0, 1.0, 5)
+    brute = min(
+        itertools.product(grid, grid), key=lambda p: (p[0] - want[0]) ** 2 + (p[1] - want[1]) ** 2
+    )
+    np.testing.assert_allclose(values[index[:2]], brute)
+    assert values[index[2]] == want[2]
+    untouched = np.delete(np.arange(len(start)), index)
+    np.testing.assert_array_equal(values[untouched], start[untouched])
+    assert [h["field"] for h in history] == names and all(len(h["losses"]) == 6 for h in history)
 
 
 def _check_row(goal, cycles=100.0):
