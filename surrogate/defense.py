@@ -156,14 +156,11 @@ def goalie_command(state, params, intercept_points, reach_cycles):
     )
     walk = controllers.go_to(me, vel, body, guard, back_dash=True)
     off_line = jnp.abs(params.goalie_line_x - me[0]) >= GOALIE_X_MARGIN
-    guard_turn = jnp.select(
-        [off_line, face_line, ~at_y & along_line, ~at_y], [walk[0], line_turn, 0.0, walk[0]], 0.0
-    )
-    guard_dash = jnp.select(
-        [off_line, face_line, ~at_y & along_line, ~at_y], [walk[1], 0.0, sidestep, walk[1]], 0.0
-    )
-    turn = jnp.select([comes_out & slides, comes_out], [0.0, chase[0]], guard_turn)
-    dash = jnp.select([comes_out & slides, comes_out], [along_power, chase[1]], guard_dash)
+    # Each branch's (turn, dash), in agent2d's order; the first that applies is taken.
+    conditions = [comes_out & slides, comes_out, off_line, face_line, ~at_y & along_line, ~at_y]
+    commands = [(0.0, along_power), chase, walk, (line_turn, 0.0), (0.0, sidestep), walk]
+    turn = jnp.select(conditions, [c[0] for c in commands], 0.0)
+    dash = jnp.select(conditions, [c[1] for c in commands], 0.0)
     return turn, dash
 
 

@@ -13,7 +13,7 @@ from surrogate import controllers, defense, physics, rules
 from surrogate.features import GOALIE
 
 
-def _command(dash, body=0.0):
+def _command(dash):
     players = 1
     return physics.Command(
         turn=jnp.zeros(players),
