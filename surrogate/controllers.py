@@ -272,7 +272,7 @@ def best_shot(ball_pos, pos, vel, body, control_areas, num_targets=9, horizon=16
     )
     caught = distance - control_areas - jnp.where(is_goalie, CATCH_BUFFER, 0.0) < 0.001
     spare = jnp.where(caught, -1.0, steps) - cycles[None, :, None] + jnp.where(is_goalie, 0.0, 1.0)
-    ahead = jnp.sum((pos - ball_pos)[None] * directions[:, None], axis=-1) > 0.0  # (targets, 2)
+    ahead = physics.dot((pos - ball_pos)[None], directions[:, None]) > 0.0  # (targets, 2)
     watched = (pos[:, 0] >= SHOT_WATCH_MIN_X) & (
         jnp.abs(pos[:, 1]) <= rules.PENALTY_AREA_HALF_WIDTH
     )

@@ -61,9 +61,19 @@ def heading(vector):
     return jnp.arctan2(vector[..., 1], vector[..., 0])
 
 
+def dot(a, b):
+    """Dot product of 2-vectors (last axis), written out by component: XLA's CPU sums over a
+    last axis of 2 are several times slower than the two products."""
+    if a.shape[-1] != 2 or b.shape[-1] != 2:
+        raise ValueError(
+            f"dot takes 2-vectors on the last axis, got shapes {a.shape} and {b.shape}"
+        )
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1]
+
+
 def norm(vector):
-    """Euclidean length over the last axis."""
-    return jnp.sqrt(jnp.sum(vector**2, axis=-1) + 1e-12)
+    """Euclidean length of 2-vectors (last axis)."""
+    return jnp.sqrt(dot(vector, vector) + 1e-12)
 
 
 def limit(vector, max_length):
@@ -89,8 +99,8 @@ def max_kick_accel(effectiveness):
 def reachable_speed(direction, ball_vel, max_accel):
     """(fastest speed along the unit `direction` one kick of `max_accel` gives a ball moving
     at `ball_vel`, whether the kick can put the ball on that line at all)."""
-    along = jnp.sum(direction * ball_vel, axis=-1)
-    discriminant = along**2 - jnp.sum(ball_vel**2, axis=-1) + max_accel**2
+    along = dot(direction, ball_vel)
+    discriminant = along**2 - dot(ball_vel, ball_vel) + max_accel**2
     return along + jnp.sqrt(jnp.maximum(discriminant, 0.0)), discriminant >= 0.0
 
 

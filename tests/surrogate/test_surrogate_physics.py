@@ -3,6 +3,7 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from otlpp_jax import task
 from surrogate import physics
@@ -60,3 +61,16 @@ def test_a_ball_that_ends_inside_a_player_is_pushed_out_and_bounces():
     np.testing.assert_allclose(gap, task.PLAYER_SIZE + task.BALL_SIZE, atol=1e-5)
     np.testing.assert_allclose(new_vel[jnp.array([0, 4])], -0.1 * vel[jnp.array([0, 4])], atol=1e-7)
     np.testing.assert_array_equal(new_pos[1:4], pos[1:4])
+
+
+def test_dot_and_norm_agree_with_numpy_and_refuse_other_vectors():
+    """The written-out 2-vector dot and norm match numpy's over broadcast batches, and a
+    vector that is not 2-long on its last axis is refused, naming both shapes."""
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(size=(5, 1, 2)), rng.normal(size=(1, 7, 2))
+    np.testing.assert_allclose(
+        physics.dot(jnp.asarray(a), jnp.asarray(b)), np.sum(a * b, -1), rtol=1e-5
+    )
+    np.testing.assert_allclose(physics.norm(jnp.asarray(a)), np.linalg.norm(a, axis=-1), rtol=1e-5)
+    with pytest.raises(ValueError, match=r"\(4, 3\)"):
+        physics.norm(jnp.zeros((4, 3)))
