@@ -202,27 +202,33 @@ def dash_steps(distance):
     return jnp.where(distance > 0.0, distance / REAL_SPEED_MAX + DASH_LAG, 0.0)
 
 
-def turn_steps(angle, distance, dist_thr, speed, back_dash=True, min_margin=TURN_MARGIN):
-    """Turns before a player faces a point `distance` metres away, `angle` off its body
+def turn_steps(offset, body, dist_thr, speed, back_dash=True, min_margin=TURN_MARGIN):
+    """Turns before a player with body angle `body` faces a point `offset` away
     (FieldAnalyzer::predict_player_turn_cycle): while the point lies more than `min_margin`
     (15 degrees), or the angle `dist_thr` subtends, off its body, one turn each (slower when
-    it moves), backwards within 5 m when `back_dash`."""
-    angle = jnp.abs(angle)
-    back = back_dash & (distance < BACK_DASH_DISTANCE) & (angle > jnp.pi / 2)
-    angle = jnp.where(back, jnp.pi - angle, angle)
-    margin = jnp.where(
-        dist_thr < distance,
-        jnp.maximum(min_margin, jnp.arcsin(jnp.minimum(dist_thr / distance, 1.0))),
-        jnp.pi,
-    )
-    turns = jnp.zeros_like(angle)
-    for _ in range(MAX_TURNS):
-        turning = angle > margin
-        turns = turns + turning
-        angle = angle - jnp.where(
-            turning, physics.MAX_MOMENT / (1.0 + physics.INERTIA_MOMENT * speed), 0.0
+    it moves), backwards within 5 m when `back_dash`. Worked with cosines: turn k happens
+    when the angle exceeds the margin plus the first k turns, so no arctangent is needed."""
+    distance = physics.norm(offset)
+    cos_angle = physics.dot(offset, physics.unit(body)) / distance
+    back = back_dash & (distance < BACK_DASH_DISTANCE) & (cos_angle < 0.0)
+    cos_angle = jnp.where(back, -cos_angle, cos_angle)
+    # The margin lies in [min_margin, pi/2) when dist_thr < distance; else no turn is needed.
+    sin_margin = jnp.maximum(jnp.sin(min_margin), jnp.minimum(dist_thr / distance, 1.0))
+    cos_margin = jnp.sqrt(jnp.maximum(1.0 - sin_margin**2, 0.0))
+    needed = dist_thr < distance
+    # The angle the first k turns cover (k = 0 .. MAX_TURNS - 1), each slower than the last.
+    speeds = speed[..., None] * physics.PLAYER_DECAY ** jnp.arange(MAX_TURNS)
+    covered = jnp.cumsum(physics.MAX_MOMENT / (1.0 + physics.INERTIA_MOMENT * speeds), axis=-1)
+    covered = jnp.concatenate([jnp.zeros_like(covered[..., :1]), covered[..., :-1]], axis=-1)
+    cos_covered, sin_covered = jnp.cos(covered), jnp.sin(covered)
+    turns = jnp.zeros_like(cos_angle)
+    for k in range(MAX_TURNS):
+        # angle > margin + covered_k, where margin + covered_k < pi (angles are in [0, pi]).
+        below_pi = (covered[..., k] <= jnp.pi / 2) | (
+            (covered[..., k] < jnp.pi) & (sin_margin < sin_covered[..., k])
         )
-        speed = speed * physics.PLAYER_DECAY
+        threshold = cos_margin * cos_covered[..., k] - sin_margin * sin_covered[..., k]
+        turns = turns + (needed & below_pi & (cos_angle < threshold))
     return turns
 
 
@@ -235,8 +241,7 @@ def reach_steps(pos, vel, body, point, cycle, control, dist_thr):
     offset = point - inertia
     distance = physics.norm(offset)
     dashes = dash_steps(jnp.maximum(distance - control, 0.0))
-    angle = physics.wrap_angle(physics.heading(offset) - body)
-    turns = turn_steps(angle, distance, dist_thr, physics.norm(vel))
+    turns = turn_steps(offset, body, dist_thr, physics.norm(vel))
     return dashes + turns + (turns > 0), distance
 
 
@@ -307,8 +312,7 @@ def _leading_receiver_steps(pos, vel, body, points, ball_pos):
     inertia = pos + vel / (1.0 - physics.PLAYER_DECAY)
     offset = points - inertia
     distance = physics.norm(offset)
-    body_angle = physics.wrap_angle(physics.heading(offset) - body)
-    turns = turn_steps(body_angle, distance, task.KICKABLE_AREA, physics.norm(vel), False)
+    turns = turn_steps(offset, body, task.KICKABLE_AREA, physics.norm(vel), False)
     dash_angle = physics.heading(points - pos)
     turns = turns + (
         (jnp.abs(dash_angle) > jnp.pi / 2)
@@ -430,8 +434,8 @@ def dribble_courses(dribbler, ball_pos, opponents, distance, wing_angle, safety,
     targets = clamp_to_field(ball_pos + physics.unit(angles) * distances[:, None], 2.0)
     offsets = targets - (pos + vel)  # the kick cycle carries the dribbler on
     turns = turn_steps(
-        physics.wrap_angle(physics.heading(offsets) - body),
-        physics.norm(offsets),
+        offsets,
+        body,
         0.0,
         physics.norm(vel) * physics.PLAYER_DECAY,
         False,
@@ -458,7 +462,7 @@ def dribble_courses(dribbler, ball_pos, opponents, distance, wing_angle, safety,
     )
     bonus = (targets[:, 0] < 30.0).astype(jnp.float32) + (targets[:, 0] < 0.0)
     directions = physics.unit(angles)
-    behind = jnp.sum((opponent_pos[None] - ball_pos) * directions[:, None], axis=-1) < -4.0
+    behind = physics.dot(opponent_pos[None] - ball_pos, directions[:, None]) < -4.0
     watched = ~behind & (physics.norm(opponent_pos - pos) <= 20.0)[None]
     # Steps an opponent is ahead of the dribbler (safe while negative for every opponent).
     deficit = jnp.where(gap - area < 0.001, jnp.inf, my_steps[:, None] - (steps - bonus[:, None]))

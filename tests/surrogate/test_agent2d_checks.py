@@ -1,12 +1,15 @@
-"""The teammate's pass check (`controllers.pass_courses`) and the dribble check
-(`controllers.dribble_courses`) against plain-loop ports of agent2d's
-(StrictCheckPassGenerator, ShortDribbleGenerator::checkOpponent; `agent2d_port`), course by
-course on random situations, and the ball holding that replaces an unsafe dribble."""
+"""The turn count every reach estimate uses (`controllers.turn_steps`), the teammate's pass
+check (`controllers.pass_courses`) and the dribble check (`controllers.dribble_courses`)
+against plain-loop ports of agent2d's (predict_player_turn_cycle, StrictCheckPassGenerator,
+ShortDribbleGenerator::checkOpponent; `agent2d_port`), course by course on random
+situations, and the ball holding that replaces an unsafe dribble."""
+
+import math
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from agent2d_port import dribble_is_safe, pass_is_safe
+from agent2d_port import dribble_is_safe, pass_is_safe, turns
 
 from otlpp_jax import task
 from surrogate import actions, controllers, physics
@@ -27,6 +30,30 @@ def _situations(count, seed):
     vel = rng.uniform(-0.3, 0.3, (count, 3, 2))
     body = rng.uniform(-np.pi, np.pi, (count, 3))
     return ball, agent, np.stack([goalie, defender], 1), vel, body
+
+
+def test_turn_steps_count_the_turns_of_agent2d_predict_player_turn_cycle():
+    """Worked with cosines, the count agrees with the port's angle loop (turning by less each
+    time as the player slows), forwards or backing up, at pass and dribble margins."""
+    rng = np.random.default_rng(5)
+    count = 4000
+    offset = rng.uniform(-12.0, 12.0, (count, 2))
+    body = rng.uniform(-np.pi, np.pi, count)
+    speed = rng.choice([0.0, 0.05, 0.2, 0.5, 1.0], count)
+    dist_thr = rng.choice([0.0, 1.085, 2.0, 20.0], count)
+    back_dash = rng.random(count) < 0.5
+    margin = np.where(rng.random(count) < 0.5, 15.0, 10.0)
+    counted = jax.jit(jax.vmap(controllers.turn_steps))(
+        offset, body, dist_thr, speed, back_dash, jnp.deg2rad(margin)
+    )
+    expected = [
+        turns(b, v, math.atan2(o[1], o[0]), float(np.hypot(*o)), d, bool(back), m)
+        for o, b, v, d, back, m in zip(
+            offset, body, speed, dist_thr, back_dash, margin, strict=True
+        )
+    ]
+    assert np.mean(np.asarray(counted) == np.array(expected)) > 0.999
+    assert len(set(expected)) >= 3
 
 
 def test_a_pass_is_safe_where_agent2d_finds_no_opponent_reaching_it_first():
