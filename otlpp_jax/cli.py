@@ -53,6 +53,15 @@ def _fit(args):
             f"--scan: unknown field {', '.join(unknown)}; valid: {', '.join(fit.field_names())}"
         )
     try:
+        held = fit.expand_fields(args.hold)
+    except ValueError as error:
+        raise SystemExit(f"--hold: {error}") from error
+    both = sorted(set(held) & set(args.scan))
+    if both:
+        raise SystemExit(
+            f"--hold and --scan both name {', '.join(both)}: a held field is not scanned"
+        )
+    try:
         fidelity.load_reference(args.reference)
     except ValueError as error:
         raise SystemExit(f"otlpp fit: {error}") from error
@@ -67,6 +76,7 @@ def _fit(args):
         args.formation_iterations,
         args.scan,
         args.scan_points,
+        held,
     )
 
 
@@ -161,6 +171,14 @@ def main(argv=None):
         "e.g. helios.shot_safety",
     )
     fitting.add_argument("--scan-points", type=int, default=5, help="values a scanned field tries")
+    fitting.add_argument(
+        "--hold",
+        action="append",
+        default=[],
+        metavar="GROUP[.FIELD]",
+        help="keep this fitted field, or every field of this group, as designed (repeatable), "
+        "e.g. defense",
+    )
     fitting.set_defaults(run=_fit)
 
     draw = commands.add_parser("render", help="draw one surrogate episode (.gif, .png or a dir)")

@@ -267,6 +267,19 @@ def field_names():
     return [f"{group}.{field}" for group, field in FITTED]
 
 
+def expand_fields(names):
+    """`group.field` names, and a group's name for all its FITTED fields, as `group.field`
+    names (in FITTED's order); ValueError naming the first unknown name."""
+    groups = list(dict.fromkeys(group for group, _ in FITTED))
+    for name in names:
+        if name not in groups and name not in field_names():
+            raise ValueError(
+                f"unknown field or group {name}; valid: {', '.join(groups)} or "
+                f"{', '.join(field_names())}"
+            )
+    return [f"{g}.{f}" for g, f in FITTED if g in names or f"{g}.{f}" in names]
+
+
 def scan(values, fields, points, loss_of):
     """A coarse coordinate scan before the search: for each `group.field` of `fields` in turn,
     `points` values evenly across its box, the others at the current values, scored in one
@@ -299,9 +312,10 @@ def search(
     progress=True,
     formations=None,
     start=None,
+    held=(),
 ):
-    """Antithetic evolution strategies from `start` (the designed values unless given);
-    returns (values, history).
+    """Antithetic evolution strategies from `start` (the designed values unless given), the
+    `held` fields (`group.field`) kept where they start; returns (values, history).
 
     Each generation plays the current values and `population / 2` pairs of them moved by
     +-sigma along random directions, all on the same episodes (common random numbers: a
@@ -313,9 +327,10 @@ def search(
     optimizer = optax.adam(learning_rate)
     opt_state = optimizer.init(values)
     pairs = max(1, population // 2)
+    moving = np.array([name not in held for name in field_names()], np.float64)
     history = []
     for generation in tqdm(range(generations), desc="fit", disable=not progress):
-        directions = rng.standard_normal((pairs, values.size))
+        directions = rng.standard_normal((pairs, values.size)) * moving
         centre = np.asarray(values, np.float64)
         candidates = np.concatenate(
             [centre[None], centre + sigma * directions, centre - sigma * directions]
@@ -387,9 +402,11 @@ def run(
     formation_iterations=3,
     scan_fields=(),
     scan_points=5,
+    held_fields=(),
 ):
     """`otlpp fit`: the formations, a coarse scan of `scan_fields` (`scan`), the search from
-    there, the formations again at the search's values; check before and after on
+    there (`held_fields` kept as designed), the formations again at the search's values;
+    check before and after on
     `check_episodes` fresh episodes per cell (held-out cells too), write the fit file, and
     print the table."""
     reference = fidelity.load_reference(reference_path)
@@ -407,7 +424,14 @@ def run(
         ),
     )
     best, history = search(
-        reference, generations, population, episodes, seed, formations=formations, start=start
+        reference,
+        generations,
+        population,
+        episodes,
+        seed,
+        formations=formations,
+        start=start,
+        held=held_fields,
     )
     if generations or scan_fields:
         formations, more = fit_formations(
@@ -470,6 +494,7 @@ def run(
                 ],
                 "defense": [f for f in defense.DEFENSE_BOUNDS if f not in FITTED_DEFENSE_FIELDS],
                 "actions": [f for f in actions.ACTION_BOUNDS if f not in FITTED_ACTION_FIELDS],
+                "held as designed": list(held_fields),
                 "physics": "rcssserver's defaults (surrogate.physics)",
                 "unfitted styles": [
                     s for s in styles.DESIGNED_STYLES if s not in fidelity.COUNTERPARTS.values()

@@ -119,6 +119,12 @@ def test_committed_fit_is_what_the_surrogate_plays():
         (["--episodes", "0"], "--episodes must be positive, got 0"),
         (["--scan", "helios.shot_range"], "--scan: unknown field helios.shot_range; valid: "),
         (["--scan", "helios.shot_safety", "--scan-points", "1"], "--scan-points must be >= 2"),
+        (["--hold", "defence"], "--hold: unknown field or group defence; valid: agent2d, "),
+        (["--hold", "aut"], "--hold: unknown field or group aut"),
+        (
+            ["--hold", "defense", "--scan", "defense.press_cycles"],
+            "--hold and --scan both name defense.press_cycles",
+        ),
     ],
 )
 def test_bad_fit_arguments_fail_before_any_play(args, message, tmp_path, monkeypatch):
@@ -157,6 +163,25 @@ def test_the_scan_finds_the_grid_minimum_of_a_separable_loss():
     untouched = np.delete(np.arange(len(start)), index)
     np.testing.assert_array_equal(values[untouched], start[untouched])
     assert [h["field"] for h in history] == names and all(len(h["losses"]) == 6 for h in history)
+
+
+def test_held_fields_stay_where_the_search_starts_and_the_rest_descend(monkeypatch):
+    """search with `held` (here a group, as `--hold defense` gives it): the held coordinates
+    end exactly at their start, the others move toward the minimum of a quadratic loss
+    standing in for the measured one (the measurement is faked: this tests the search). The
+    search works in float32."""
+    held = fit.expand_fields(["defense", "helios.shot_safety"])
+    assert held == ["helios.shot_safety"] + [f"defense.{f}" for f in fit.FITTED_DEFENSE_FIELDS]
+    want = np.full(len(fit.FITTED), 0.5)
+    monkeypatch.setattr(fit, "measure", lambda candidates, *args, **kwargs: candidates)
+    monkeypatch.setattr(
+        fit, "losses", lambda candidates, reference: np.sum((candidates - want) ** 2, axis=1)
+    )
+    start = np.full(len(fit.FITTED), 0.1)
+    values, _ = fit.search(None, 30, 8, 1, progress=False, start=start, held=held)
+    is_held = np.array([name in held for name in fit.field_names()])
+    np.testing.assert_array_equal(values[is_held], start.astype(np.float32)[is_held])
+    assert np.mean(np.abs(values[~is_held] - 0.5)) < 0.4 / 2
 
 
 def _check_row(goal, cycles=100.0):
