@@ -406,9 +406,8 @@ def run(
 ):
     """`otlpp fit`: the formations, a coarse scan of `scan_fields` (`scan`), the search from
     there (`held_fields` kept as designed), the formations again at the search's values;
-    check before and after on
-    `check_episodes` fresh episodes per cell (held-out cells too), write the fit file, and
-    print the table."""
+    check before and after on `check_episodes` fresh episodes per cell (held-out cells too),
+    write the fit file, and print the table."""
     reference = fidelity.load_reference(reference_path)
     key = jax.random.key(seed + 2)
     formations, formation_history = fit_formations(
