@@ -218,8 +218,8 @@ def turn_steps(offset, body, dist_thr, speed, back_dash=True, min_margin=TURN_MA
     needed = dist_thr < distance
     # The angle the first k turns cover (k = 0 .. MAX_TURNS - 1), each slower than the last.
     speeds = speed[..., None] * physics.PLAYER_DECAY ** jnp.arange(MAX_TURNS)
-    covered = jnp.cumsum(physics.MAX_MOMENT / (1.0 + physics.INERTIA_MOMENT * speeds), axis=-1)
-    covered = jnp.concatenate([jnp.zeros_like(covered[..., :1]), covered[..., :-1]], axis=-1)
+    moments = physics.MAX_MOMENT / (1.0 + physics.INERTIA_MOMENT * speeds)
+    covered = jnp.cumsum(moments, axis=-1) - moments
     cos_covered, sin_covered = jnp.cos(covered), jnp.sin(covered)
     turns = jnp.zeros_like(cos_angle)
     for k in range(MAX_TURNS):

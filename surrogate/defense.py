@@ -96,7 +96,7 @@ def slide_intercept(pos, vel, body, ball_pos, ball_vel, control=rules.GOALIE_CAT
     inertia = pos + vel * physics.travel(cycles, physics.PLAYER_DECAY)[:, None]
     offset = path - inertia
     direction = physics.unit(body)
-    along = offset @ direction
+    along = physics.dot(offset, direction)
     side = jnp.abs(offset[:, 0] * direction[1] - offset[:, 1] * direction[0])
     short = jnp.maximum(jnp.abs(along) - controllers.dash_reach(cycles), 0.0)
     in_play = rules.in_penalty_area(path) & jnp.cumprod(path[:, 0] <= task.PITCH_HALF_LENGTH)
