@@ -40,11 +40,16 @@ def _fit(args):
     for name in ("generations", "formation_iterations"):
         if getattr(args, name) < 0:
             raise SystemExit(f"--{name.replace('_', '-')} must be >= 0, got {getattr(args, name)}")
-    for name in ("population", "episodes", "check_episodes"):
+    for name in ("population", "episodes", "check_episodes", "check_seeds"):
         if getattr(args, name) <= 0:
             raise SystemExit(
                 f"--{name.replace('_', '-')} must be positive, got {getattr(args, name)}"
             )
+    if args.check_seeds > args.check_episodes:
+        raise SystemExit(
+            f"--check-seeds {args.check_seeds} is more than --check-episodes "
+            f"{args.check_episodes}: each seed needs at least one episode"
+        )
     if args.scan_points < 2:
         raise SystemExit(f"--scan-points must be >= 2, got {args.scan_points}")
     unknown = [name for name in args.scan if name not in fit.field_names()]
@@ -77,6 +82,7 @@ def _fit(args):
         args.scan,
         args.scan_points,
         held,
+        args.check_seeds,
     )
 
 
@@ -161,6 +167,13 @@ def main(argv=None):
     fitting.add_argument("--population", type=int, default=24)
     fitting.add_argument("--episodes", type=int, default=128, help="per cell and candidate")
     fitting.add_argument("--check-episodes", type=int, default=2000, help="before/after check")
+    fitting.add_argument(
+        "--check-seeds",
+        type=int,
+        default=4,
+        help="the check's episodes split over this many seeds; the held-out cells' loss may "
+        "rise by at most one standard error over them",
+    )
     fitting.add_argument("--seed", type=int, default=0)
     fitting.add_argument(
         "--scan",

@@ -279,6 +279,26 @@ def summarize(totals):
     return result
 
 
+def pool(rows):
+    """One row of several rows' episodes: `summarize` of their totals summed."""
+
+    def total(field):
+        return np.sum([np.asarray(row[field], np.float64) * row["episodes"] for row in rows], 0)
+
+    return summarize(
+        {
+            "outcomes": np.rint([total(name) for name in OUTCOMES]),
+            "cycles": total("cycles"),
+            "steps": total("steps"),
+            "team_view": np.sum([row["team_view"] for row in rows], axis=0),
+            "actions": np.sum([row["actions"] for row in rows], axis=0),
+            "end_zones": np.sum(
+                [[row["end_zones"][name] for name in OUTCOMES] for row in rows], axis=0
+            ),
+        }
+    )
+
+
 def kickable_runs(able_to_kick):
     """Lengths of the runs of consecutive steps in which the agent could kick, in one
     episode's sequence of booleans: how many cycles a shot or pass keeps the ball."""

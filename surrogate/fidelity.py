@@ -269,13 +269,19 @@ def page(reference, fit, policies=None, current=None):
         "Accepted: the surrogate plays these values."
         if fit["accepted"]
         else "Rejected: on the fresh check the candidate raised the loss, met the targets in "
-        "fewer cells or raised the held-out cells' loss, so the surrogate plays its designed "
-        "values."
+        "fewer cells or raised the held-out cells' loss by more than one standard error over "
+        "the check's seeds, so the surrogate plays its designed values."
     ) + (
         f" Cells meeting every target: {designed['cells_met']} designed, "
         f"{fitted_['cells_met']} fitted; held-out cells' loss {designed['held_out_loss']:.1f} "
         f"designed, {fitted_['held_out_loss']:.1f} fitted."
     )
+    change = fit_meta["check_summary"].get("held_out_change")
+    if change:
+        verdict += (
+            f" Its change over {change['seeds']} check seeds: {change['mean']:+.1f} "
+            f"(standard error {change['standard_error']:.1f})."
+        )
     lines = [
         "# The surrogate and its fidelity to real HFO",
         "",

@@ -29,7 +29,7 @@ import numpy as np
 import optax
 from tqdm import tqdm
 
-from surrogate import actions, defense, fidelity, fitted, styles, team_view
+from surrogate import actions, calibration, defense, fidelity, fitted, styles, team_view
 from surrogate.env import EnvParams
 
 FIT_PATH = fitted.FIT_PATH
@@ -355,34 +355,73 @@ def search(
     return np.asarray(values, np.float64), history
 
 
+def check(values, formations, reference, episodes, key):
+    """The designed values' and `values`' rows for every cell, held-out ones too, on the same
+    `episodes` fresh episodes: {cell: [designed row, fitted row]}."""
+    sources = [(designed_values(), None), (values, formations)]
+    rows = [{} for _ in sources]
+    for (candidate, formations_), rows_ in zip(sources, rows, strict=True):
+        for held_out in (False, True):
+            rows_.update(
+                measure(candidate, reference, episodes, key, held_out, formations=formations_)
+            )
+    return {cell: [rows[0][cell][0], rows[1][cell][0]] for cell in rows[0]}
+
+
+def held_out_loss(rows, reference):
+    """Mean `outcome_loss` of the held-out cells among `rows` ({cell: row})."""
+    held = [
+        outcome_loss(reference["cells"][t][p], row)
+        for (t, p), row in rows.items()
+        if reference["cells"][t][p].get("held_out")
+    ]
+    return float(np.mean(held)) if held else 0.0
+
+
 def check_summary(check, reference, source):
     """Of a fit's `check` rows from `source` ("designed" or "fitted"): how many cells (held-out
     ones too) meet every target (`fidelity.compare`), and the mean `outcome_loss` of the cells
     held out of the fit."""
-    met, held_out = 0, []
-    for name, rows in check.items():
-        teammate, policy = name.split("/")
-        real = reference["cells"][teammate][policy]
-        met += all(ok for *_, ok in fidelity.compare(real, rows[source]).values())
-        if real.get("held_out"):
-            held_out.append(outcome_loss(real, rows[source]))
-    return {"cells_met": met, "held_out_loss": float(np.mean(held_out)) if held_out else 0.0}
+    rows = {tuple(name.split("/")): per_source[source] for name, per_source in check.items()}
+    met = sum(
+        all(ok for *_, ok in fidelity.compare(reference["cells"][t][p], row).values())
+        for (t, p), row in rows.items()
+    )
+    return {"cells_met": met, "held_out_loss": held_out_loss(rows, reference)}
+
+
+def held_out_change(fit, summary):
+    """The held-out loss's change, fitted minus designed: the mean over the check's seeds
+    and its standard error (0 with one seed: the pooled check's change)."""
+    by_seed = fit["meta"]["loss"].get("held_out_by_seed")
+    if by_seed is None or len(by_seed["designed"]) < 2:
+        change = summary["fitted"]["held_out_loss"] - summary["designed"]["held_out_loss"]
+        return {"mean": change, "standard_error": 0.0, "seeds": 1}
+    changes = np.subtract(by_seed["fitted"], by_seed["designed"])
+    return {
+        "mean": float(np.mean(changes)),
+        "standard_error": float(np.std(changes, ddof=1) / np.sqrt(len(changes))),
+        "seeds": len(changes),
+    }
 
 
 def decide(fit, reference):
     """Apply the search's candidate (`values`, what the surrogate plays) only if the fresh
     check says it lowers the loss over the fitted cells, meets the targets in at least as many
-    cells, and does not raise the loss of the cells held out of the fit (a fit that learns its
-    policies by heart); otherwise the surrogate stays as designed (`values` empty)."""
+    cells, and raises the loss of the cells held out of the fit (a fit that learns its
+    policies by heart) by no more than one standard error over the check's seeds (a single
+    check seed moves a candidate's held-out loss by +-5); otherwise the surrogate stays as
+    designed (`values` empty)."""
     loss = fit["meta"]["loss"]
     summary = {s: check_summary(fit["check"], reference, s) for s in ("designed", "fitted")}
     designed, fitted_ = summary["designed"], summary["fitted"]
+    change = held_out_change(fit, summary)
     accepted = (
         loss["fitted"] < loss["designed"]
         and fitted_["cells_met"] >= designed["cells_met"]
-        and fitted_["held_out_loss"] <= designed["held_out_loss"]
+        and change["mean"] <= change["standard_error"]
     )
-    meta = {**fit["meta"], "check_summary": summary}
+    meta = {**fit["meta"], "check_summary": {**summary, "held_out_change": change}}
     return {
         **fit,
         "meta": meta,
@@ -403,11 +442,12 @@ def run(
     scan_fields=(),
     scan_points=5,
     held_fields=(),
+    check_seeds=4,
 ):
     """`otlpp fit`: the formations, a coarse scan of `scan_fields` (`scan`), the search from
     there (`held_fields` kept as designed), the formations again at the search's values;
-    check before and after on `check_episodes` fresh episodes per cell (held-out cells too),
-    write the fit file, and print the table."""
+    check before and after on `check_episodes` fresh episodes per cell (held-out cells too)
+    split over `check_seeds` seeds, write the fit file, and print the table."""
     reference = fidelity.load_reference(reference_path)
     key = jax.random.key(seed + 2)
     formations, formation_history = fit_formations(
@@ -438,15 +478,18 @@ def run(
         )
         formation_history += more
     check_key = jax.random.key(seed + 1)
-    rows_before = measure(designed_values(), reference, check_episodes, check_key)
-    rows_before.update(
-        measure(designed_values(), reference, check_episodes, check_key, held_out=True)
-    )
-    rows_after = measure(best, reference, check_episodes, check_key, formations=formations)
-    rows_after.update(
-        measure(best, reference, check_episodes, check_key, held_out=True, formations=formations)
-    )
-    rows = {cell: [rows_before[cell][0], rows_after[cell][0]] for cell in rows_before}
+    by_seed = [
+        check(best, formations, reference, -(-check_episodes // check_seeds), key_)
+        for key_ in (jax.random.fold_in(check_key, s) for s in range(check_seeds))
+    ]
+    rows = {
+        cell: [calibration.pool([r[cell][i] for r in by_seed]) for i in (0, 1)]
+        for cell in by_seed[0]
+    }
+    held_out_by_seed = {
+        source: [held_out_loss({c: r[c][i] for c in r}, reference) for r in by_seed]
+        for i, source in enumerate(("designed", "fitted"))
+    }
     before = {cell: per[0] for cell, per in rows.items()}
     after = {cell: per[1] for cell, per in rows.items()}
     fitted_cells = {
@@ -482,6 +525,7 @@ def run(
                 "designed": float(loss_before),
                 "fitted": float(loss_after),
                 "check_episodes_per_cell": check_episodes,
+                "held_out_by_seed": held_out_by_seed,
             },
             "free": {
                 "styles": [
@@ -516,11 +560,17 @@ def run(
     Path(out_path).write_text(json.dumps(fit, indent=1) + "\n")
     print(fidelity.report(reference, {"surrogate as designed": before, "surrogate fitted": after}))
     print(f"loss (mean over fitted cells): designed {loss_before:.2f}, fitted {loss_after:.2f}")
-    for source, summary in fit["meta"]["check_summary"].items():
+    summaries = fit["meta"]["check_summary"]
+    for source in ("designed", "fitted"):
         print(
-            f"{source}: {summary['cells_met']} cells meet every target, "
-            f"held-out cells' loss {summary['held_out_loss']:.2f}"
+            f"{source}: {summaries[source]['cells_met']} cells meet every target, "
+            f"held-out cells' loss {summaries[source]['held_out_loss']:.2f}"
         )
+    change = summaries["held_out_change"]
+    print(
+        f"held-out loss change over {change['seeds']} check seeds: {change['mean']:+.2f} "
+        f"(standard error {change['standard_error']:.2f}; accepted only if at most 1 SE)"
+    )
     if not fit["accepted"]:
         print(f"the candidate is no better: {out_path} keeps the designed values")
     return fit

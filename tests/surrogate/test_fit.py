@@ -8,7 +8,7 @@ import jax
 import numpy as np
 import pytest
 
-from surrogate import actions, defense, fidelity, fit, fitted, styles
+from surrogate import actions, calibration, defense, fidelity, fit, fitted, styles
 
 TEAMMATE, POLICY = "base", "scripted"
 
@@ -119,6 +119,8 @@ def test_committed_fit_is_what_the_surrogate_plays():
         (["--episodes", "0"], "--episodes must be positive, got 0"),
         (["--scan", "helios.shot_range"], "--scan: unknown field helios.shot_range; valid: "),
         (["--scan", "helios.shot_safety", "--scan-points", "1"], "--scan-points must be >= 2"),
+        (["--check-seeds", "0"], "--check-seeds must be positive, got 0"),
+        (["--check-episodes", "3", "--check-seeds", "4"], "--check-seeds 4 is more than"),
         (["--hold", "defence"], "--hold: unknown field or group defence; valid: agent2d, "),
         (["--hold", "aut"], "--hold: unknown field or group aut"),
         (
@@ -196,24 +198,31 @@ def _check_row(goal, cycles=100.0):
     }
 
 
+_REAL = {**_check_row(0.5), "held_out": False}
+_HELD_OUT = {**_REAL, "held_out": True}
+_REFERENCE = {
+    "meta": {},
+    "cells": {"base": {"noop": _REAL, "scripted": _REAL, "chaser": _HELD_OUT}},
+}
+
+
+def _fit_file(designed, fitted_, loss_designed=10.0, loss_fitted=5.0, held_out_by_seed=None):
+    """A fit file whose check has these goal fractions for noop, scripted and (held out)
+    chaser, designed and fitted."""
+    check = {
+        f"base/{policy}": {"designed": _check_row(d), "fitted": _check_row(f)}
+        for policy, d, f in zip(("noop", "scripted", "chaser"), designed, fitted_, strict=True)
+    }
+    loss = {"designed": loss_designed, "fitted": loss_fitted}
+    if held_out_by_seed is not None:
+        loss["held_out_by_seed"] = held_out_by_seed
+    return {"meta": {"loss": loss}, "check": check, "candidate": {"agent2d": {"x": 1.0}}}
+
+
 def test_a_candidate_is_kept_only_if_it_is_better_everywhere_the_check_looks():
     """decide: a lower loss is rejected if it meets the targets in fewer cells, or if it
     raises the loss of the cells held out of the fit."""
-    real = {**_check_row(0.5), "held_out": False}
-    held_out = {**real, "held_out": True}
-    reference = {
-        "meta": {},
-        "cells": {"base": {"noop": real, "scripted": real, "chaser": held_out}},
-    }
-
-    def fit_file(designed, fitted_, loss_designed=10.0, loss_fitted=5.0):
-        check = {
-            f"base/{policy}": {"designed": _check_row(d), "fitted": _check_row(f)}
-            for policy, d, f in zip(("noop", "scripted", "chaser"), designed, fitted_, strict=True)
-        }
-        loss = {"designed": loss_designed, "fitted": loss_fitted}
-        return {"meta": {"loss": loss}, "check": check, "candidate": {"agent2d": {"x": 1.0}}}
-
+    reference, fit_file, held_out = _REFERENCE, _fit_file, _HELD_OUT
     better = fit.decide(fit_file((0.5, 0.3, 0.4), (0.5, 0.52, 0.45)), reference)
     assert better["accepted"] and better["values"] == {"agent2d": {"x": 1.0}}
     summary = better["meta"]["check_summary"]
@@ -227,3 +236,56 @@ def test_a_candidate_is_kept_only_if_it_is_better_everywhere_the_check_looks():
     assert not held_out_worse["accepted"]
     higher = fit.decide(fit_file((0.5, 0.3, 0.4), (0.5, 0.5, 0.45), 5.0, 10.0), reference)
     assert not higher["accepted"]
+
+
+def test_the_held_out_gate_allows_one_standard_error_over_the_check_seeds():
+    """decide with a check over several seeds: a held-out rise within one standard error of
+    the seeds' changes is accepted, a larger one rejected (the SE computed here by hand)."""
+    designed = [10.0, 14.0, 9.0, 12.0]
+    noisy = [12.0, 12.0, 11.5, 11.0]  # changes +2, -2, +2.5, -1: mean .375, SE 1.11
+    changes = np.subtract(noisy, designed)
+    se = np.sqrt(np.sum((changes - changes.mean()) ** 2) / 3 / 4)
+    worse = list(np.add(noisy, 2 * se))  # the same spread, shifted up by 2 SE
+    # The pooled check alone would reject both: its held-out cell is worse after the fit.
+    pooled = ((0.5, 0.3, 0.45), (0.5, 0.52, 0.4))
+    within = fit.decide(
+        _fit_file(*pooled, held_out_by_seed={"designed": designed, "fitted": noisy}), _REFERENCE
+    )
+    change = within["meta"]["check_summary"]["held_out_change"]
+    assert change["seeds"] == 4
+    assert change["mean"] == pytest.approx(changes.mean())
+    assert change["standard_error"] == pytest.approx(se)
+    assert within["accepted"]
+    beyond = fit.decide(
+        _fit_file(*pooled, held_out_by_seed={"designed": designed, "fitted": worse}), _REFERENCE
+    )
+    assert beyond["meta"]["check_summary"]["held_out_change"]["mean"] > se
+    assert not beyond["accepted"] and beyond["values"] == {}
+    assert not fit.decide(_fit_file(*pooled), _REFERENCE)["accepted"]
+
+
+def test_pooling_check_rows_is_playing_their_episodes_as_one():
+    """calibration.pool of two rows: episode-weighted fractions and lengths, summed counts."""
+    rows = [
+        {
+            **_check_row(0.5, 90.0),
+            "episodes": 100,
+            "team_view": [1.0, 2.0],
+            "actions": [3, 0],
+            "end_zones": {o: [1, 0] for o in fit.OUTCOMES},
+        },
+        {
+            **_check_row(0.2, 120.0),
+            "episodes": 300,
+            "team_view": [4.0, 0.5],
+            "actions": [1, 2],
+            "end_zones": {o: [0, 2] for o in fit.OUTCOMES},
+        },
+    ]
+    pooled = calibration.pool(rows)
+    assert pooled["episodes"] == 400
+    assert pooled["goal"] == pytest.approx((0.5 * 100 + 0.2 * 300) / 400)
+    assert pooled["captured"] == pytest.approx((0.3 * 100 + 0.6 * 300) / 400)
+    assert pooled["cycles"] == pytest.approx((90 * 100 + 120 * 300) / 400)
+    assert pooled["team_view"] == [5.0, 2.5] and pooled["actions"] == [4, 2]
+    assert pooled["end_zones"]["goal"] == [1, 2]
