@@ -15,6 +15,9 @@ from surrogate.features import AGENT, OPPONENTS, TEAMMATE
 A = task.Action
 PASS_END_SPEED = 1.5  # HFO's PASS: agent2d's forced pass arrives at 1.5 m/cycle
 MOVE_DISTANCE = 10.0
+# The agent's ShootGenerator searches whenever it can kick this near the goal (DRIBBLE's
+# doShoot, the intercept neck: consider_shot_distance), and on every SHOOT.
+SHOT_SEARCH_DISTANCE = 30.0
 
 
 @struct.dataclass
@@ -38,10 +41,29 @@ ACTION_BOUNDS = {
 FITTED_ACTIONS = ActionParams().replace(**fitted.values().get("actions", {}))
 
 
-def agent_command(action, state, intercept_points, shot, params):
+def shoot_target(action, state, courses):
+    """(where HFO's SHOOT kicks this cycle, the agent's `shot_memory` after it), from this
+    cycle's `controllers.shot_courses`. With a safe course SHOOT kicks for the safest; with
+    none, for the first safe course of the last search that found one: Agent::doSmartKick
+    dereferences min_element of an empty course list, which reads the vector's stale first
+    element. The agent's process, and so the memory, lasts across trials. On real base x
+    chaser's unsafe shots the kick crosses the line a median 0.9 m from the remembered course
+    and 2.5 m from the safest one (75 shots, 2026-12-18)."""
+    targets, margins = courses
+    best, _ = controllers.best_course(targets, margins)
+    first_safe, any_safe = controllers.first_safe_course(targets, margins)
+    me = state.pos[AGENT]
+    kickable = physics.norm(state.ball_pos - me) <= task.KICKABLE_AREA
+    near_goal = physics.norm(jnp.array(task.GOAL_CENTRE) - me) <= SHOT_SEARCH_DISTANCE
+    searched = kickable & (near_goal | (action == A.SHOOT))
+    memory = jnp.where(searched & any_safe, first_safe, state.shot_memory)
+    return jnp.where(any_safe, best, memory), memory
+
+
+def agent_command(action, state, intercept_points, shot_target, params):
     """(turn, dash, kick velocity, kicks, dribble kick) of the agent for a resolved `action`
-    (traced int); `shot` is this cycle's `controllers.best_shot` (target, margin), `params`
-    ActionParams. HFO's SHOOT kicks for the safest course, however unsafe."""
+    (traced int); `shot_target` is where SHOOT kicks (`shoot_target`), `params`
+    ActionParams."""
     pos, ball = state.pos, state.ball_pos
     me, mate = pos[AGENT], pos[TEAMMATE]
     opponents = pos[jnp.array(OPPONENTS)]
@@ -50,7 +72,7 @@ def agent_command(action, state, intercept_points, shot, params):
     # HFO's DRIBBLE never shoots: its doPreprocess may kick for a shot (or a force kick), but
     # the short dribble of its action chain comes after and replaces that command (rcsc's
     # ActionEffector keeps the last body command).
-    shot = physics.unit(physics.heading(shot[0] - ball)) * physics.BALL_SPEED_MAX
+    shot = physics.unit(physics.heading(shot_target - ball)) * physics.BALL_SPEED_MAX
     defenders = jnp.array(OPPONENTS)
     dribbler = (me, state.vel[AGENT], state.body[AGENT])
     defence = (opponents, state.vel[defenders], state.body[defenders])

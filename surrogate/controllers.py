@@ -245,9 +245,9 @@ def reach_steps(pos, vel, body, point, cycle, control, dist_thr):
     return dashes + turns + (turns > 0), distance
 
 
-def best_shot(ball_pos, pos, vel, body, control_areas, num_targets=9, horizon=16):
-    """The shot course (target on the goal line, at full speed) agent2d's ShootGenerator
-    rates safest, and its margin: the fewest steps (`reach_steps`) any defender has to spare
+def shot_courses(ball_pos, pos, vel, body, control_areas, num_targets=9, horizon=16):
+    """agent2d's ShootGenerator courses (targets on the goal line from its lowest y up, at full
+    speed) and each one's margin: the fewest steps (`reach_steps`) any defender has to spare
     reaching the ball's path before it crosses the line; positive when neither reaches it, as
     agent2d requires of a shot. `pos`, `vel`, `body` and `control_areas` (catch area, kickable
     area) are the goalie's and the defender's, in that order: the goalie must reach the path
@@ -282,9 +282,25 @@ def best_shot(ball_pos, pos, vel, body, control_areas, num_targets=9, horizon=16
         jnp.abs(pos[:, 1]) <= rules.PENALTY_AREA_HALF_WIDTH
     )
     counted = before_line[..., None] & (ahead & watched)[:, None, :]
-    margin = jnp.min(jnp.where(counted, spare, jnp.inf), axis=(1, 2))
-    best = jnp.argmax(margin)
-    return targets[best], jnp.minimum(margin[best], NO_DEFENDER_MARGIN)
+    return targets, jnp.min(jnp.where(counted, spare, jnp.inf), axis=(1, 2))
+
+
+def best_course(targets, margins):
+    """Of `shot_courses`, the one agent2d rates safest: (target, margin)."""
+    best = jnp.argmax(margins)
+    return targets[best], jnp.minimum(margins[best], NO_DEFENDER_MARGIN)
+
+
+def first_safe_course(targets, margins):
+    """Of `shot_courses`, the first safe one from the lowest y up (agent2d's ShootGenerator
+    keeps its safe courses in that order), and whether there is one."""
+    safe = margins > 0.0
+    return targets[jnp.argmax(safe)], jnp.any(safe)
+
+
+def best_shot(ball_pos, pos, vel, body, control_areas, num_targets=9):
+    """The safest course (`best_course`) of the ball's `shot_courses`: (target, margin)."""
+    return best_course(*shot_courses(ball_pos, pos, vel, body, control_areas, num_targets))
 
 
 def _pass_step(distance, min_step, extra_steps, min_receive, max_receive):

@@ -55,6 +55,9 @@ class EnvState:
     # kicks is one decision (`teammate.teammate_command`):
     mate_draw: jax.Array  # its pass draw
     mate_shooting: jax.Array  # it began a shot
+    # The agent's last safe shot course (`actions.shoot_target`); kept across trials, as the
+    # agent's process is.
+    shot_memory: jax.Array  # (2,)
 
 
 def _check_key(key):
@@ -98,14 +101,16 @@ def _simulate_cycle(key, state, agent_action, params):
     defenders = jnp.array([GOALIE, DEFENDER])
     points, cycles = controllers.intercepts(state.pos, state.ball_pos, state.ball_vel)
     # The best shot depends only on the ball and the defenders: one search serves both shooters.
-    shot = controllers.best_shot(
+    courses = controllers.shot_courses(
         state.ball_pos,
         state.pos[defenders],
         state.vel[defenders],
         state.body[defenders],
         defense.REACH_RADII,
     )
-    agent = actions.agent_command(agent_action, state, points, shot, params.agent)
+    shot = controllers.best_course(*courses)
+    shot_target, shot_memory = actions.shoot_target(agent_action, state, courses)
+    agent = actions.agent_command(agent_action, state, points, shot_target, params.agent)
     mate = teammate.teammate_command(state, params.style, points, cycles, shot)
     goalie = defense.goalie_command(state, params.defense, points, cycles)
     defender = defense.defender_command(state, params.defense, points, cycles)
@@ -158,6 +163,7 @@ def _simulate_cycle(key, state, agent_action, params):
         untouched=untouched,
         mate_draw=jnp.where(mate[3], state.mate_draw, jax.random.uniform(draw_key)),
         mate_shooting=mate[3] & mate[4],
+        shot_memory=shot_memory,
     )
     return state, status
 
@@ -199,6 +205,7 @@ class HalfField2v2:
             last_action_ok=jnp.ones((), bool),
             mate_draw=jax.random.uniform(draw_key),
             mate_shooting=jnp.zeros((), bool),
+            shot_memory=jnp.array(task.GOAL_CENTRE, jnp.float32),
         )
         return observe(state)[0], state
 
@@ -241,6 +248,7 @@ class HalfField2v2:
         terminated = done & ~truncated
         reset_obs, reset_state = self._reset(reset_key, params)
         next_state = jax.tree.map(lambda r, s: jnp.where(done, r, s), reset_state, state)
+        next_state = next_state.replace(shot_memory=state.shot_memory)
         next_obs = jnp.where(done, reset_obs, obs)
         info = {
             "status": status,

@@ -117,6 +117,7 @@ def make_state(
     untouched=0,
     take_time=0,
     mate_draw=0.5,
+    shot_memory=(52.5, 0.0),
 ):
     """One EnvState with the dtypes of `env.reset`'s (players still, full stamina)."""
     return surrogate.EnvState(
@@ -135,6 +136,7 @@ def make_state(
         last_action_ok=jnp.ones((), bool),
         mate_draw=jnp.asarray(mate_draw, jnp.float32),
         mate_shooting=jnp.zeros((), bool),
+        shot_memory=jnp.asarray(shot_memory, jnp.float32),
     )
 
 

@@ -167,8 +167,8 @@ def test_hfo_dribble_holds_the_ball_when_every_dribble_is_unsafe(sim):
     ball, positions = (30.6, 0.0), ((30.0, 0.0), (5.0, 30.0), (32.0, 0.0), (31.8, 1.2))
     state = sim.make_state(ball, pos=positions)
     points = jnp.tile(jnp.asarray(ball), (4, 1))
-    no_shot = (jnp.array([52.5, 0.0]), jnp.float32(-5.0))
-    out = actions.agent_command(A.SHORT_DRIBBLE, state, points, no_shot, actions.ActionParams())
+    shot_target = jnp.array([52.5, 0.0])
+    out = actions.agent_command(A.SHORT_DRIBBLE, state, points, shot_target, actions.ActionParams())
     assert bool(out[3]) and not bool(out[4])  # a kick, but not a dribble kick (no run after)
     parked = jnp.asarray(ball) + out[2]  # where the kick wants the ball next cycle
     assert float(parked[0]) < positions[0][0]  # behind the agent, away from the defence

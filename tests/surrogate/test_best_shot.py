@@ -19,7 +19,7 @@ from agent2d_port import (
 )
 
 from otlpp_jax import task
-from surrogate import controllers, defense
+from surrogate import actions, controllers, defense
 
 
 def _reaches(ball, velocity, reach_step, pos, vel, body, goalie):
@@ -123,3 +123,84 @@ def test_the_margin_counts_a_turn_for_a_goalie_facing_away_from_the_course():
         ball, pos, still, jnp.array([facing_far_post, 0.0]), defense.REACH_RADII
     )
     assert float(turning) - float(ready) > 1.0
+
+
+def test_the_first_safe_course_is_the_lowest_one_with_a_positive_margin():
+    """`first_safe_course` against a plain loop over the courses (lowest y first)."""
+    rng = np.random.default_rng(3)
+    targets = jnp.asarray(_targets(np.array([40.0, 0.0])))
+    for margins in rng.choice(
+        [-2.0, -1.0, 0.0, 1.0, 2.0], size=(200, 9), p=[0.3, 0.2, 0.2, 0.2, 0.1]
+    ):
+        target, any_safe = controllers.first_safe_course(targets, jnp.asarray(margins))
+        safe = [i for i in range(9) if margins[i] > 0]
+        assert bool(any_safe) == bool(safe)
+        if safe:
+            np.testing.assert_allclose(target, targets[safe[0]])
+
+
+A = task.Action
+# The agent with the ball 12.5 m from goal: every course unsafe (goalie and defender just
+# ahead), or only the middle ones safe (first safe: y = 0; safest: just above it).
+AGENT_AT, BALL_AT = (39.4, 0.0), (40.0, 0.0)
+BLOCKED = (AGENT_AT, (5.0, 30.0), (42.5, 0.0), (41.5, 1.5))
+GAP = (AGENT_AT, (5.0, 30.0), (42.0, -1.0), (42.0, 1.0))
+FACING_BALL = (0.0, 0.0, math.pi, math.pi)
+
+
+def _courses(positions):
+    return controllers.shot_courses(
+        jnp.asarray(BALL_AT),
+        jnp.asarray(positions[2:]),
+        jnp.zeros((2, 2)),
+        jnp.asarray(FACING_BALL[2:]),
+        defense.REACH_RADII,
+    )
+
+
+def _state(sim, positions, memory):
+    return sim.make_state(BALL_AT, pos=positions, body=FACING_BALL, shot_memory=memory)
+
+
+def test_shoot_with_no_safe_course_kicks_for_the_remembered_course(sim):
+    """HFO's SHOOT with no safe course reads a stale course (Agent::doSmartKick), and a
+    search that finds none leaves the memory as it was."""
+    for memory in ((52.5, -5.0), (52.5, 5.0)):
+        target, after = actions.shoot_target(
+            A.SHOOT, _state(sim, BLOCKED, memory), _courses(BLOCKED)
+        )
+        np.testing.assert_allclose(target, memory)
+        np.testing.assert_allclose(after, memory)
+
+
+def test_a_search_with_a_safe_course_shoots_the_safest_and_remembers_the_first(sim):
+    targets, margins = _courses(GAP)
+    first, best = int(np.argmax(np.asarray(margins) > 0)), int(np.argmax(margins))
+    assert first != best  # the two courses differ here
+    state = _state(sim, GAP, (52.5, -5.0))
+    target, memory = actions.shoot_target(A.SHOOT, state, (targets, margins))
+    np.testing.assert_allclose(target, targets[best])
+    np.testing.assert_allclose(memory, targets[first])
+    # The env keeps it: one SHOOT cycle later the state remembers the first safe course.
+    after = sim.run_step([state], [A.SHOOT])[1]
+    np.testing.assert_allclose(after.shot_memory[0], targets[first], atol=1e-5)
+
+
+def test_the_env_shoots_for_the_remembered_course(sim):
+    """With no safe course the ball leaves on the remembered course's side: the same
+    episodes (same keys) differ only in the memory; three SHOOTs (the smart kick's kicks)."""
+    states = [_state(sim, BLOCKED, m) for m in ((52.5, -5.0), (52.5, 5.0))]
+    for step in range(3):
+        keys = jnp.stack([jax.random.key(step)] * 2)
+        after = sim.run_step(states, [A.SHOOT] * 2, keys=keys)[1]
+        states = [jax.tree.map(lambda x, i=i: jnp.asarray(x[i]), after) for i in range(2)]
+    assert after.ball_vel[0, 1] < after.ball_vel[1, 1] - 0.2
+
+
+def test_the_shot_memory_lasts_across_trials(sim):
+    """The agent's process outlives a trial, and so does its stale course."""
+    ending = sim.make_state(BALL_AT, cycle=sim.style_params("agent2d").max_cycles - 1)
+    ending = ending.replace(shot_memory=jnp.asarray((52.5, -5.0)))
+    after = sim.run_step([ending], [A.NOOP])[1]
+    assert int(after.cycle[0]) == 0  # the trial ended and a new one began
+    np.testing.assert_allclose(after.shot_memory[0], (52.5, -5.0))

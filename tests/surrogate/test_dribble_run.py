@@ -25,9 +25,9 @@ def _state(sim, positions, dribbling):
 def test_the_agent_kicks_then_runs_after_the_ball(sim, action):
     points = jnp.tile(jnp.asarray(BALL), (4, 1))
     params = actions.ActionParams()
-    fresh = actions.agent_command(action, _state(sim, POSITIONS, (0, 0)), points, SHOT, params)
+    fresh = actions.agent_command(action, _state(sim, POSITIONS, (0, 0)), points, SHOT[0], params)
     assert bool(fresh[3]) and bool(fresh[4])  # kicks, and it is a dribble kick
-    running = actions.agent_command(action, _state(sim, POSITIONS, (2, 0)), points, SHOT, params)
+    running = actions.agent_command(action, _state(sim, POSITIONS, (2, 0)), points, SHOT[0], params)
     assert not bool(running[3]) and not bool(running[4])  # no kick while it runs
     assert float(running[1]) > 0.0  # it dashes after the ball instead
 
@@ -59,7 +59,7 @@ def test_hfo_dribble_dribbles_even_with_a_safe_shot(sim):
     ball, positions = (40.0, 0.0), ((39.4, 0.0), (5.0, 30.0), (52.0, 0.0), (45.0, 30.0))
     state = sim.make_state(ball, pos=positions)
     points = jnp.tile(jnp.asarray(ball), (4, 1))
-    safe_shot = (jnp.array([52.5, 3.0]), jnp.float32(5.0))
+    safe_shot = jnp.array([52.5, 3.0])
     params = actions.ActionParams()
     dribble = actions.agent_command(A.SHORT_DRIBBLE, state, points, safe_shot, params)
     assert bool(dribble[4]) and float(jnp.linalg.norm(dribble[2])) < 1.5
