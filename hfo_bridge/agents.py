@@ -20,7 +20,7 @@ import numpy as np
 
 from otlpp_jax import beliefs as beliefs_lib
 from otlpp_jax import dqn, loop, replay, task, transfer
-from surrogate import team_view
+from surrogate import defense_view, team_view
 
 METHODS = ("policy", "plastic", "otlpp", "scratch")
 BALL_XY = (
@@ -114,25 +114,29 @@ class FunctionAgent:
 
 class RecordingAgent:
     """Any agent, recording per episode what `surrogate.fidelity` compares: the
-    `surrogate.team_view` sums of its in-trial transitions, how often each action was chosen,
-    and where the ball was when the trial ended (metres), all added to the episode's record."""
+    `surrogate.team_view` sums of its in-trial transitions, the `surrogate.defense_view` sums
+    of their first observations, how often each action was chosen, and where the ball was
+    when the trial ended (metres), all added to the episode's record."""
 
     def __init__(self, agent):
         self.agent = agent
         self._reset()
 
     def _reset(self):
-        self.states, self.next_states = [], []
+        self.states, self.next_states, self.features = [], [], []
+        self.last_features = None
         self.actions = np.zeros(task.NUM_ACTIONS, np.int64)
         self.end_ball = None
 
     def act(self, obs, features):
+        self.last_features = np.asarray(features, np.float32)
         return self.agent.act(obs, features)
 
     def warmup(self):
         self.agent.warmup()
         obs = _dummy(task.NUM_FEATURES)
         team_view.episode_sums([obs], [obs])
+        defense_view.episode_sums([_dummy(task.NUM_HFO_FEATURES)])
 
     def observe(self, obs, action, reward, next_obs, terminated, truncated, done, key):
         self.agent.observe(obs, action, reward, next_obs, terminated, truncated, done, key)
@@ -144,14 +148,21 @@ class RecordingAgent:
         else:
             self.states.append(np.asarray(obs, np.float32))
             self.next_states.append(np.asarray(next_obs, np.float32))
+            self.features.append(self.last_features)
 
     def summary(self):
         if self.states:
             view = team_view.episode_sums(self.states, self.next_states)
         else:
             view = [0.0] * team_view.NUM_TERMS
+        defence = (
+            defense_view.episode_sums(self.features)
+            if self.features
+            else [0.0] * defense_view.NUM_TERMS
+        )
         record = {
             "team_view": [round(v, 5) for v in view],
+            "defense_view": [round(v, 5) for v in defence],
             "actions": self.actions.tolist(),
             "end_ball": self.end_ball,
         }

@@ -28,7 +28,7 @@ from hfo_bridge.validate import (
     summarize,
     wilson_interval,
 )
-from surrogate import calibration, fidelity, team_view
+from surrogate import calibration, defense_view, fidelity, team_view
 
 OUTCOME_NAMES = {status.name: name for name, status in calibration.OUTCOMES.items()}
 
@@ -82,6 +82,12 @@ def reference_cell(records, policy):
         counts[OUTCOME_NAMES[record["status"]]] += 1
     n = len(records)
     cycles = np.array([r["cycles"] for r in records], np.float64)
+    # Records from before 2026-12-18 have no defence view: the cell then has none.
+    defence = (
+        {"defense_view": np.sum([r["defense_view"] for r in records], 0).round(3).tolist()}
+        if all("defense_view" in r for r in records)
+        else {}
+    )
     return {
         "episodes": n,
         **{name: count / n for name, count in counts.items()},
@@ -92,6 +98,7 @@ def reference_cell(records, policy):
         "actions": np.sum([r["actions"] for r in records], axis=0).tolist(),
         "team_view": np.sum([r["team_view"] for r in records], axis=0).round(3).tolist(),
         "held_out": policy in calibration.HELD_OUT_POLICIES,
+        **defence,
     }
 
 
@@ -152,6 +159,7 @@ def calibrate(args):
                 "moves": team_view.MOVES,
                 "formation_inputs": team_view.FORMATION_INPUTS,
             },
+            "defense_view": {"variables": defense_view.VARIABLES},
         },
         "cells": {},
     }

@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from otlpp_jax import task
-from surrogate import team_view
+from surrogate import defense_view, team_view
 from surrogate.env import observe
 
 A = task.Action
@@ -159,7 +159,8 @@ def play(
     """The first `episodes_per_env` episodes of every env, each env with its own `params`
     (leaves with a leading env axis). Returns per env (leading axis) a dict: `outcomes`, how
     many ended in each of OUTCOMES; `cycles` and `steps`, their total length; `team_view`,
-    the sums of their in-trial transitions; `actions`, how often each action was chosen;
+    the sums of their in-trial transitions; `defense_view`, the defence's (`defense_view`);
+    `actions`, how often each action was chosen;
     `end_zones`, per outcome how many ended with the ball in each of END_ZONE_EDGES' zones.
 
     `policy(key, hfo_features)` acts, or `policy(policy_params, key, hfo_features)` when
@@ -202,6 +203,7 @@ def play(
             "cycles": jnp.where(ended, info["episode_cycles"], 0),
             "steps": jnp.where(ended, info["episode_steps"], 0),
             "team_view": jnp.where(in_trial[:, None], terms, 0.0),
+            "defense_view": jnp.where(in_trial[:, None], defense_view.terms(features), 0.0),
             "actions": jax.nn.one_hot(actions, task.NUM_ACTIONS, dtype=jnp.int32)
             * counting[:, None],
             "end_zones": outcome[:, :, None] * zone[:, None, :],
@@ -215,6 +217,7 @@ def play(
         "cycles": zeros,
         "steps": zeros,
         "team_view": jnp.zeros((num_envs, team_view.NUM_TERMS), jnp.float32),
+        "defense_view": jnp.zeros((num_envs, defense_view.NUM_TERMS), jnp.float32),
         "actions": jnp.zeros((num_envs, task.NUM_ACTIONS), jnp.int32),
         "end_zones": jnp.zeros((num_envs, len(OUTCOMES), len(END_ZONE_EDGES) + 1), jnp.int32),
     }
@@ -260,8 +263,8 @@ def outcomes(
 
 def summarize(totals):
     """The fidelity row of pooled episodes (`play`'s totals summed over envs): outcome
-    fractions, mean cycles and steps, and the pooled team-view sums, action counts and end
-    zones."""
+    fractions, mean cycles and steps, and the pooled team-view and defence-view sums, action
+    counts and end zones."""
     episodes = int(np.sum(totals["outcomes"]))
     fractions = np.asarray(totals["outcomes"]) / max(episodes, 1)
     result = {name: float(f) for name, f in zip(OUTCOMES, fractions, strict=True)}
@@ -270,6 +273,7 @@ def summarize(totals):
         cycles=float(totals["cycles"]) / max(episodes, 1),
         steps=float(totals["steps"]) / max(episodes, 1),
         team_view=[float(v) for v in totals["team_view"]],
+        defense_view=[float(v) for v in totals["defense_view"]],
         actions=[int(v) for v in totals["actions"]],
         end_zones={
             name: [int(v) for v in row]
@@ -291,6 +295,7 @@ def pool(rows):
             "cycles": total("cycles"),
             "steps": total("steps"),
             "team_view": np.sum([row["team_view"] for row in rows], axis=0),
+            "defense_view": np.sum([row["defense_view"] for row in rows], axis=0),
             "actions": np.sum([row["actions"] for row in rows], axis=0),
             "end_zones": np.sum(
                 [[row["end_zones"][name] for name in OUTCOMES] for row in rows], axis=0

@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import surrogate
-from surrogate import calibration, team_view
+from surrogate import calibration, defense_view, team_view
 from surrogate.env import HalfField2v2
 
 REFERENCE_PATH = Path(__file__).parent / "data" / "hfo_reference.json"
@@ -51,6 +51,12 @@ def load_reference(path=REFERENCE_PATH):
                 f"{path}: cell {teammate}/{policy} has {len(cell.get('team_view', ()))} "
                 f"team-view sums, this version records {team_view.NUM_TERMS}; measure the "
                 "reference again with `otlpp calibrate`"
+            )
+        if len(cell.get("defense_view", [0.0] * defense_view.NUM_TERMS)) != defense_view.NUM_TERMS:
+            raise ValueError(
+                f"{path}: cell {teammate}/{policy} has {len(cell['defense_view'])} "
+                f"defence-view sums, this version records {defense_view.NUM_TERMS}; measure "
+                "the reference again with `otlpp calibrate`"
             )
     return reference
 
@@ -175,6 +181,39 @@ def formation_report(reference, sources):
             lines.append(
                 f"| {teammate} | {label} | " + " | ".join(f"{v:.2f}" for v in numbers) + " |"
             )
+    return "\n".join(lines) + "\n"
+
+
+def defense_report(reference, sources):
+    """Markdown: where the goalie and the defender stand (`defense_view.formation`, pooled
+    over each teammate's cells) with the ball at `defense_view.READ_AT`, in real HFO and in
+    each of `sources`; a line saying so where the reference has no defence view."""
+    if not all("defense_view" in cell for *_, cell in cells(reference)):
+        return (
+            "The reference file has no defence view: `otlpp calibrate` records it since "
+            "2026-12-18.\n"
+        )
+    header = [
+        f"{p} at ball ({x:.0f}, {y:.0f})"
+        for p in defense_view.PLAYERS
+        for x, y in defense_view.READ_AT
+    ]
+    lines = ["| teammate | source | " + " | ".join(header) + " |", "|---" * (len(header) + 2) + "|"]
+    at = np.column_stack([np.ones(len(defense_view.READ_AT)), defense_view.READ_AT])
+    by_teammate = {}
+    for teammate, policy, _cell in cells(reference):
+        by_teammate.setdefault(teammate, []).append(policy)
+    for teammate, policies in by_teammate.items():
+        views = {"real HFO": [reference["cells"][teammate][p]["defense_view"] for p in policies]}
+        views |= {
+            label: [rows[(teammate, p)]["defense_view"] for p in policies]
+            for label, rows in sources.items()
+        }
+        for label, sums in views.items():
+            fits, _ = defense_view.formation(np.sum(np.asarray(sums, np.float64), axis=0))
+            stands = [at @ fits[player][0].T for player in defense_view.PLAYERS]
+            cells_ = [f"({x:.1f}, {y:.1f})" for player in stands for x, y in player]
+            lines.append(f"| {teammate} | {label} | " + " | ".join(cells_) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -305,6 +344,14 @@ def page(reference, fit, policies=None, current=None):
         "team models see most of the time (the fit matches it over the fitted cells).",
         "",
         formation_report(reference, {} if current is None else {"surrogate now": current}),
+        "",
+        "## Where the defence stands",
+        "",
+        "The least-squares fit of the goalie's and the defender's positions (metres) on the "
+        "ball's over every in-trial step (`defense_view.formation`), pooled over every cell, "
+        "read with the ball at three places.",
+        "",
+        defense_report(reference, {} if current is None else {"surrogate now": current}),
         "",
         "## The fit",
         "",

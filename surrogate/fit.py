@@ -29,7 +29,16 @@ import numpy as np
 import optax
 from tqdm import tqdm
 
-from surrogate import actions, calibration, defense, fidelity, fitted, styles, team_view
+from surrogate import (
+    actions,
+    calibration,
+    defense,
+    defense_view,
+    fidelity,
+    fitted,
+    styles,
+    team_view,
+)
 from surrogate.env import EnvParams
 
 FIT_PATH = fitted.FIT_PATH
@@ -83,6 +92,7 @@ SHARE_TOLERANCE = 0.05  # a context's share of transitions
 SPEED_TOLERANCE = 0.15  # relative error of the teammate's mean speed in a context...
 SPEED_FLOOR = 0.2  # ...plus this many metres a step
 VIEW_CAP = 3.0  # no team-view residual counts more than this many tolerances
+POSITION_TOLERANCE = 2.0  # metres: where a defender stands (`defense_residuals`)
 
 
 def bounds(group, field):
@@ -240,6 +250,19 @@ def view_residuals(real_view, measured_view):
     return VIEW_CAP * np.tanh(np.array(residuals) / VIEW_CAP)
 
 
+def defense_residuals(real_view, measured_view):
+    """Defence-view residuals in POSITION_TOLERANCE units, each at most VIEW_CAP in size:
+    where the goalie and the defender stand (`defense_view.formation`) with the ball at each
+    of `defense_view.READ_AT`."""
+    at = np.column_stack([np.ones(len(defense_view.READ_AT)), defense_view.READ_AT])
+    real, measured = (defense_view.formation(v)[0] for v in (real_view, measured_view))
+    residuals = [
+        (at @ measured[player][0].T - at @ real[player][0].T) / POSITION_TOLERANCE
+        for player in defense_view.PLAYERS
+    ]
+    return VIEW_CAP * np.tanh(np.ravel(residuals) / VIEW_CAP)
+
+
 def outcome_loss(real, row):
     """A cell's outcomes and episode length: squared residuals in units of their tolerances."""
     outcomes = np.array([(row[o] - real[o]) / fidelity.OUTCOME_TOLERANCE for o in OUTCOMES])
@@ -248,9 +271,14 @@ def outcome_loss(real, row):
 
 
 def cell_loss(real, row):
-    """One cell's loss: `outcome_loss` and the team view's residuals, half weighted."""
+    """One cell's loss: `outcome_loss` and the team view's residuals, half weighted, and the
+    defence view's, half weighted, where the reference recorded it."""
     view = view_residuals(real["team_view"], row["team_view"])
-    return outcome_loss(real, row) + VIEW_WEIGHT * float(np.mean(view**2))
+    loss = outcome_loss(real, row) + VIEW_WEIGHT * float(np.mean(view**2))
+    if "defense_view" in real:
+        defence = defense_residuals(real["defense_view"], row["defense_view"])
+        loss += VIEW_WEIGHT * float(np.mean(defence**2))
+    return loss
 
 
 def losses(rows, reference):

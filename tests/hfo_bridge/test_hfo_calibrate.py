@@ -16,7 +16,7 @@ from hfo_bridge import agents, calibrate, validate
 from hfo_bridge.env import HFOEnv
 from hfo_bridge.link import LocalLink
 from otlpp_jax import cli, task
-from surrogate import calibration, team_view
+from surrogate import calibration, defense_view, team_view
 
 A = task.Action
 
@@ -49,11 +49,24 @@ def test_recorded_episode_holds_actions_end_and_team_view(trace):
         pairs = np.arange(start, end)  # in-trial (s, s'): every step but the last
         want = team_view.sums(selected[pairs], selected[pairs + 1], np.ones(len(pairs), bool))
         np.testing.assert_allclose(record["team_view"], want, rtol=1e-4, atol=1e-3)
+        # The defence view: the same in-trial steps' first observations, all 24 features.
+        defence = np.sum(np.asarray(defense_view.terms(features[pairs])), axis=0)
+        np.testing.assert_allclose(record["defense_view"], defence, rtol=1e-4, atol=1e-2)
         ball = [
             task.unnormalize(selected[end, 3], *task.X_RANGE),
             task.unnormalize(selected[end, 4], *task.Y_RANGE),
         ]
         np.testing.assert_allclose(record["end_ball"], ball, atol=1e-3)
+
+
+def test_records_without_a_defence_view_give_a_cell_without_one():
+    """Episodes recorded before the defence view (2026-12-18) still make a cell."""
+    record = {"status": "GOAL", "steps": 5, "cycles": 9, "seconds": 1.0}
+    record |= {"actions": [1] * task.NUM_ACTIONS, "team_view": [1.0] * team_view.NUM_TERMS}
+    with_view = {**record, "defense_view": [2.0] * defense_view.NUM_TERMS}
+    assert "defense_view" not in calibrate.reference_cell([record, with_view], "noop")
+    pooled = calibrate.reference_cell([with_view, with_view], "noop")
+    assert pooled["defense_view"] == [4.0] * defense_view.NUM_TERMS
 
 
 def test_reference_cell_pools_records():

@@ -8,7 +8,7 @@ import re
 import numpy as np
 import pytest
 
-from surrogate import calibration, fidelity, fit, fitted
+from surrogate import calibration, defense_view, fidelity, fit, fitted, team_view
 
 REFERENCE = fidelity.load_reference()
 EPISODES = 400  # surrogate episodes a cell: a standard error of at most 0.025 a fraction
@@ -140,3 +140,15 @@ def test_page_is_generated_from_the_data_files(measured):
     if policies is not None:
         for row in policies["policies"]:
             assert f"| {row['entry']} | {row['teammate']} | " in text
+
+
+def test_the_defence_view_counts_every_in_trial_step(measured):
+    """The surrogate's defence view sums the same in-trial steps as its team view, and its
+    goalie stands near the goal line wherever the ball is."""
+    width = 1 + 2 * len(team_view.MOVES)
+    for cell, row in measured.items():
+        transitions = sum(row["team_view"][i * width] for i in range(len(team_view.CONTEXTS)))
+        assert row["defense_view"][0] == pytest.approx(transitions), cell
+        fits, _ = defense_view.formation(row["defense_view"])
+        at = np.column_stack([np.ones(len(defense_view.READ_AT)), defense_view.READ_AT])
+        assert np.all(at @ fits["goalie"][0][0] > 42.0), (cell, fits["goalie"])

@@ -8,7 +8,17 @@ import jax
 import numpy as np
 import pytest
 
-from surrogate import actions, calibration, defense, fidelity, fit, fitted, styles
+from surrogate import (
+    actions,
+    calibration,
+    defense,
+    defense_view,
+    fidelity,
+    fit,
+    fitted,
+    styles,
+    team_view,
+)
 
 TEAMMATE, POLICY = "base", "scripted"
 
@@ -271,6 +281,7 @@ def test_pooling_check_rows_is_playing_their_episodes_as_one():
             **_check_row(0.5, 90.0),
             "episodes": 100,
             "team_view": [1.0, 2.0],
+            "defense_view": [1.0],
             "actions": [3, 0],
             "end_zones": {o: [1, 0] for o in fit.OUTCOMES},
         },
@@ -278,6 +289,7 @@ def test_pooling_check_rows_is_playing_their_episodes_as_one():
             **_check_row(0.2, 120.0),
             "episodes": 300,
             "team_view": [4.0, 0.5],
+            "defense_view": [2.0],
             "actions": [1, 2],
             "end_zones": {o: [0, 2] for o in fit.OUTCOMES},
         },
@@ -288,4 +300,41 @@ def test_pooling_check_rows_is_playing_their_episodes_as_one():
     assert pooled["captured"] == pytest.approx((0.3 * 100 + 0.6 * 300) / 400)
     assert pooled["cycles"] == pytest.approx((90 * 100 + 120 * 300) / 400)
     assert pooled["team_view"] == [5.0, 2.5] and pooled["actions"] == [4, 2]
+    assert pooled["defense_view"] == [3.0]
     assert pooled["end_zones"]["goal"] == [1, 2]
+
+
+def _defence_sums(goalie_shift=(0.0, 0.0), defender_shift=(0.0, 0.0)):
+    """Defence-view sums of a grid of ball positions, the goalie and the defender at a fixed
+    formation moved by these shifts (metres)."""
+    ball = np.array([(x, y) for x in range(0, 50, 5) for y in range(-30, 31, 10)], float)
+    goalie = np.column_stack([50 - 0.05 * ball[:, 0], 0.2 * ball[:, 1]]) + goalie_shift
+    defender = np.column_stack([29 + 0.28 * ball[:, 0], 0.23 * ball[:, 1]]) + defender_shift
+    z = np.column_stack([np.ones(len(ball)), ball, goalie, defender])
+    return (z[:, :, None] * z[:, None, :]).sum(0).ravel()
+
+
+def test_defence_residuals_measure_where_the_defenders_stand():
+    """Zero where the formations agree; a defender 2 m deeper is one tolerance at every
+    reading (VIEW_CAP's tanh), and only on its own x."""
+    same = fit.defense_residuals(_defence_sums(), _defence_sums())
+    np.testing.assert_allclose(same, 0.0, atol=1e-6)
+    deeper = fit.defense_residuals(_defence_sums(), _defence_sums(defender_shift=(2.0, 0.0)))
+    residuals = deeper.reshape(len(defense_view.PLAYERS), len(defense_view.READ_AT), 2)
+    np.testing.assert_allclose(residuals[1, :, 0], fit.VIEW_CAP * np.tanh(1 / fit.VIEW_CAP))
+    np.testing.assert_allclose(residuals[0], 0.0, atol=1e-6)
+    np.testing.assert_allclose(residuals[1, :, 1], 0.0, atol=1e-6)
+
+
+def test_the_cell_loss_counts_the_defence_only_where_the_reference_has_it():
+    empty_view = [0.0] * team_view.NUM_TERMS  # no transitions: no team-view residual
+    real = {**_check_row(0.5), "team_view": empty_view}
+    real_view, moved = _defence_sums(), _defence_sums(defender_shift=(4.0, 0.0))
+    measured = {**_check_row(0.45), "team_view": empty_view, "defense_view": moved}
+    without = fit.outcome_loss(real, measured)
+    assert without > 0
+    assert fit.cell_loss(real, measured) == pytest.approx(without)
+    residuals = fit.defense_residuals(real_view, moved)
+    assert fit.cell_loss({**real, "defense_view": real_view}, measured) == pytest.approx(
+        without + fit.VIEW_WEIGHT * np.mean(residuals**2)
+    )
