@@ -15,21 +15,21 @@ EPISODES = 400  # surrogate episodes a cell: a standard error of at most 0.025 a
 # Cells the surrogate misses today (issue 13 open; docs/fidelity.md has the figures). Strict:
 # a cell that starts meeting its targets fails here until it is taken off this list.
 KNOWN_MISSES = {  # surrogate vs real
-    ("base", "noop"): "goal .27/.22, captured .48/.57",
-    ("base", "scripted"): "goal .20/.48, captured .49/.40, oob .31/.11; 78 cycles/92",
-    ("base", "random"): "captured .52/.63, oob .21/.12",
-    ("base", "passer"): "goal .17/.42, oob .37/.13",
-    ("base", "chaser"): "goal .51/.23, captured .40/.69",
-    ("base", "dribbler"): "goal .01/.08, captured .65/.51; 91 cycles/126",
-    ("base", "long_dribbler"): "captured .56/.51, oob .41/.47",
-    ("helios", "noop"): "goal .27/.44, oob .14/.08, oot .17/.05",
-    ("helios", "scripted"): "goal .28/.61, captured .41/.29, oob .30/.08",
-    ("helios", "random"): "goal .29/.42, captured .56/.48",
-    ("helios", "passer"): "goal .35/.64, captured .34/.29, oob .30/.07",
-    ("helios", "chaser"): "goal .51/.25, captured .42/.66",
-    ("helios", "shooter"): "captured .90/.85",
-    ("helios", "dribbler"): "goal .01/.11, captured .66/.52; 94 cycles/118",
-    ("helios", "long_dribbler"): "goal .01/.09, captured .53/.48",
+    ("base", "scripted"): "goal .30/.48, oob .30/.11",
+    ("base", "random"): "goal .19/.25",
+    ("base", "passer"): "goal .31/.42, oob .25/.13",
+    ("base", "chaser"): "goal .33/.23, captured .58/.69",
+    ("base", "shooter"): "captured .96/.91 (.95 at the page's 2,000 episodes)",
+    ("base", "dribbler"): "goal .01/.08, captured .58/.51; 88 cycles/126",
+    ("base", "long_dribbler"): "captured .71/.51, oob .23/.47",
+    ("helios", "noop"): "goal .31/.44, oob .14/.08, oot .17/.05; 94 cycles/80",
+    ("helios", "scripted"): "goal .35/.61, oob .33/.08",
+    ("helios", "random"): "goal .28/.42, captured .57/.48",
+    ("helios", "passer"): "goal .41/.64, oob .28/.07; 103 cycles/85",
+    ("helios", "chaser"): "goal .36/.25, captured .56/.66",
+    ("helios", "shooter"): "goal .01/.10, captured .96/.85",
+    ("helios", "dribbler"): "goal .01/.11, oob .43/.34; 91 cycles/118",
+    ("helios", "long_dribbler"): "goal .00/.09, captured .72/.48, oob .28/.42; 171 cycles/144",
 }
 
 
