@@ -15,6 +15,9 @@ from surrogate.features import AGENT, OPPONENTS, TEAMMATE
 A = task.Action
 PASS_END_SPEED = 1.5  # HFO's PASS: agent2d's forced pass arrives at 1.5 m/cycle
 MOVE_DISTANCE = 10.0
+# The agent's ShootGenerator searches whenever it can kick this near the goal (DRIBBLE's
+# doShoot, the intercept neck: consider_shot_distance), and on every SHOOT.
+SHOT_SEARCH_DISTANCE = 30.0
 
 
 @struct.dataclass
@@ -24,23 +27,43 @@ class ActionParams:
 
     short_dribble_distance: float = 3.0  # DRIBBLE pushes the ball this far ahead...
     long_dribble_distance: float = 8.0  # ...DRIBBLE_TO the goal this far
-    dribble_safety: float = 3.0  # metres of room HFO's dribble search keeps from defenders
+    # Metres of room HFO's dribble keeps from defenders beyond agent2d's own check (0).
+    dribble_safety: float = 0.0
 
 
 # Valid range of every ActionParams field (the box the fit searches).
 ACTION_BOUNDS = {
     "short_dribble_distance": (0.5, 6.0),
     "long_dribble_distance": (2.0, 15.0),
-    "dribble_safety": (0.0, 6.0),
+    "dribble_safety": (-2.0, 6.0),
 }
 # The agent's actions as in real HFO: as designed, with the committed fit.
 FITTED_ACTIONS = ActionParams().replace(**fitted.values().get("actions", {}))
 
 
-def agent_command(action, state, intercept_points, shot, params):
+def shoot_target(action, state, courses):
+    """(where HFO's SHOOT kicks this cycle, the agent's `shot_memory` after it), from this
+    cycle's `controllers.shot_courses`. With a safe course SHOOT kicks for the safest; with
+    none, for the first safe course of the last search that found one: Agent::doSmartKick
+    dereferences min_element of an empty course list, which reads the vector's stale first
+    element. The agent's process, and so the memory, lasts across trials. On real base x
+    chaser's unsafe shots the kick crosses the line a median 0.9 m from the remembered course
+    and 2.5 m from the safest one (75 shots, 2026-12-18)."""
+    targets, margins = courses
+    best, _ = controllers.best_course(targets, margins)
+    first_safe, any_safe = controllers.first_safe_course(targets, margins)
+    me = state.pos[AGENT]
+    kickable = physics.norm(state.ball_pos - me) <= task.KICKABLE_AREA
+    near_goal = physics.norm(jnp.array(task.GOAL_CENTRE) - me) <= SHOT_SEARCH_DISTANCE
+    searched = kickable & (near_goal | (action == A.SHOOT))
+    memory = jnp.where(searched & any_safe, first_safe, state.shot_memory)
+    return jnp.where(any_safe, best, memory), memory
+
+
+def agent_command(action, state, intercept_points, shot_target, params):
     """(turn, dash, kick velocity, kicks, dribble kick) of the agent for a resolved `action`
-    (traced int); `shot` is this cycle's `controllers.best_shot` (target, margin), `params`
-    ActionParams. HFO's SHOOT kicks for the safest course, however unsafe."""
+    (traced int); `shot_target` is where SHOOT kicks (`shoot_target`), `params`
+    ActionParams."""
     pos, ball = state.pos, state.ball_pos
     me, mate = pos[AGENT], pos[TEAMMATE]
     opponents = pos[jnp.array(OPPONENTS)]
@@ -49,18 +72,30 @@ def agent_command(action, state, intercept_points, shot, params):
     # HFO's DRIBBLE never shoots: its doPreprocess may kick for a shot (or a force kick), but
     # the short dribble of its action chain comes after and replaces that command (rcsc's
     # ActionEffector keeps the last body command).
-    shot = physics.unit(physics.heading(shot[0] - ball)) * physics.BALL_SPEED_MAX
-    short_target, long_target = (
-        controllers.dribble_target(me, ball, opponents, d, 0.0, params.dribble_safety, to_goal)
+    shot = physics.unit(physics.heading(shot_target - ball)) * physics.BALL_SPEED_MAX
+    defenders = jnp.array(OPPONENTS)
+    dribbler = (me, state.vel[AGENT], state.body[AGENT])
+    defence = (opponents, state.vel[defenders], state.body[defenders])
+    (short_target, short_safe), (long_target, _) = (
+        controllers.dribble_target(dribbler, ball, defence, d, 0.0, params.dribble_safety, to_goal)
         for d, to_goal in (
             (params.short_dribble_distance, False),
             (params.long_dribble_distance, True),
         )
     )
+    # HFO's DRIBBLE is agent2d's action chain with dribbles only: with no safe dribble worth
+    # more than the ball where it is, the chain holds the ball (its default HoldBall).
+    holds = ~short_safe | (controllers.field_value(short_target) <= controllers.field_value(ball))
     kicks = jnp.stack(
         [
             shot,
-            controllers.dribble_kick(ball, short_target),
+            jnp.where(
+                holds,
+                controllers.hold_kick(
+                    me, state.vel[AGENT], state.body[AGENT], ball, state.ball_vel, opponents
+                ),
+                controllers.dribble_kick(ball, short_target),
+            ),
             controllers.dribble_kick(ball, long_target),
             controllers.kick_velocity(ball, mate, PASS_END_SPEED),
         ]
@@ -97,5 +132,5 @@ def agent_command(action, state, intercept_points, shot, params):
     moves = (action >= A.GO_TO_BALL) | running
     target = jnp.where(running, intercept_points[AGENT], targets[action])
     turn, dash = controllers.go_to(me, state.vel[AGENT], state.body[AGENT], target)
-    dribbles = is_kick & ((kind == A.SHORT_DRIBBLE) | (kind == A.LONG_DRIBBLE))
+    dribbles = is_kick & (((kind == A.SHORT_DRIBBLE) & ~holds) | (kind == A.LONG_DRIBBLE))
     return jnp.where(moves, turn, 0.0), jnp.where(moves, dash, 0.0), kick, is_kick, dribbles
