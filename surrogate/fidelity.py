@@ -155,6 +155,22 @@ def report(reference, sources):
     return "\n".join(lines) + "\n"
 
 
+def pooled_views(reference, sources, view):
+    """(teammate, label, sums): each teammate's `view` sums ("team_view" or "defense_view")
+    pooled over its cells, in real HFO and in each of `sources` ({label: {(teammate, policy):
+    row}})."""
+    by_teammate = {}
+    for teammate, policy, _cell in cells(reference):
+        by_teammate.setdefault(teammate, []).append(policy)
+    for teammate, policies in by_teammate.items():
+        views = {"real HFO": [reference["cells"][teammate][p][view] for p in policies]}
+        views |= {
+            label: [rows[(teammate, p)][view] for p in policies] for label, rows in sources.items()
+        }
+        for label, sums in views.items():
+            yield teammate, label, np.sum([np.asarray(s, np.float64) for s in sums], axis=0)
+
+
 def formation_report(reference, sources):
     """Markdown: where each teammate waits (`team_view.formation`, pooled over its cells), in
     real HFO and in each of `sources` ({label: {(teammate, policy): row}})."""
@@ -164,23 +180,10 @@ def formation_report(reference, sources):
         "| teammate | source | " + " | ".join(header) + " |",
         "|---" * (len(header) + 2) + "|",
     ]
-    by_teammate = {}
-    for teammate, policy, _cell in cells(reference):
-        by_teammate.setdefault(teammate, []).append(policy)
-    for teammate, policies in by_teammate.items():
-        views = {"real HFO": [reference["cells"][teammate][p]["team_view"] for p in policies]}
-        views |= {
-            label: [rows[(teammate, p)]["team_view"] for p in policies]
-            for label, rows in sources.items()
-        }
-        for label, sums in views.items():
-            coefficients, sd, _ = team_view.formation(
-                np.sum([np.asarray(s, np.float64) for s in sums], axis=0), inputs
-            )
-            numbers = [*coefficients[0], sd[0], *coefficients[1], sd[1]]
-            lines.append(
-                f"| {teammate} | {label} | " + " | ".join(f"{v:.2f}" for v in numbers) + " |"
-            )
+    for teammate, label, sums in pooled_views(reference, sources, "team_view"):
+        coefficients, sd, _ = team_view.formation(sums, inputs)
+        numbers = [*coefficients[0], sd[0], *coefficients[1], sd[1]]
+        lines.append(f"| {teammate} | {label} | " + " | ".join(f"{v:.2f}" for v in numbers) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -200,20 +203,11 @@ def defense_report(reference, sources):
     ]
     lines = ["| teammate | source | " + " | ".join(header) + " |", "|---" * (len(header) + 2) + "|"]
     at = np.column_stack([np.ones(len(defense_view.READ_AT)), defense_view.READ_AT])
-    by_teammate = {}
-    for teammate, policy, _cell in cells(reference):
-        by_teammate.setdefault(teammate, []).append(policy)
-    for teammate, policies in by_teammate.items():
-        views = {"real HFO": [reference["cells"][teammate][p]["defense_view"] for p in policies]}
-        views |= {
-            label: [rows[(teammate, p)]["defense_view"] for p in policies]
-            for label, rows in sources.items()
-        }
-        for label, sums in views.items():
-            fits, _ = defense_view.formation(np.sum(np.asarray(sums, np.float64), axis=0))
-            stands = [at @ fits[player][0].T for player in defense_view.PLAYERS]
-            cells_ = [f"({x:.1f}, {y:.1f})" for player in stands for x, y in player]
-            lines.append(f"| {teammate} | {label} | " + " | ".join(cells_) + " |")
+    for teammate, label, sums in pooled_views(reference, sources, "defense_view"):
+        fits, _ = defense_view.formation(sums)
+        stands = [at @ fits[player][0].T for player in defense_view.PLAYERS]
+        cells_ = [f"({x:.1f}, {y:.1f})" for player in stands for x, y in player]
+        lines.append(f"| {teammate} | {label} | " + " | ".join(cells_) + " |")
     return "\n".join(lines) + "\n"
 
 
