@@ -14,6 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from otlpp_jax import task
+from surrogate import team_view
 
 GOALIE_NUMBER = 1.0  # the defence's goalie (HFO's base and helios defences)
 PLAYERS = ("goalie", "defender")
@@ -23,7 +24,6 @@ INPUTS = ("constant", "ball_x", "ball_y")
 # coefficients per coordinate, read where play happens.
 READ_AT = np.array([(25.0, 0.0), (40.0, -10.0), (40.0, 10.0)])
 NUM_TERMS = len(VARIABLES) ** 2
-MAX_EPISODE_STEPS = 1024  # an episode's steps are padded to this for one compilation
 F = task.FEATURE_INDEX
 
 
@@ -50,16 +50,9 @@ def _jitted_sums(features, valid):
 
 
 def episode_sums(features):
-    """The sums of one episode's in-trial observations (NumPy in, a list out), padded to
-    MAX_EPISODE_STEPS so every episode shares one compilation."""
+    """The sums of one episode's in-trial observations (NumPy in, a list out)."""
     features = np.asarray(features, np.float32).reshape(-1, task.NUM_HFO_FEATURES)
-    sums = np.zeros(NUM_TERMS)
-    for start in range(0, len(features), MAX_EPISODE_STEPS):
-        chunk = features[start : start + MAX_EPISODE_STEPS]
-        valid = np.arange(MAX_EPISODE_STEPS) < len(chunk)
-        padded = np.pad(chunk, ((0, MAX_EPISODE_STEPS - len(chunk)), (0, 0)))
-        sums += np.asarray(_jitted_sums(padded, valid), np.float64)
-    return sums.tolist()
+    return team_view.padded_sums(_jitted_sums, [features], NUM_TERMS)
 
 
 def formation(sums):

@@ -69,22 +69,23 @@ def sums(states, next_states, valid):
 _jitted_sums = jax.jit(sums)
 
 
+def padded_sums(jitted_sums, arrays, num_terms):
+    """`jitted_sums(*chunks, valid)` over one episode's per-step `arrays` (NumPy, same length),
+    in chunks padded to MAX_EPISODE_STEPS so every episode shares one compilation; a list."""
+    total = np.zeros(num_terms)
+    for start in range(0, len(arrays[0]), MAX_EPISODE_STEPS):
+        chunks = [a[start : start + MAX_EPISODE_STEPS] for a in arrays]
+        n = len(chunks[0])
+        padded = [np.pad(c, ((0, MAX_EPISODE_STEPS - n), (0, 0))) for c in chunks]
+        total += np.asarray(jitted_sums(*padded, np.arange(MAX_EPISODE_STEPS) < n), np.float64)
+    return total.tolist()
+
+
 def episode_sums(states, next_states):
-    """The sums of one episode's in-trial transitions (NumPy in, a list out),
-    padded to MAX_EPISODE_STEPS so every episode shares one compilation."""
+    """The sums of one episode's in-trial transitions (NumPy in, a list out)."""
     states = np.asarray(states, np.float32).reshape(-1, task.NUM_FEATURES)
     next_states = np.asarray(next_states, np.float32).reshape(-1, task.NUM_FEATURES)
-    sums = np.zeros(NUM_TERMS)
-    for start in range(0, len(states), MAX_EPISODE_STEPS):
-        chunk = slice(start, start + MAX_EPISODE_STEPS)
-        n = len(states[chunk])
-        pad = ((0, MAX_EPISODE_STEPS - n), (0, 0))
-        valid = np.arange(MAX_EPISODE_STEPS) < n
-        sums += np.asarray(
-            _jitted_sums(np.pad(states[chunk], pad), np.pad(next_states[chunk], pad), valid),
-            np.float64,
-        )
-    return sums.tolist()
+    return padded_sums(_jitted_sums, [states, next_states], NUM_TERMS)
 
 
 def formation(sums, inputs=FORMATION_INPUTS):
