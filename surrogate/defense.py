@@ -55,10 +55,12 @@ class DefenseParams:
     """How the defence plays (agent2d's RoleCenterBack and RoleGoalie, simplified)."""
 
     # Its block, a formation on the ball's position: x = block_depth + block_follow * ball x,
-    # no deeper than block_max_x; y = block_spread * ball y. As designed, 40% of the way
-    # from the ball to the goal centre (x = 21 + 0.6 ball x, y = 0.6 ball y).
+    # no deeper than block_max_x; y = block_offset + block_spread * ball y. As designed, 40%
+    # of the way from the ball to the goal centre (x = 21 + 0.6 ball x, y = 0.6 ball y); real
+    # HFO's base defender stands 2-3 m toward +y (`defense_view`).
     block_depth: float = 0.4 * task.PITCH_HALF_LENGTH
     block_follow: float = 0.6
+    block_offset: float = 0.0
     block_spread: float = 0.6
     block_max_x: float = 47.5
     press_cycles: float = 3.0  # the defender attacks any ball it reaches within this many cycles
@@ -74,6 +76,7 @@ FITTED_DEFENSE = DefenseParams().replace(**fitted.values().get("defense", {}))
 DEFENSE_BOUNDS = {
     "block_depth": (0.0, 40.0),
     "block_follow": (0.0, 1.0),
+    "block_offset": (-8.0, 8.0),
     "block_spread": (0.0, 1.0),
     "block_max_x": (40.0, 52.0),
     "press_cycles": (0.0, 10.0),
@@ -167,9 +170,8 @@ def goalie_command(state, params, intercept_points, reach_cycles):
 def block_position(ball_pos, params):
     """Where the defender waits when it does not attack: its formation on the ball."""
     x = params.block_depth + params.block_follow * ball_pos[..., 0]
-    return jnp.stack(
-        [jnp.minimum(x, params.block_max_x), params.block_spread * ball_pos[..., 1]], axis=-1
-    )
+    y = params.block_offset + params.block_spread * ball_pos[..., 1]
+    return jnp.stack([jnp.minimum(x, params.block_max_x), y], axis=-1)
 
 
 def defender_command(state, params, intercept_points, reach_cycles):

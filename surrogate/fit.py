@@ -70,9 +70,11 @@ FORMATION_FIELDS = {
 FITTED_DEFENSE_FIELDS = (
     "block_depth",
     "block_follow",
+    "block_offset",
     "block_spread",
     "press_cycles",
     "chase_slack",
+    "goalie_line_x",
     "goalie_slack",
 )
 FITTED_ACTION_FIELDS = tuple(actions.ACTION_BOUNDS)

@@ -19,8 +19,11 @@ def test_the_designed_block_is_forty_percent_of_the_way_to_goal():
 
 
 def test_each_block_field_moves_its_own_axis():
-    """block_spread scales the block's y alone; block_depth and block_follow set its x."""
-    params = defense.DefenseParams(block_depth=25.0, block_follow=0.4, block_spread=0.3)
+    """block_offset and block_spread set the block's y alone; block_depth and block_follow its
+    x."""
+    params = defense.DefenseParams(
+        block_depth=25.0, block_follow=0.4, block_offset=2.5, block_spread=0.3
+    )
     block = np.asarray(defense.block_position(jnp.asarray(BALLS), params))
-    np.testing.assert_allclose(block[:, 1], 0.3 * BALLS[:, 1], atol=1e-5)
+    np.testing.assert_allclose(block[:, 1], 2.5 + 0.3 * BALLS[:, 1], atol=1e-5)
     np.testing.assert_allclose(block[:, 0], np.minimum(25.0 + 0.4 * BALLS[:, 0], 47.5), atol=1e-5)
