@@ -301,9 +301,9 @@ def page(reference, fit, policies=None, current=None):
     verdict = (
         "Accepted: the surrogate plays these values."
         if fit["accepted"]
-        else "Rejected: on the fresh check the candidate raised the loss, met the targets in "
-        "fewer cells or raised the held-out cells' loss by more than one standard error over "
-        "the check's seeds, so the surrogate plays its designed values."
+        else "Rejected: on the fresh check, against the designed values or the shipped fit, "
+        "the candidate raised the loss, met the targets in fewer cells or raised the held-out "
+        "cells' loss by more than one standard error over the check's seeds."
     ) + (
         f" Cells meeting every target: {designed['cells_met']} designed, "
         f"{fitted_['cells_met']} fitted; held-out cells' loss {designed['held_out_loss']:.1f} "
@@ -314,6 +314,15 @@ def page(reference, fit, policies=None, current=None):
         verdict += (
             f" Its change over {change['seeds']} check seeds: {change['mean']:+.1f} "
             f"(standard error {change['standard_error']:.1f})."
+        )
+    shipped = fit_meta["check_summary"].get("shipped")
+    if shipped:
+        from_shipped = fit_meta["check_summary"]["held_out_change_from_shipped"]
+        verdict += (
+            f" The fit shipped before it, on the same check: loss {fit_meta['loss']['shipped']:.2f}"
+            f" over the fitted cells, {shipped['cells_met']} cells meeting every target, "
+            f"held-out cells' loss {shipped['held_out_loss']:.1f} (the candidate's change from "
+            f"it {from_shipped['mean']:+.1f}, standard error {from_shipped['standard_error']:.1f})."
         )
     lines = [
         "# The surrogate and its fidelity to real HFO",

@@ -102,13 +102,32 @@ def bounds(group, field):
     return GROUPS[group][1][field]
 
 
-def designed_values():
-    """The FITTED parameters as designed (before any fit), in [0, 1] of their ranges."""
+def unit_values(groups):
+    """The FITTED parameters of {group: {field: value}} (as designed where absent), in [0, 1]
+    of their ranges."""
     values = []
     for group, field in FITTED:
         low, high = bounds(group, field)
-        values.append((getattr(GROUPS[group][0], field) - low) / (high - low))
+        value = groups.get(group, {}).get(field, getattr(GROUPS[group][0], field))
+        values.append((value - low) / (high - low))
     return np.clip(np.array(values, np.float64), 0.0, 1.0)
+
+
+def designed_values():
+    """The FITTED parameters as designed (before any fit), in [0, 1] of their ranges."""
+    return unit_values({})
+
+
+def shipped():
+    """(unit values, formations) of the fit the surrogate plays now (`fitted.values`): what a
+    new fit must beat before it replaces it."""
+    groups = fitted.values()
+    formations = {
+        style: {f: groups[style][f] for f in FORMATION_FIELDS.values() if f in groups[style]}
+        for style in fidelity.COUNTERPARTS.values()
+        if style in groups
+    }
+    return unit_values(groups), formations
 
 
 def physical(unit_values):
@@ -385,17 +404,28 @@ def search(
     return np.asarray(values, np.float64), history
 
 
+CHECK_SOURCES = ("designed", "fitted", "shipped")
+BASELINES = ("designed", "shipped")  # what a candidate must beat on the check
+
+
 def check(values, formations, reference, episodes, key):
-    """The designed values' and `values`' rows for every cell, held-out ones too, on the same
-    `episodes` fresh episodes: {cell: [designed row, fitted row]}."""
-    sources = [(designed_values(), None), (values, formations)]
-    rows = [{} for _ in sources]
-    for (candidate, formations_), rows_ in zip(sources, rows, strict=True):
+    """The rows of the designed values, of `values` and of the shipped fit (`shipped`) for
+    every cell, held-out ones too, on the same `episodes` fresh episodes:
+    {cell: {source: row}} over CHECK_SOURCES."""
+    sources = dict(
+        zip(
+            CHECK_SOURCES,
+            [(designed_values(), None), (values, formations), shipped()],
+            strict=True,
+        )
+    )
+    rows = {}
+    for source, (candidate, formations_) in sources.items():
         for held_out in (False, True):
-            rows_.update(
-                measure(candidate, reference, episodes, key, held_out, formations=formations_)
-            )
-    return {cell: [rows[0][cell][0], rows[1][cell][0]] for cell in rows[0]}
+            measured = measure(candidate, reference, episodes, key, held_out, formations_)
+            for cell, per_candidate in measured.items():
+                rows.setdefault(cell, {})[source] = per_candidate[0]
+    return rows
 
 
 def held_out_loss(rows, reference):
@@ -409,7 +439,7 @@ def held_out_loss(rows, reference):
 
 
 def check_summary(check, reference, source):
-    """Of a fit's `check` rows from `source` ("designed" or "fitted"): how many cells (held-out
+    """Of a fit's `check` rows from `source` (one of CHECK_SOURCES): how many cells (held-out
     ones too) meet every target (`fidelity.compare`), and the mean `outcome_loss` of the cells
     held out of the fit."""
     rows = {tuple(name.split("/")): per_source[source] for name, per_source in check.items()}
@@ -420,14 +450,14 @@ def check_summary(check, reference, source):
     return {"cells_met": met, "held_out_loss": held_out_loss(rows, reference)}
 
 
-def held_out_change(fit, summary):
-    """The held-out loss's change, fitted minus designed: the mean over the check's seeds
+def held_out_change(fit, summary, baseline="designed"):
+    """The held-out loss's change, fitted minus `baseline`: the mean over the check's seeds
     and its standard error (0 with one seed: the pooled check's change)."""
     by_seed = fit["meta"]["loss"].get("held_out_by_seed")
-    if by_seed is None or len(by_seed["designed"]) < 2:
-        change = summary["fitted"]["held_out_loss"] - summary["designed"]["held_out_loss"]
+    if by_seed is None or len(by_seed[baseline]) < 2:
+        change = summary["fitted"]["held_out_loss"] - summary[baseline]["held_out_loss"]
         return {"mean": change, "standard_error": 0.0, "seeds": 1}
-    changes = np.subtract(by_seed["fitted"], by_seed["designed"])
+    changes = np.subtract(by_seed["fitted"], by_seed[baseline])
     return {
         "mean": float(np.mean(changes)),
         "standard_error": float(np.std(changes, ddof=1) / np.sqrt(len(changes))),
@@ -437,27 +467,49 @@ def held_out_change(fit, summary):
 
 def decide(fit, reference):
     """Apply the search's candidate (`values`, what the surrogate plays) only if the fresh
-    check says it lowers the loss over the fitted cells, meets the targets in at least as many
-    cells, and raises the loss of the cells held out of the fit (a fit that learns its
-    policies by heart) by no more than one standard error over the check's seeds (a single
-    check seed moves a candidate's held-out loss by +-5); otherwise the surrogate stays as
-    designed (`values` empty)."""
+    check says that against each of BASELINES in it (the designed values; the shipped fit,
+    in checks since 2026-12-18) it lowers the loss over the fitted cells, meets the targets
+    in at least as many cells, and raises the loss of the cells held out of the fit (a fit
+    that learns its policies by heart) by no more than one standard error over the check's
+    seeds (a single check seed moves a candidate's held-out loss by +-5); otherwise the
+    surrogate stays as designed (`values` empty)."""
     loss = fit["meta"]["loss"]
-    summary = {s: check_summary(fit["check"], reference, s) for s in ("designed", "fitted")}
-    designed, fitted_ = summary["designed"], summary["fitted"]
-    change = held_out_change(fit, summary)
-    accepted = (
-        loss["fitted"] < loss["designed"]
-        and fitted_["cells_met"] >= designed["cells_met"]
-        and change["mean"] <= change["standard_error"]
+    sources = [s for s in CHECK_SOURCES if s in next(iter(fit["check"].values()))]
+    summary = {s: check_summary(fit["check"], reference, s) for s in sources}
+    baselines = [b for b in BASELINES if b in sources]
+    changes = {b: held_out_change(fit, summary, b) for b in baselines}
+    accepted = all(
+        loss["fitted"] < loss[b]
+        and summary["fitted"]["cells_met"] >= summary[b]["cells_met"]
+        and changes[b]["mean"] <= changes[b]["standard_error"]
+        for b in baselines
     )
-    meta = {**fit["meta"], "check_summary": {**summary, "held_out_change": change}}
+    change = changes["designed"]
+    shipped_change = (
+        {"held_out_change_from_shipped": changes["shipped"]} if "shipped" in changes else {}
+    )
+    meta = {
+        **fit["meta"],
+        "check_summary": {**summary, "held_out_change": change, **shipped_change},
+    }
     return {
         **fit,
         "meta": meta,
         "accepted": accepted,
         "values": fit["candidate"] if accepted else {},
     }
+
+
+def written_path(fit, out_path):
+    """Where a fit file goes: `out_path`, unless the fit was rejected and `out_path` holds an
+    accepted fit, which it would replace with the designed values; then beside it, as
+    NAME.rejected.json."""
+    out_path = Path(out_path)
+    if fit["accepted"] or not out_path.exists():
+        return out_path
+    if not json.loads(out_path.read_text()).get("accepted", False):
+        return out_path
+    return out_path.with_suffix(".rejected.json")
 
 
 def run(
@@ -513,19 +565,26 @@ def run(
         for key_ in (jax.random.fold_in(check_key, s) for s in range(check_seeds))
     ]
     rows = {
-        cell: [calibration.pool([r[cell][i] for r in by_seed]) for i in (0, 1)]
-        for cell in by_seed[0]
+        source: {cell: calibration.pool([r[cell][source] for r in by_seed]) for cell in by_seed[0]}
+        for source in CHECK_SOURCES
     }
     held_out_by_seed = {
-        source: [held_out_loss({c: r[c][i] for c in r}, reference) for r in by_seed]
-        for i, source in enumerate(("designed", "fitted"))
+        source: [held_out_loss({c: r[c][source] for c in r}, reference) for r in by_seed]
+        for source in CHECK_SOURCES
     }
-    before = {cell: per[0] for cell, per in rows.items()}
-    after = {cell: per[1] for cell, per in rows.items()}
-    fitted_cells = {
-        c: r for c, r in rows.items() if not reference["cells"][c[0]][c[1]].get("held_out")
+    loss = {
+        source: float(
+            losses(
+                {
+                    c: [row]
+                    for c, row in rows_.items()
+                    if not reference["cells"][c[0]][c[1]].get("held_out")
+                },
+                reference,
+            )[0]
+        )
+        for source, rows_ in rows.items()
     }
-    loss_before, loss_after = losses(fitted_cells, reference)
     fit = {
         "meta": {
             "command": "otlpp fit " + " ".join(sys.argv[2:]),
@@ -552,8 +611,7 @@ def run(
                 "history": history,
             },
             "loss": {
-                "designed": float(loss_before),
-                "fitted": float(loss_after),
+                **loss,
                 "check_episodes_per_cell": check_episodes,
                 "held_out_by_seed": held_out_by_seed,
             },
@@ -580,27 +638,37 @@ def run(
         },
         "check": {
             f"{t}/{p}": {
-                source: {k: rows_[(t, p)][k] for k in (*OUTCOMES, "episodes", "cycles", "steps")}
-                for source, rows_ in (("designed", before), ("fitted", after))
+                source: {
+                    k: rows[source][(t, p)][k] for k in (*OUTCOMES, "episodes", "cycles", "steps")
+                }
+                for source in CHECK_SOURCES
             }
-            for (t, p) in rows
+            for (t, p) in rows["fitted"]
         },
     }
     fit = decide(fit, reference)
+    out_path = written_path(fit, out_path)
     Path(out_path).write_text(json.dumps(fit, indent=1) + "\n")
-    print(fidelity.report(reference, {"surrogate as designed": before, "surrogate fitted": after}))
-    print(f"loss (mean over fitted cells): designed {loss_before:.2f}, fitted {loss_after:.2f}")
+    print(fidelity.report(reference, {f"surrogate {s}": rows[s] for s in CHECK_SOURCES}))
+    print(
+        "loss (mean over fitted cells): " + ", ".join(f"{s} {loss[s]:.2f}" for s in CHECK_SOURCES)
+    )
     summaries = fit["meta"]["check_summary"]
-    for source in ("designed", "fitted"):
+    for source in CHECK_SOURCES:
         print(
             f"{source}: {summaries[source]['cells_met']} cells meet every target, "
             f"held-out cells' loss {summaries[source]['held_out_loss']:.2f}"
         )
-    change = summaries["held_out_change"]
-    print(
-        f"held-out loss change over {change['seeds']} check seeds: {change['mean']:+.2f} "
-        f"(standard error {change['standard_error']:.2f}; accepted only if at most 1 SE)"
-    )
+    for baseline, key_ in (
+        ("designed", "held_out_change"),
+        ("shipped", "held_out_change_from_shipped"),
+    ):
+        change = summaries[key_]
+        print(
+            f"held-out loss change from {baseline} over {change['seeds']} check seeds: "
+            f"{change['mean']:+.2f} (standard error {change['standard_error']:.2f}; accepted "
+            "only if at most 1 SE)"
+        )
     if not fit["accepted"]:
-        print(f"the candidate is no better: {out_path} keeps the designed values")
+        print(f"rejected: no better than the designed values and the shipped fit ({out_path})")
     return fit

@@ -3,6 +3,7 @@ the reference and smaller at the truth a synthetic reference was made from, and 
 fit file is what the surrogate plays."""
 
 import itertools
+import json
 
 import jax
 import numpy as np
@@ -216,14 +217,20 @@ _REFERENCE = {
 }
 
 
-def _fit_file(designed, fitted_, loss_designed=10.0, loss_fitted=5.0, held_out_by_seed=None):
+def _fit_file(
+    designed, fitted_, loss_designed=10.0, loss_fitted=5.0, held_out_by_seed=None, shipped=None
+):
     """A fit file whose check has these goal fractions for noop, scripted and (held out)
-    chaser, designed and fitted."""
+    chaser, designed and fitted, and with `shipped` (goal fractions, loss) the shipped fit's."""
     check = {
         f"base/{policy}": {"designed": _check_row(d), "fitted": _check_row(f)}
         for policy, d, f in zip(("noop", "scripted", "chaser"), designed, fitted_, strict=True)
     }
     loss = {"designed": loss_designed, "fitted": loss_fitted}
+    if shipped is not None:
+        goals, loss["shipped"] = shipped
+        for policy, goal in zip(("noop", "scripted", "chaser"), goals, strict=True):
+            check[f"base/{policy}"]["shipped"] = _check_row(goal)
     if held_out_by_seed is not None:
         loss["held_out_by_seed"] = held_out_by_seed
     return {"meta": {"loss": loss}, "check": check, "candidate": {"agent2d": {"x": 1.0}}}
@@ -246,6 +253,51 @@ def test_a_candidate_is_kept_only_if_it_is_better_everywhere_the_check_looks():
     assert not held_out_worse["accepted"]
     higher = fit.decide(fit_file((0.5, 0.3, 0.4), (0.5, 0.5, 0.45), 5.0, 10.0), reference)
     assert not higher["accepted"]
+
+
+def test_a_candidate_must_also_beat_the_shipped_fit():
+    """decide against the shipped fit too: a candidate better than the designed values is
+    rejected when the shipped fit has the lower loss, or when the held-out cells do worse
+    than with the shipped fit; with no shipped rows only the designed values count."""
+    pooled = ((0.5, 0.3, 0.4), (0.5, 0.52, 0.45))
+    assert fit.decide(_fit_file(*pooled), _REFERENCE)["accepted"]
+    beats_shipped = fit.decide(_fit_file(*pooled, shipped=((0.5, 0.3, 0.4), 8.0)), _REFERENCE)
+    assert beats_shipped["accepted"]
+    lower_shipped = fit.decide(_fit_file(*pooled, shipped=((0.5, 0.52, 0.45), 4.0)), _REFERENCE)
+    assert not lower_shipped["accepted"] and lower_shipped["values"] == {}
+    held_out_shipped = fit.decide(_fit_file(*pooled, shipped=((0.5, 0.52, 0.5), 6.0)), _REFERENCE)
+    assert not held_out_shipped["accepted"]
+    change = held_out_shipped["meta"]["check_summary"]["held_out_change_from_shipped"]
+    assert change["mean"] == pytest.approx(
+        fit.outcome_loss(_HELD_OUT, _check_row(0.45)) - fit.outcome_loss(_HELD_OUT, _check_row(0.5))
+    )
+
+
+def test_a_rejected_fit_never_replaces_an_accepted_fit_file(tmp_path):
+    """written_path: a rejected fit goes beside an accepted fit file (NAME.rejected.json),
+    so the surrogate keeps playing it; an accepted one, or one with no accepted file to keep,
+    goes where asked."""
+    path = tmp_path / "fitted.json"
+    rejected, accepted = {"accepted": False}, {"accepted": True}
+    assert fit.written_path(rejected, path) == path
+    path.write_text(json.dumps(accepted))
+    assert fit.written_path(rejected, path) == tmp_path / "fitted.rejected.json"
+    assert fit.written_path(accepted, path) == path
+    path.write_text(json.dumps(rejected))
+    assert fit.written_path(rejected, path) == path
+
+
+def test_unit_values_invert_physical_and_the_shipped_fit_reads_the_fit_file():
+    """unit_values(physical(u)) is u; `shipped` gives the committed fit's values and its
+    formations (as `fitted.values` holds them)."""
+    u = np.random.default_rng(0).uniform(size=len(fit.FITTED))
+    np.testing.assert_allclose(fit.unit_values(fit.physical(u)), u, atol=1e-12)
+    values, formations = fit.shipped()
+    groups = fitted.values()
+    np.testing.assert_allclose(values, fit.unit_values(groups))
+    for style, fields in formations.items():
+        assert set(fields) <= set(fit.FORMATION_FIELDS.values())
+        assert all(groups[style][f] == v for f, v in fields.items())
 
 
 def test_the_held_out_gate_allows_one_standard_error_over_the_check_seeds():
