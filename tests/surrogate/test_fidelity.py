@@ -15,21 +15,20 @@ EPISODES = 400  # surrogate episodes a cell: a standard error of at most 0.025 a
 # Cells the surrogate misses today (issue 13 open; docs/fidelity.md has the figures). Strict:
 # a cell that starts meeting its targets fails here until it is taken off this list.
 KNOWN_MISSES = {  # surrogate vs real
-    ("base", "scripted"): "goal .30/.48, oob .30/.11",
-    ("base", "random"): "goal .19/.25",
-    ("base", "passer"): "goal .31/.42, oob .25/.13",
-    ("base", "chaser"): "goal .33/.23, captured .58/.69",
-    ("base", "shooter"): "captured .96/.91 (.95 at the page's 2,000 episodes)",
-    ("base", "dribbler"): "goal .01/.08, captured .58/.51; 88 cycles/126",
-    ("base", "long_dribbler"): "captured .71/.51, oob .23/.47",
-    ("helios", "noop"): "goal .31/.44, oob .14/.08, oot .17/.05; 94 cycles/80",
-    ("helios", "scripted"): "goal .35/.61, oob .33/.08",
-    ("helios", "random"): "goal .28/.42, captured .57/.48",
-    ("helios", "passer"): "goal .41/.64, oob .28/.07; 103 cycles/85",
-    ("helios", "chaser"): "goal .36/.25, captured .56/.66",
-    ("helios", "shooter"): "goal .01/.10, captured .96/.85",
-    ("helios", "dribbler"): "goal .01/.11, oob .43/.34; 91 cycles/118",
-    ("helios", "long_dribbler"): "goal .00/.09, captured .72/.48, oob .28/.42; 171 cycles/144",
+    ("base", "scripted"): "goal .32/.47, oob .30/.11",
+    ("base", "passer"): "goal .35/.42, oob .20/.12",
+    ("base", "chaser"): "goal .28/.21",
+    ("base", "shooter"): "captured .96/.91",
+    ("base", "dribbler"): "goal .01/.10, captured .57/.51, oob .42/.36; 88 cycles/130",
+    ("base", "long_dribbler"): "captured .70/.50, oob .25/.47",
+    ("helios", "noop"): "goal .33/.44, captured .35/.43, oob .13/.08, oot .19/.05; 96 cycles/78",
+    ("helios", "scripted"): "goal .36/.64, captured .32/.27, oob .31/.08",
+    ("helios", "random"): "goal .31/.47, captured .56/.46, oob .14/.07",
+    ("helios", "passer"): "goal .40/.67, captured .35/.25, oob .25/.08; 101 cycles/85",
+    ("helios", "chaser"): "goal .35/.28, captured .58/.64",
+    ("helios", "shooter"): "goal .01/.11, captured .95/.85",
+    ("helios", "dribbler"): "goal .00/.12, oob .44/.32; 91 cycles/118",
+    ("helios", "long_dribbler"): "goal .00/.09, captured .73/.50, oob .27/.41; 169 cycles/142",
 }
 
 
