@@ -438,6 +438,19 @@ def held_out_loss(rows, reference):
     return float(np.mean(held)) if held else 0.0
 
 
+def fitted_loss(rows, reference):
+    """Mean `cell_loss` of the fitted cells (those not held out) among `rows` ({cell: row})."""
+    return float(
+        np.mean(
+            [
+                cell_loss(reference["cells"][t][p], row)
+                for (t, p), row in rows.items()
+                if not reference["cells"][t][p].get("held_out")
+            ]
+        )
+    )
+
+
 def check_summary(check, reference, source):
     """Of a fit's `check` rows from `source` (one of CHECK_SOURCES): how many cells (held-out
     ones too) meet every target (`fidelity.compare`), and the mean `outcome_loss` of the cells
@@ -572,19 +585,7 @@ def run(
         source: [held_out_loss({c: r[c][source] for c in r}, reference) for r in by_seed]
         for source in CHECK_SOURCES
     }
-    loss = {
-        source: float(
-            losses(
-                {
-                    c: [row]
-                    for c, row in rows_.items()
-                    if not reference["cells"][c[0]][c[1]].get("held_out")
-                },
-                reference,
-            )[0]
-        )
-        for source, rows_ in rows.items()
-    }
+    loss = {source: fitted_loss(rows_, reference) for source, rows_ in rows.items()}
     fit = {
         "meta": {
             "command": "otlpp fit " + " ".join(sys.argv[2:]),

@@ -294,7 +294,11 @@ def test_unit_values_invert_physical_and_the_shipped_fit_reads_the_fit_file():
     np.testing.assert_allclose(fit.unit_values(fit.physical(u)), u, atol=1e-12)
     values, formations = fit.shipped()
     groups = fitted.values()
-    np.testing.assert_allclose(values, fit.unit_values(groups))
+    for group, fields in fit.physical(values).items():
+        for field, value in fields.items():
+            low, high = fit.bounds(group, field)
+            want = groups.get(group, {}).get(field, getattr(fit.GROUPS[group][0], field))
+            assert value == pytest.approx(np.clip(want, low, high)), (group, field)
     for style, fields in formations.items():
         assert set(fields) <= set(fit.FORMATION_FIELDS.values())
         assert all(groups[style][f] == v for f, v in fields.items())
