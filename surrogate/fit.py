@@ -1,13 +1,15 @@
-"""Fit the surrogate to real HFO (`otlpp fit`): the agent2d and helios formations by least
-squares, then a gradient search over their other style fields, the defence and the agent's
-kick actions against the reference file (`surrogate.fidelity`).
+"""Fit the surrogate to real HFO (`otlpp fit`): the agent2d and helios formations and the
+defence's by least squares, then a gradient search over the styles' other fields, the
+defence's and the agent's kick actions against the reference file (`surrogate.fidelity`).
 
-The formation (where a teammate waits, `teammate.support_position`) is fitted so that the
-surrogate's teammate stands where the real one does: the least-squares fit of its position on
-the ball's (`team_view.formation`, pooled over a teammate's fitted cells) is measured in both
-simulators, and the style's formation coefficients are moved by the difference until the two
-agree (a fixed-point iteration: the teammate lags its target and chases loose balls, so its
-target is not its mean position).
+A formation (where a teammate waits, `teammate.support_position`; where the defender blocks
+and the goalie guards, `defense`) is fitted so that the surrogate's players stand where the
+real ones do: the least-squares fit of each one's position on the ball's (`team_view` and
+`defense_view`, pooled over the fitted cells) is measured in both simulators, and the
+formation's coefficients are moved by the difference until the two agree (a fixed-point
+iteration: players lag their targets and chase loose balls, so a target is not a mean
+position). The search cannot then trade where a player stands for the outcomes (fit16 moved
+the defender's block 5 m the wrong way, 2026-12-18).
 
 A candidate is one value per `FITTED` parameter, in [0, 1] of its range. Every generation
 plays each fitted cell (real teammate x fixed policy, `held_out` cells excluded) with every
@@ -57,26 +59,33 @@ FITTED_STYLE_FIELDS = (
     "intercept_margin",
     "run_power",
 )
-# The formation's coefficients (team_view.formation's (axis, input) on the ball's position)
-# and the style field each sets; a fitted formation has no side term (support_width 0).
+# Formations the fixed point fits (`fit_formations`) rather than the search: {(player, axis,
+# input): field}, each a coefficient of the least squares of where a player stands on the
+# ball's position (FORMATION_INPUTS) and the field that sets it. The teammate's
+# (`team_view.formation`; a fitted formation has no side term, support_width 0) and the
+# defence's (`defense_view.formation`): the defender's block (`defense.block_position`) and
+# the goalie's line.
 FORMATION_INPUTS = team_view.BALL_FORMATION_INPUTS
+AXES = ("x", "y")
 FORMATION_FIELDS = {
-    ("x", "constant"): "support_depth",
-    ("x", "ball_x"): "support_follow",
-    ("y", "constant"): "support_offset",
-    ("y", "ball_x"): "support_drift",
-    ("y", "ball_y"): "support_spread",
+    ("teammate", "x", "constant"): "support_depth",
+    ("teammate", "x", "ball_x"): "support_follow",
+    ("teammate", "y", "constant"): "support_offset",
+    ("teammate", "y", "ball_x"): "support_drift",
+    ("teammate", "y", "ball_y"): "support_spread",
 }
-FITTED_DEFENSE_FIELDS = (
-    "block_depth",
-    "block_follow",
-    "block_offset",
-    "block_spread",
-    "press_cycles",
-    "chase_slack",
-    "goalie_line_x",
-    "goalie_slack",
-)
+DEFENSE_FORMATION_FIELDS = {
+    ("defender", "x", "constant"): "block_depth",
+    ("defender", "x", "ball_x"): "block_follow",
+    ("defender", "y", "constant"): "block_offset",
+    ("defender", "y", "ball_y"): "block_spread",
+    ("goalie", "x", "constant"): "goalie_line_x",
+}
+FORMATION_GROUPS = {
+    **{style: FORMATION_FIELDS for style in fidelity.COUNTERPARTS.values()},
+    "defense": DEFENSE_FORMATION_FIELDS,
+}
+FITTED_DEFENSE_FIELDS = ("press_cycles", "chase_slack", "goalie_slack")
 FITTED_ACTION_FIELDS = tuple(actions.ACTION_BOUNDS)
 FITTED = tuple(
     [(name, field) for name in fidelity.COUNTERPARTS.values() for field in FITTED_STYLE_FIELDS]
@@ -123,9 +132,9 @@ def shipped():
     new fit must beat before it replaces it."""
     groups = fitted.values()
     formations = {
-        style: {f: groups[style][f] for f in FORMATION_FIELDS.values() if f in groups[style]}
-        for style in fidelity.COUNTERPARTS.values()
-        if style in groups
+        group: {f: groups[group][f] for f in fields.values() if f in groups[group]}
+        for group, fields in FORMATION_GROUPS.items()
+        if group in groups
     }
     return unit_values(groups), formations
 
@@ -179,26 +188,18 @@ def measure(candidates, reference, episodes, key, held_out=False, formations=Non
     return fidelity.measure_params(params, episodes, key)
 
 
-def pooled_formation(views):
-    """`team_view.formation` on FORMATION_INPUTS of team-view sums pooled over cells."""
+def team_coefficients(views):
+    """{"teammate": `team_view.formation`'s coefficients on FORMATION_INPUTS} of team-view
+    sums pooled over cells."""
     sums = np.sum([np.asarray(v, np.float64) for v in views], axis=0)
-    return team_view.formation(sums, FORMATION_INPUTS)
+    return {"teammate": team_view.formation(sums, FORMATION_INPUTS)[0]}
 
 
-def centred_formation(coefficients, centre):
-    """FORMATION_FIELDS' coefficients in its order, the constants taken at the ball position
-    `centre` rather than at (0, 0): the constants and the gains then move independently."""
-    x, y = coefficients
-    return np.array(
-        [x[0] + x[1] * centre[0] + x[2] * centre[1], x[1], y[0] + y[1:] @ centre, y[1], y[2]]
-    )
-
-
-def formation_values(centred, centre):
-    """The formation fields whose target's centred coefficients are `centred`."""
-    depth, follow, offset, drift, spread = centred
-    values = [depth - follow * centre[0], follow, offset - drift * centre[0] - spread * centre[1]]
-    return np.array([*values, drift, spread])
+def defense_coefficients(views):
+    """{player: `defense_view.formation`'s coefficients} of defence-view sums pooled over
+    cells."""
+    sums = np.sum([np.asarray(v, np.float64) for v in views], axis=0)
+    return {player: fit[0] for player, fit in defense_view.formation(sums)[0].items()}
 
 
 def ball_centre(views):
@@ -209,50 +210,113 @@ def ball_centre(views):
     return moments[1:3] / moments[0]
 
 
-def style_formation(centred, centre):
-    """{style field: value} of a fitted formation, inside STYLE_BOUNDS, with no side term."""
-    fields = list(FORMATION_FIELDS.values())
-    low, high = np.array([styles.STYLE_BOUNDS[f] for f in fields]).T
-    values = np.clip(formation_values(centred, centre), low, high)
-    return {**dict(zip(fields, values.tolist(), strict=True)), "support_width": 0.0}
+def defense_centre(views):
+    """The ball's mean position (metres) over the steps of defence-view sums pooled over
+    cells."""
+    moments = np.sum([np.asarray(v, np.float64) for v in views], axis=0)
+    return moments[1:3] / moments[0]
+
+
+def centred_formation(coefficients, fields, centre):
+    """The coefficients `fields` ({(player, axis, input): field}) names, in its order, out of
+    {player: coefficients (AXES, FORMATION_INPUTS)}; the constants taken at the ball position
+    `centre` rather than at (0, 0), so constants and gains move independently."""
+    values = []
+    for player, axis, term in fields:
+        row = np.asarray(coefficients[player], np.float64)[AXES.index(axis)]
+        values.append(
+            row[0] + row[1:] @ centre if term == "constant" else row[FORMATION_INPUTS.index(term)]
+        )
+    return np.array(values)
+
+
+def formation_values(centred, fields, centre):
+    """The field values (in `fields`' order) of a formation whose centred coefficients are
+    `centred`: each constant less its axis's fitted gains times the centre."""
+    named = dict(zip(fields, np.asarray(centred, np.float64), strict=True))
+    values = []
+    for (player, axis, term), value in named.items():
+        if term == "constant":
+            gains = [named.get((player, axis, t), 0.0) for t in FORMATION_INPUTS[1:]]
+            value = value - np.dot(gains, centre)
+        values.append(value)
+    return np.array(values)
+
+
+def group_formation(group, centred, centre):
+    """{field: value} of `group`'s fitted formation (FORMATION_GROUPS), inside its bounds;
+    a style's with no side term."""
+    fields = FORMATION_GROUPS[group]
+    names = list(fields.values())
+    low, high = np.array([GROUPS[group][1][f] for f in names]).T
+    values = np.clip(formation_values(centred, fields, centre), low, high)
+    side = {"support_width": 0.0} if group in styles.DESIGNED_STYLES else {}
+    return {**dict(zip(names, values.tolist(), strict=True)), **side}
+
+
+def formation_readers(reference):
+    """How each formation the fixed point fits is read from rows ({cell: row}, a reference's
+    cells or measured ones): {group: (cells' filter, view, coefficients of views, centre of
+    views)}. A teammate's formation from its own cells' team views; the defence's from every
+    cell's defence view, where the reference has one in each fitted cell."""
+    cells = list(fidelity.cells(reference, held_out=False))
+    readers = {
+        fidelity.COUNTERPARTS[teammate]: (
+            lambda cell, teammate=teammate: cell[0] == teammate,
+            "team_view",
+            team_coefficients,
+            ball_centre,
+        )
+        for teammate in dict.fromkeys(t for t, _, _ in cells)
+    }
+    if all("defense_view" in cell for *_, cell in cells):
+        readers["defense"] = (
+            lambda cell: True,
+            "defense_view",
+            defense_coefficients,
+            defense_centre,
+        )
+    return readers
 
 
 def fit_formations(reference, unit_values, episodes, iterations, key, progress=True):
-    """The agent2d and helios formations whose measured formation matches real HFO's, the
-    other fitted parameters at `unit_values`. From the real coefficients taken as targets,
-    each iteration moves the targets by the difference between real and measured (the
-    teammate lags its target and chases loose balls, so where it stands is not its target),
-    with the constants centred on the real ball's mean position and every iteration on the
-    same episodes (`key`). Returns ({style: {field: value}}, history)."""
-    views_by_teammate = {}
-    for teammate, _policy, cell in fidelity.cells(reference, held_out=False):
-        views_by_teammate.setdefault(teammate, []).append(cell["team_view"])
-    centres = {t: ball_centre(views) for t, views in views_by_teammate.items()}
-    real = {
-        t: centred_formation(pooled_formation(views)[0], centres[t])
-        for t, views in views_by_teammate.items()
-    }
+    """The formations (FORMATION_GROUPS: the agent2d and helios teammates', the defence's)
+    whose measured formations match real HFO's, the other fitted parameters at `unit_values`.
+    From the real coefficients taken as targets, each iteration moves the targets by the
+    difference between real and measured, with the constants centred on the real ball's mean
+    position and every iteration on the same episodes (`key`). Returns ({group: {field:
+    value}}, history)."""
+    readers = formation_readers(reference)
+    real_rows = {(t, p): cell for t, p, cell in fidelity.cells(reference, held_out=False)}
+
+    def read(group, rows, centre=None):
+        keep, view, coefficients, centre_of = readers[group]
+        views = [row[view] for cell, row in rows.items() if keep(cell)]
+        centre = centre_of(views) if centre is None else centre
+        return centred_formation(coefficients(views), FORMATION_GROUPS[group], centre), centre
+
+    real, centres = {}, {}
+    for group in readers:
+        real[group], centres[group] = read(group, real_rows)
     targets = dict(real)
     history = []
     for iteration in tqdm(range(iterations + 1), desc="formation", disable=not progress):
-        formations = {
-            fidelity.COUNTERPARTS[t]: style_formation(c, centres[t]) for t, c in targets.items()
-        }
+        formations = {g: group_formation(g, targets[g], centres[g]) for g in readers}
         rows = measure(unit_values, reference, episodes, key, formations=formations)
-        for teammate, centre in centres.items():
-            views = [per[0]["team_view"] for (t, _), per in rows.items() if t == teammate]
-            measured = centred_formation(pooled_formation(views)[0], centre)
+        rows = {cell: per[0] for cell, per in rows.items()}
+        for group in readers:
+            measured, _ = read(group, rows, centres[group])
             history.append(
                 {
                     "iteration": iteration,
-                    "teammate": teammate,
-                    "targets": np.round(targets[teammate], 3).tolist(),
-                    "real": np.round(real[teammate], 3).tolist(),
+                    "group": group,
+                    "targets": np.round(targets[group], 3).tolist(),
+                    "real": np.round(real[group], 3).tolist(),
                     "measured": np.round(measured, 3).tolist(),
                 }
             )
             if iteration < iterations:  # the last round only measures where the fit ended
-                targets[teammate] = targets[teammate] + real[teammate] - measured
+                targets[group] = targets[group] + real[group] - measured
     return formations, history
 
 
@@ -592,9 +656,13 @@ def run(
             "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d"),
             "reference": {"path": str(reference_path), **reference["meta"]},
             "formation": {
-                "method": "least squares of the teammate's position on the ball's "
-                "(team_view.formation), matched by fixed-point iteration",
-                "fields": {f"{a}.{i}": field for (a, i), field in FORMATION_FIELDS.items()},
+                "method": "least squares of each player's position on the ball's "
+                "(team_view.formation, defense_view.formation), matched by fixed-point "
+                "iteration",
+                "fields": {
+                    group: {".".join(key): field for key, field in fields.items()}
+                    for group, fields in FORMATION_GROUPS.items()
+                },
                 "iterations": formation_iterations,
                 "history": formation_history,
             },
@@ -624,7 +692,11 @@ def run(
                     and f not in FORMATION_FIELDS.values()
                     and f != "support_width"
                 ],
-                "defense": [f for f in defense.DEFENSE_BOUNDS if f not in FITTED_DEFENSE_FIELDS],
+                "defense": [
+                    f
+                    for f in defense.DEFENSE_BOUNDS
+                    if f not in FITTED_DEFENSE_FIELDS and f not in DEFENSE_FORMATION_FIELDS.values()
+                ],
                 "actions": [f for f in actions.ACTION_BOUNDS if f not in FITTED_ACTION_FIELDS],
                 "held as designed": list(held_fields),
                 "physics": "rcssserver's defaults (surrogate.physics)",

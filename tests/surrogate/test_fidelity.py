@@ -98,9 +98,9 @@ def test_the_teammate_waits_where_the_real_one_does(measured, teammate):
     policies = [p for t, p, c in fidelity.cells(REFERENCE, held_out=False) if t == teammate]
     real_views = [REFERENCE["cells"][teammate][p]["team_view"] for p in policies]
     centre = fit.ball_centre(real_views)
-    real = fit.centred_formation(fit.pooled_formation(real_views)[0], centre)
+    real = fit.centred_formation(fit.team_coefficients(real_views), fit.FORMATION_FIELDS, centre)
     views = [measured[(teammate, p)]["team_view"] for p in policies]
-    got = fit.centred_formation(fit.pooled_formation(views)[0], centre)
+    got = fit.centred_formation(fit.team_coefficients(views), fit.FORMATION_FIELDS, centre)
     names = list(fit.FORMATION_FIELDS.values())
     tolerances = np.array([1.5, 0.05, 1.5, 0.05, 0.05])
     missed = {

@@ -56,7 +56,7 @@ def test_env_params_put_each_candidate_value_in_its_field():
 
 
 def _reference_from(row):
-    cell = {k: row[k] for k in (*fidelity.OUTCOMES, "cycles", "team_view")}
+    cell = {k: row[k] for k in (*fidelity.OUTCOMES, "cycles", "team_view", "defense_view")}
     return {"meta": {}, "cells": {TEAMMATE: {POLICY: {**cell, "held_out": False}}}}
 
 
@@ -74,38 +74,72 @@ def test_loss_is_zero_at_the_reference_and_lower_at_the_truth():
     assert losses[1] < losses[0], losses
 
 
-def test_formation_fixed_point_recovers_a_known_formation():
-    """A synthetic reference played with a known agent2d formation: on fresh episodes, the
-    fitted formation's measured least squares lands on the reference's, much nearer than
-    where the iteration started (the reference's coefficients taken as the targets)."""
+def test_formation_fixed_point_recovers_known_formations():
+    """A synthetic reference played with a known agent2d formation and a known defence: on
+    fresh episodes, the fitted formations' measured least squares land on the reference's,
+    much nearer than where the iteration started (the reference's coefficients taken as the
+    targets)."""
     truth = {
-        "support_depth": 2.0,
-        "support_follow": 0.5,
-        "support_offset": -4.0,
-        "support_drift": -0.25,
-        "support_spread": 0.7,
-        "support_width": 0.0,
+        "agent2d": {
+            "support_depth": 2.0,
+            "support_follow": 0.5,
+            "support_offset": -4.0,
+            "support_drift": -0.25,
+            "support_spread": 0.7,
+            "support_width": 0.0,
+        },
+        "defense": {
+            "block_depth": 30.0,
+            "block_follow": 0.25,
+            "block_offset": 3.0,
+            "block_spread": 0.3,
+            "goalie_line_x": 48.5,
+        },
     }
     probe = {"meta": {}, "cells": {TEAMMATE: {POLICY: {"held_out": False}}}}
-    made = fit.measure(
-        fit.designed_values(), probe, 200, jax.random.key(5), formations={"agent2d": truth}
-    )[(TEAMMATE, POLICY)][0]
-    reference = _reference_from(made)
+    made = fit.measure(fit.designed_values(), probe, 200, jax.random.key(5), formations=truth)
+    reference = _reference_from(made[(TEAMMATE, POLICY)][0])
     formations, history = fit.fit_formations(
         reference, fit.designed_values(), 200, 4, jax.random.key(6), progress=False
     )
-    assert set(formations) == {"agent2d"} and formations["agent2d"]["support_width"] == 0.0
+    assert set(formations) == {"agent2d", "defense"}
+    assert formations["agent2d"]["support_width"] == 0.0
     check = fit.measure(
         fit.designed_values(), reference, 200, jax.random.key(7), formations=formations
-    )[(TEAMMATE, POLICY)][0]
-    want = np.array(history[0]["real"])
-    centre = fit.ball_centre([made["team_view"]])
-    got = fit.centred_formation(fit.pooled_formation([check["team_view"]])[0], centre)
-    start = np.array(history[0]["measured"])
-    constants, gains = [0, 2], [1, 3, 4]
-    assert np.abs(got - want)[gains].max() < 0.06, (got, want)
-    assert np.abs(got - want)[constants].max() < 1.0, (got, want)
-    assert np.abs(start - want)[constants].max() > 1.5 * np.abs(got - want)[constants].max()
+    )
+    check = {cell: per[0] for cell, per in check.items()}
+    for group, (constants, gains, gain_tolerance) in {
+        "agent2d": ([0, 2], [1, 3, 4], 0.06),
+        "defense": ([0, 2, 4], [1, 3], 0.1),
+    }.items():
+        first = next(h for h in history if h["group"] == group)
+        want, start = np.array(first["real"]), np.array(first["measured"])
+        _, view, coefficients, centre_of = fit.formation_readers(reference)[group]
+        centre = centre_of([reference["cells"][TEAMMATE][POLICY][view]])
+        got = fit.centred_formation(
+            coefficients([check[(TEAMMATE, POLICY)][view]]), fit.FORMATION_GROUPS[group], centre
+        )
+        assert np.abs(got - want)[gains].max() < gain_tolerance, (group, got, want)
+        assert np.abs(got - want)[constants].max() < 1.0, (group, got, want)
+        assert np.abs(start - want).max() > 1.5 * np.abs(got - want).max(), (group, start, got)
+
+
+def test_centred_formation_values_invert_each_other():
+    """formation_values undoes centred_formation for a formation with exactly the fitted
+    fields' terms (the others zero), for the teammate's fields and the defence's."""
+    centre = np.array([27.0, -1.5])
+    for fields in (fit.FORMATION_FIELDS, fit.DEFENSE_FORMATION_FIELDS):
+        values = np.random.default_rng(len(fields)).uniform(0.1, 5.0, len(fields))
+        players = {player for player, _, _ in fields}
+        coefficients = {p: np.zeros((len(fit.AXES), len(fit.FORMATION_INPUTS))) for p in players}
+        for (player, axis, term), value in zip(fields, values, strict=True):
+            coefficients[player][fit.AXES.index(axis), fit.FORMATION_INPUTS.index(term)] = value
+        centred = fit.centred_formation(coefficients, fields, centre)
+        np.testing.assert_allclose(fit.formation_values(centred, fields, centre), values)
+        for (player, axis, term), value in zip(fields, centred, strict=True):
+            row = coefficients[player][fit.AXES.index(axis)]
+            if term == "constant":  # the formation's value with the ball at the centre
+                assert value == pytest.approx(row[0] + row[1:] @ centre)
 
 
 def test_committed_fit_is_what_the_surrogate_plays():
@@ -300,7 +334,7 @@ def test_unit_values_invert_physical_and_the_shipped_fit_reads_the_fit_file():
             want = groups.get(group, {}).get(field, getattr(fit.GROUPS[group][0], field))
             assert value == pytest.approx(np.clip(want, low, high)), (group, field)
     for style, fields in formations.items():
-        assert set(fields) <= set(fit.FORMATION_FIELDS.values())
+        assert set(fields) <= set(fit.FORMATION_GROUPS[style].values())
         assert all(groups[style][f] == v for f, v in fields.items())
 
 
