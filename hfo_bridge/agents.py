@@ -116,10 +116,13 @@ class RecordingAgent:
     """Any agent, recording per episode what `surrogate.fidelity` compares: the
     `surrogate.team_view` sums of its in-trial transitions, the `surrogate.defense_view` sums
     of their first observations, how often each action was chosen, and where the ball was
-    when the trial ended (metres), all added to the episode's record."""
+    when the trial ended (metres), all added to the episode's record; with `transitions`,
+    the in-trial (s, s') themselves (12 features, 4 decimals: what a team model is fitted
+    on, for `surrogate.identification`)."""
 
-    def __init__(self, agent):
+    def __init__(self, agent, transitions=False):
         self.agent = agent
+        self.transitions = transitions
         self._reset()
 
     def _reset(self):
@@ -166,6 +169,11 @@ class RecordingAgent:
             "actions": self.actions.tolist(),
             "end_ball": self.end_ball,
         }
+        if self.transitions:
+            record["transitions"] = {
+                name: np.round(np.reshape(pairs, (-1, task.NUM_FEATURES)), 4).tolist()
+                for name, pairs in (("states", self.states), ("next_states", self.next_states))
+            }
         self._reset()
         return {**self.agent.summary(), **record}
 

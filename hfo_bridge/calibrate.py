@@ -28,6 +28,7 @@ from hfo_bridge.validate import (
     summarize,
     wilson_interval,
 )
+from otlpp_jax import task
 from surrogate import calibration, defense_view, fidelity, team_view
 
 OUTCOME_NAMES = {status.name: name for name, status in calibration.OUTCOMES.items()}
@@ -61,8 +62,9 @@ def hfo_commit(root):
     return result.stdout.strip()
 
 
-def cell_spec(root, teammate, policy, episodes, seed, out):
-    """The validation-run spec of one (teammate, policy) cell."""
+def cell_spec(root, teammate, policy, episodes, seed, out, transitions=False):
+    """The validation-run spec of one (teammate, policy) cell; with `transitions` its records
+    keep every in-trial (s, s')."""
     return {
         "hfo_root": str(root),
         "teammate": teammate,
@@ -71,6 +73,7 @@ def cell_spec(root, teammate, policy, episodes, seed, out):
         "episodes": episodes,
         "seed": seed,
         "out": str((Path(out) / f"{teammate}-{policy}").resolve()),
+        **({"transitions": True} if transitions else {}),
     }
 
 
@@ -102,6 +105,23 @@ def reference_cell(records, policy):
     }
 
 
+def transitions_arrays(cells):
+    """The real (s, s') of each cell's episode records ({(teammate, policy): records}), as
+    `surrogate.identification` reads them: per cell `TEAMMATE/POLICY/states`, `.../next_states`
+    (float16, 12 features) and `.../episodes` (each pair's episode, in play order)."""
+    arrays = {}
+    for (teammate, policy), records in cells.items():
+        name = f"{teammate}/{policy}"
+        pairs = [r["transitions"] for r in records]
+        for field in ("states", "next_states"):
+            rows = [np.asarray(p[field], np.float16).reshape(-1, task.NUM_FEATURES) for p in pairs]
+            arrays[f"{name}/{field}"] = np.concatenate(rows)
+        arrays[f"{name}/episodes"] = np.concatenate(
+            [np.full(len(p["states"]), i, np.int32) for i, p in enumerate(pairs)]
+        )
+    return arrays
+
+
 def check_args(args):
     """The cells' (teammates, policies), the counts and the HFO install, checked before any
     server starts; returns the install's root."""
@@ -114,6 +134,8 @@ def check_args(args):
         raise RunError(f"--episodes must be positive, got {args.episodes}")
     if args.workers < 1:
         raise RunError(f"--workers must be >= 1, got {args.workers}")
+    if args.write_transitions and not args.transitions:
+        raise RunError("--write-transitions needs --transitions (records without the pairs)")
     root = launcher.check_root(args.hfo_root)
     for teammate in args.teammates:
         launcher.check_teammate(teammate, root)
@@ -138,7 +160,7 @@ def calibrate(args):
     root = check_args(args)
     out = Path(args.out)
     specs = [
-        cell_spec(root, teammate, policy, args.episodes, args.seed, out)
+        cell_spec(root, teammate, policy, args.episodes, args.seed, out, args.transitions)
         for teammate in args.teammates
         for policy in args.policies
     ]
@@ -163,14 +185,23 @@ def calibrate(args):
         },
         "cells": {},
     }
-    for spec in specs:
-        records = [r for i, r in sorted(read_results(spec["out"]).items()) if i < args.episodes]
-        cell = reference_cell(records, spec["policy"])
-        reference["cells"].setdefault(spec["teammate"], {})[spec["policy"]] = cell
+    records = {
+        (spec["teammate"], spec["policy"]): [
+            r for i, r in sorted(read_results(spec["out"]).items()) if i < args.episodes
+        ]
+        for spec in specs
+    }
+    for (teammate, policy), cell_records in records.items():
+        reference["cells"].setdefault(teammate, {})[policy] = reference_cell(cell_records, policy)
     text = json.dumps(reference, indent=1) + "\n"
     (out / "hfo_reference.json").write_text(text)
     if args.write_reference:
         Path(args.write_reference).write_text(text)
+    if args.transitions:
+        arrays = transitions_arrays(records)
+        meta = np.array(json.dumps(reference["meta"]))
+        for path in [out / "hfo_transitions.npz", *filter(None, [args.write_transitions])]:
+            np.savez_compressed(path, meta=meta, **arrays)
     print(fidelity_table(reference))
     return reference
 

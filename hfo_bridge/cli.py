@@ -68,6 +68,12 @@ def add_commands(commands):
     cal.add_argument("--resume", action="store_true", help="continue the runs in --out")
     cal.add_argument("--write-reference", default=None, help="also write the reference here")
     cal.add_argument("--hfo-commit", default=None, help="HFO's commit (default: git in root)")
+    cal.add_argument(
+        "--transitions",
+        action="store_true",
+        help="keep every in-trial (s, s') and write OUT/hfo_transitions.npz (identification)",
+    )
+    cal.add_argument("--write-transitions", default=None, help="also write the pairs here")
     cal.set_defaults(run=_in_real_hfo("calibrate", "calibrate", "calibrate"))
 
     check = commands.add_parser(

@@ -126,7 +126,9 @@ def agent_for(spec):
         from surrogate import calibration
 
         policy = calibration.POLICIES[spec["policy"]]
-        return agents.RecordingAgent(agents.FunctionAgent(policy, spec["seed"]))
+        return agents.RecordingAgent(
+            agents.FunctionAgent(policy, spec["seed"]), spec.get("transitions", False)
+        )
     library, config = load_library(spec["library"])
     done = read_results(spec["out"])
     return make_agent(spec, library, config, done[max(done)] if done else None)

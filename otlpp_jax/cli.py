@@ -22,10 +22,17 @@ def _fidelity(args):
         raise SystemExit(f"otlpp fidelity: {error}") from error
     rows = fidelity.measure(reference, args.episodes, args.seed)
     if args.page:
+        import jax
+
+        from surrogate import identification
+
         fit = json.loads(fitted.FIT_PATH.read_text())
         path = fidelity.POLICIES_PATH
         policies = json.loads(path.read_text()) if path.exists() else None
-        Path(args.page).write_text(fidelity.page(reference, fit, policies, rows))
+        meta, cells = identification.load()
+        identified = identification.measure(cells, jax.random.key(args.seed))
+        section = identification.section(meta, identified)
+        Path(args.page).write_text(fidelity.page(reference, fit, policies, rows, section))
         print(f"wrote {args.page}")
         return
     print(fidelity.report(reference, {"surrogate": rows}), end="")

@@ -276,11 +276,12 @@ def policy_report(data):
     return "\n".join(lines) + "\n"
 
 
-def page(reference, fit, policies=None, current=None):
+def page(reference, fit, policies=None, current=None, identified=()):
     """The docs page on the surrogate's fidelity from the data files: the reference cells
     beside `current` (`measure`'s rows of the surrogate as it is) and the fit's own check rows
-    before and after, what was fitted, and the learned-policy fidelity and identification
-    (`policy_report`) when measured."""
+    before and after, what was fitted, the offline identification of the real teammates
+    (`identified`, `identification.section`'s lines) and the learned-policy fidelity and
+    identification (`policy_report`) when measured."""
     meta, fit_meta = reference["meta"], fit["meta"]
     check = {tuple(name.split("/")): rows for name, rows in fit["check"].items()}
     episodes = fit_meta["loss"]["check_episodes_per_cell"]
@@ -373,6 +374,7 @@ def page(reference, fit, policies=None, current=None):
         "",
         "Free: " + "; ".join(f"{k}: {v}" for k, v in fit_meta["free"].items()) + ".",
         "",
+        *identified,
     ]
     if policies is not None:
         lines += [

@@ -34,7 +34,7 @@ def test_recorded_episode_holds_actions_end_and_team_view(trace):
         return server, HFOEnv(LocalLink(FakeHFO(features, statuses)))
 
     records = []
-    agent = agents.RecordingAgent(agents.FunctionAgent(_go_to_goal))
+    agent = agents.RecordingAgent(agents.FunctionAgent(_go_to_goal), transitions=True)
     validate.run_episodes(
         {"out": ".", "seed": 0}, range(2), agent=agent, on_record=records.append, connect=connect
     )
@@ -49,6 +49,9 @@ def test_recorded_episode_holds_actions_end_and_team_view(trace):
         pairs = np.arange(start, end)  # in-trial (s, s'): every step but the last
         want = team_view.sums(selected[pairs], selected[pairs + 1], np.ones(len(pairs), bool))
         np.testing.assert_allclose(record["team_view"], want, rtol=1e-4, atol=1e-3)
+        pairs_kept = record["transitions"]
+        np.testing.assert_allclose(pairs_kept["states"], selected[pairs], atol=5e-5)
+        np.testing.assert_allclose(pairs_kept["next_states"], selected[pairs + 1], atol=5e-5)
         # The defence view: the same in-trial steps' first observations, all 24 features.
         defence = np.sum(np.asarray(defense_view.terms(features[pairs])), axis=0)
         np.testing.assert_allclose(record["defense_view"], defence, rtol=1e-4, atol=1e-2)
@@ -57,6 +60,31 @@ def test_recorded_episode_holds_actions_end_and_team_view(trace):
             task.unnormalize(selected[end, 4], *task.Y_RANGE),
         ]
         np.testing.assert_allclose(record["end_ball"], ball, atol=1e-3)
+
+
+def test_transitions_arrays_stack_each_cells_pairs_in_play_order():
+    rng = np.random.default_rng(0)
+    lengths = {("base", "scripted"): [3, 5], ("helios", "scripted"): [4]}
+    cells = {
+        cell: [
+            {
+                "transitions": {
+                    f: rng.uniform(-1, 1, (n, task.NUM_FEATURES)).tolist()
+                    for f in ("states", "next_states")
+                }
+            }
+            for n in ns
+        ]
+        for cell, ns in lengths.items()
+    }
+    arrays = calibrate.transitions_arrays(cells)
+    for (teammate, policy), records in cells.items():
+        name = f"{teammate}/{policy}"
+        assert arrays[f"{name}/states"].dtype == np.float16
+        want = np.concatenate([r["transitions"]["next_states"] for r in records])
+        np.testing.assert_allclose(arrays[f"{name}/next_states"], want, atol=1e-3)
+        episodes = [i for i, n in enumerate(lengths[(teammate, policy)]) for _ in range(n)]
+        assert arrays[f"{name}/episodes"].tolist() == episodes
 
 
 def test_records_without_a_defence_view_give_a_cell_without_one():
@@ -107,6 +135,7 @@ def test_reference_cell_pools_records():
         (["--teammates", "gliders"], "unknown teammate 'gliders'; valid: base, helios"),
         (["--episodes", "0"], "--episodes must be positive, got 0"),
         (["--workers", "0"], "--workers must be >= 1, got 0"),
+        (["--write-transitions", "t.npz"], "--write-transitions needs --transitions"),
         ([], "is not a directory"),
     ],
 )

@@ -5,10 +5,19 @@ within 0.05 of real HFO and its mean episode length within 15% (`surrogate.fidel
 import json
 import re
 
+import jax
 import numpy as np
 import pytest
 
-from surrogate import calibration, defense_view, fidelity, fit, fitted, team_view
+from surrogate import (
+    calibration,
+    defense_view,
+    fidelity,
+    fit,
+    fitted,
+    identification,
+    team_view,
+)
 
 REFERENCE = fidelity.load_reference()
 EPISODES = 400  # surrogate episodes a cell: a standard error of at most 0.025 a fraction
@@ -126,13 +135,18 @@ def test_compare_applies_the_tolerances():
     assert not checks["goal"][2] and not checks["cycles"][2] and checks["captured"][2]
 
 
-def test_page_is_generated_from_the_data_files(measured):
+def test_page_is_generated_from_the_data_files(measured, identified):
     current = {cell: row for cell, row in measured.items()}
     fit = json.loads(fitted.FIT_PATH.read_text())
     policies_path = fidelity.POLICIES_PATH
     policies = json.loads(policies_path.read_text()) if policies_path.exists() else None
-    text = fidelity.page(REFERENCE, fit, policies, current)
+    meta, _ = identification.load()
+    section = identification.section(meta, identified)
+    text = fidelity.page(REFERENCE, fit, policies, current, section)
     assert REFERENCE["meta"]["command"] in text and fit["meta"]["command"] in text
+    assert meta["command"] in text
+    for (teammate, policy), row in identified.items():
+        assert f"| {teammate} | {policy} | {len(row['identified'])} | " in text
     for teammate, policy, cell in fidelity.cells(REFERENCE):
         name = f"{policy} (held out)" if cell["held_out"] else policy
         assert f"| {teammate} | {name} | real HFO, {cell['episodes']} episodes | " in text
@@ -151,3 +165,39 @@ def test_the_defence_view_counts_every_in_trial_step(measured):
         fits, _ = defense_view.formation(row["defense_view"])
         at = np.column_stack([np.ones(len(defense_view.READ_AT)), defense_view.READ_AT])
         assert np.all(at @ fits["goalie"][0][0] > 42.0), (cell, fits["goalie"])
+
+
+# Real teammates the five styles' team models do not yet pick out (identification, seed 0).
+IDENTIFICATION_MISSES = {  # runs that pick the counterpart
+    "base": "agent2d in 5 of 8 runs (helios 1, gliders 1, receptivity 1)",
+    "helios": "helios in 0 of 8 runs (agent2d 7, receptivity 1)",
+}
+
+
+@pytest.fixture(scope="module")
+def identified():
+    _, cells = identification.load()
+    return identification.measure(cells, jax.random.key(0))
+
+
+def test_the_transitions_name_their_provenance():
+    meta, cells = identification.load()
+    assert meta["command"].startswith("otlpp calibrate ") and "--transitions" in meta["command"]
+    assert re.fullmatch(r"[0-9a-f]{40}", meta["hfo_commit"])
+    assert {t for t, _ in cells} == set(fidelity.COUNTERPARTS)
+    for states, next_states, episodes in cells.values():
+        assert states.shape == next_states.shape and len(episodes) == len(states)
+        assert episodes.max() + 1 >= 4 * identification.GAMES
+
+
+@pytest.mark.parametrize(
+    "teammate",
+    [pytest.param(t, marks=known_miss(IDENTIFICATION_MISSES, t)) for t in fidelity.COUNTERPARTS],
+)
+def test_the_real_teammates_are_identified(identified, teammate):
+    """PLASTIC-Policy's beliefs over the five styles' team models, updated on real HFO's
+    pairs, pick the counterpart style in at least IDENTIFICATION_TARGET of the runs of
+    GAMES games, over every policy recorded."""
+    picks = [p for (t, _), row in identified.items() if t == teammate for p in row["identified"]]
+    share = np.mean([p == fidelity.COUNTERPARTS[teammate] for p in picks])
+    assert share >= fidelity.IDENTIFICATION_TARGET, (teammate, picks)

@@ -1,0 +1,191 @@
+"""Whether PLASTIC-Policy's team models of the surrogate's styles tell the real teammates apart.
+
+The real (s, s') pairs come from `otlpp calibrate --transitions` (`data/hfo_transitions.npz`):
+fixed calibration policies played with each real teammate. Each of the five styles' team
+models is fitted on the surrogate's pairs of the same policy with that style, and the
+beliefs (Fig. 1 line 17) are updated over runs of GAMES consecutive real episodes, as OTLPP
+identifies before it transfers. The check asks whether the real teammate moves like its
+counterpart style where the policy takes play, with no learned policy in between (`otlpp
+policy-fidelity` asks it of a learned library in real HFO, where the DQN's states differ).
+"""
+
+import functools
+import json
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from otlpp_jax import beliefs, task, team_model
+from surrogate import calibration, fidelity, styles
+from surrogate.env import EnvParams, HalfField2v2, observe
+
+TRANSITIONS_PATH = Path(__file__).parent / "data" / "hfo_transitions.npz"
+GAMES = 25  # OTLPP's identification games (paper, Section 5: PLASTIC-Policy for 25 games)
+ENVS_PER_STYLE = 16  # the surrogate envs that record each style's team model...
+MODEL_STEPS = 400  # ...each this many steps (about 70 episodes an env... 25,000 pairs a style)
+ENV = HalfField2v2()
+
+
+def load(path=TRANSITIONS_PATH):
+    """(meta, {(teammate, policy): (states, next_states, episodes)}) of a transitions file."""
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(
+            f"{path}: no real transitions; make them with `otlpp calibrate --transitions "
+            f"--write-transitions {path}`"
+        )
+    with np.load(path) as data:
+        meta = json.loads(str(data["meta"]))
+        names = sorted({k.rsplit("/", 1)[0] for k in data.files if k != "meta"})
+        cells = {
+            tuple(name.split("/")): tuple(
+                np.asarray(data[f"{name}/{field}"], np.float32 if field != "episodes" else np.int32)
+                for field in ("states", "next_states", "episodes")
+            )
+            for name in names
+        }
+    return meta, cells
+
+
+@functools.partial(jax.jit, static_argnames=("policy", "steps"))
+def _rollout(key, params, policy, steps):
+    """`steps` steps of `policy` in every env of `params` (leading env axis): each step's
+    12-feature (s, s') and whether s' is in the trial."""
+    act = calibration.POLICIES[policy]
+    num_envs = params.max_cycles.shape[0]
+    reset_key, key = jax.random.split(key)
+    _, states = jax.vmap(ENV.reset)(jax.random.split(reset_key, num_envs), params)
+
+    def step(states, key):
+        features = jax.vmap(lambda s: observe(s)[1])(states)
+        act_keys, step_keys = jnp.split(jax.random.split(key, 2 * num_envs), 2)
+        actions = jax.vmap(act)(act_keys, features)
+        _, states, _, _, _, info = jax.vmap(ENV.step)(step_keys, states, actions, params)
+        in_trial = info["status"] == task.Status.IN_GAME
+        pairs = (task.select_features(features), task.select_features(info["hfo_features"]))
+        return states, (*pairs, in_trial)
+
+    return jax.lax.scan(step, states, jax.random.split(key, steps))[1]
+
+
+def surrogate_pairs(key, policy, names, envs_per_style=ENVS_PER_STYLE, steps=MODEL_STEPS):
+    """The surrogate's in-trial (s, s') of `policy` with each style of `names`, as real HFO
+    records them (the pair that ends a trial is never seen): {name: (states, next_states)},
+    all styles in one vmapped rollout."""
+    style_of = np.repeat(np.arange(len(names)), envs_per_style)
+    picked = [styles.STYLES[n] for n in names]
+    style = jax.tree.map(lambda *leaves: jnp.stack(leaves)[style_of], *picked)
+    params = calibration.broadcast(EnvParams(style=picked[0]), len(style_of)).replace(style=style)
+    s, s_next, in_trial = (np.asarray(a) for a in _rollout(key, params, policy, steps))
+    pairs = {}
+    for i, name in enumerate(names):
+        keep = in_trial[:, style_of == i]
+        pairs[name] = (s[:, style_of == i][keep], s_next[:, style_of == i][keep])
+    return pairs
+
+
+def team_models(key, policy, names=None, envs_per_style=ENVS_PER_STYLE, steps=MODEL_STEPS):
+    """(names, stacked team models) of the styles `names` (all five by default), each fitted
+    on the surrogate's pairs of `policy` with it."""
+    names = list(names or styles.STYLES)
+    pairs = surrogate_pairs(key, policy, names, envs_per_style, steps)
+    return names, team_model.stack([team_model.fit(*pairs[n]) for n in names])
+
+
+@jax.jit
+def _final_beliefs(models, states, next_states, valid):
+    def step(current, pair):
+        state, next_state, ok = pair
+        updated = beliefs.update_beliefs(current, models, state, next_state)
+        return jnp.where(ok, updated, current), None
+
+    start = beliefs.uniform(models.valid.shape[0])
+    return jax.lax.scan(step, start, (states, next_states, valid))[0]
+
+
+def runs(episodes, games=GAMES):
+    """Each pair's run: runs of `games` consecutive episodes by episode number (one with no
+    in-trial pair counts too), a last, shorter run marked -1."""
+    complete = (episodes.max() + 1) // games
+    run = episodes // games
+    return np.where(run < complete, run, -1)
+
+
+def identify(models, states, next_states, episodes, games=GAMES):
+    """The beliefs at the end of each run of `games` real episodes, from uniform beliefs:
+    (runs, models), the runs vmapped over pairs padded to the longest."""
+    run = runs(episodes, games)
+    count = run.max() + 1
+    if count < 1:
+        raise ValueError(f"{episodes.max() + 1} episodes hold no run of {games} games")
+    length = max(np.sum(run == r) for r in range(count))
+    padded = np.zeros((count, length, states.shape[1]), np.float32)
+    padded_next = np.zeros_like(padded)
+    valid = np.zeros((count, length), bool)
+    for r in range(count):
+        rows = np.flatnonzero(run == r)
+        padded[r, : len(rows)], padded_next[r, : len(rows)] = states[rows], next_states[rows]
+        valid[r, : len(rows)] = True
+    final = jax.vmap(_final_beliefs, in_axes=(None, 0, 0, 0))(models, padded, padded_next, valid)
+    return np.asarray(final)
+
+
+def measure(cells, key, games=GAMES, envs_per_style=ENVS_PER_STYLE, steps=MODEL_STEPS):
+    """For each real cell ({(teammate, policy): pairs}, `load`): the styles' names, each run's
+    final beliefs and identified style, and the share of runs that pick the counterpart
+    (`fidelity.COUNTERPARTS`). Team models per policy, on `key`."""
+    models = {}
+    result = {}
+    for (teammate, policy), (states, next_states, episodes) in cells.items():
+        if policy not in models:
+            models[policy] = team_models(key, policy, None, envs_per_style, steps)
+        names, stacked = models[policy]
+        final = identify(stacked, states, next_states, episodes, games)
+        picked = [names[i] for i in np.argmax(final, axis=1)]
+        counterpart = fidelity.COUNTERPARTS[teammate]
+        result[(teammate, policy)] = {
+            "styles": names,
+            "beliefs": np.round(final, 4).tolist(),
+            "identified": picked,
+            "counterpart_share": float(np.mean([p == counterpart for p in picked])),
+        }
+    return result
+
+
+def report(result):
+    """Markdown: per real cell, how often each style was identified over its runs."""
+    names = next(iter(result.values()))["styles"]
+    lines = [
+        f"| real teammate | policy | runs of {GAMES} games | " + " | ".join(names) + " |",
+        "|---" * (len(names) + 3) + "|",
+    ]
+    for (teammate, policy), row in result.items():
+        counts = [row["identified"].count(n) for n in names]
+        cells = [
+            f"**{c}**" if n == fidelity.COUNTERPARTS[teammate] else str(c)
+            for n, c in zip(names, counts, strict=True)
+        ]
+        lines.append(
+            f"| {teammate} | {policy} | {len(row['identified'])} | " + " | ".join(cells) + " |"
+        )
+    return "\n".join(lines)
+
+
+def section(meta, result):
+    """The docs page's lines on identification from the transitions file's `meta` and
+    `measure`'s result."""
+    return [
+        "## Identification of the real teammates (offline)",
+        "",
+        f"`{meta['command']}` (HFO {meta['hfo_commit'][:10]}, {meta['date']}): real HFO's "
+        "in-trial (s, s') of fixed policies. PLASTIC-Policy's beliefs over team models of "
+        "the five surrogate styles, each fitted on the surrogate's pairs of the same policy "
+        f"({ENVS_PER_STYLE} envs x {MODEL_STEPS} steps a style), updated over runs of {GAMES} "
+        "consecutive real episodes from uniform beliefs; the counterpart style in bold "
+        f"(target: picked in at least {fidelity.IDENTIFICATION_TARGET:.0%} of runs).",
+        "",
+        report(result),
+        "",
+    ]

@@ -1,0 +1,86 @@
+"""Offline identification (`surrogate.identification`): runs of games, the vmapped beliefs
+against a plain loop of `beliefs.update_beliefs`, the surrogate's pairs, and a teammate the
+surrogate itself played picked out of the five styles."""
+
+import jax
+import numpy as np
+import pytest
+
+from hfo_bridge import calibrate
+from otlpp_jax import beliefs, task, team_model
+from surrogate import identification, styles
+
+ENVS, STEPS = 8, 300  # small team models (about 2,300 pairs): one jit shape for the module
+
+
+def test_runs_group_consecutive_episodes_and_drop_a_short_last_one():
+    episodes = np.array([0, 0, 1, 2, 2, 2, 4, 5, 6])  # episode 3 had no in-trial pair
+    np.testing.assert_array_equal(identification.runs(episodes, 3), [0, 0, 0, 0, 0, 0, 1, 1, -1])
+
+
+def test_identify_matches_a_plain_loop_of_belief_updates():
+    rng = np.random.default_rng(0)
+    models = team_model.stack(
+        [team_model.fit(*rng.uniform(-1, 1, (2, n, task.NUM_FEATURES))) for n in (30, 50, 40)]
+    )
+    states, next_states = rng.uniform(-1, 1, (2, 70, task.NUM_FEATURES)).astype(np.float32)
+    episodes = np.repeat(np.arange(7), 10)
+    final = identification.identify(models, states, next_states, episodes, games=3)
+    assert final.shape == (2, 3)
+    for run, rows in enumerate([range(0, 30), range(30, 60)]):
+        want = beliefs.uniform(3)
+        for i in rows:
+            want = beliefs.update_beliefs(want, models, states[i], next_states[i])
+        np.testing.assert_allclose(final[run], want, rtol=1e-4, atol=1e-7)
+
+
+def test_identify_needs_one_whole_run():
+    models = team_model.stack([team_model.fit(np.zeros((2, 12)), np.zeros((2, 12)))])
+    with pytest.raises(ValueError, match="2 episodes hold no run of 25 games"):
+        identification.identify(
+            models, np.zeros((4, 12)), np.zeros((4, 12)), np.array([0, 0, 1, 1])
+        )
+
+
+@pytest.fixture(scope="module")
+def surrogate_pairs():
+    return identification.surrogate_pairs(
+        jax.random.key(0), "scripted", list(styles.STYLES), ENVS, STEPS
+    )
+
+
+def test_surrogate_pairs_are_in_trial_steps_of_each_style(surrogate_pairs):
+    """Each style records most of its steps (all but those that end a trial), its s' one
+    step on from s (the teammate moves at most a few metres), and the styles play apart."""
+    for name, (states, next_states) in surrogate_pairs.items():
+        assert 0.8 * ENVS * STEPS < len(states) < ENVS * STEPS, name
+        moved = task.teammate_position(next_states) - task.teammate_position(states)
+        assert np.quantile(np.linalg.norm(moved, axis=1), 0.99) < 5.0, name
+    means = np.array([s.mean(axis=0) for s, _ in surrogate_pairs.values()])
+    assert np.ptp(means, axis=0).max() > 0.05
+
+
+def test_a_surrogate_teammate_is_picked_out_of_the_five(surrogate_pairs, tmp_path):
+    """Pairs of a surrogate style, written and read back as the transitions file, identify
+    that style among the five, on fresh pairs: for the unfitted styles, which play apart
+    (the fitted agent2d and helios are near each other: telling them apart takes more than
+    these small models, test_fidelity's identification of the real teammates asks it)."""
+    names, models = identification.team_models(jax.random.key(1), "scripted", None, ENVS, STEPS)
+    for name in ("aut", "gliders", "receptivity"):
+        states, next_states = surrogate_pairs[name]
+        records = [
+            {"transitions": {"states": s.tolist(), "next_states": n.tolist()}}
+            for s, n in zip(np.array_split(states, 6), np.array_split(next_states, 6), strict=True)
+        ]
+        arrays = calibrate.transitions_arrays({("base", "scripted"): records})
+        path = tmp_path / "t.npz"
+        np.savez_compressed(path, meta=np.array('{"command": "test"}'), **arrays)
+        meta, cells = identification.load(path)
+        assert meta == {"command": "test"}
+        final = identification.identify(models, *cells[("base", "scripted")], games=6)
+        assert names[int(np.argmax(final[0]))] == name, (name, final)
+
+
+def test_a_missing_transitions_file_names_the_command(tmp_path):
+    with pytest.raises(FileNotFoundError, match="otlpp calibrate --transitions"):
+        identification.load(tmp_path / "none.npz")
