@@ -169,8 +169,7 @@ def test_the_defence_view_counts_every_in_trial_step(measured):
 
 # Real teammates the five styles' team models do not yet pick out (identification, seed 0).
 IDENTIFICATION_MISSES = {  # runs that pick the counterpart
-    "base": "agent2d in 5 of 8 runs (helios 1, gliders 1, receptivity 1)",
-    "helios": "helios in 0 of 8 runs (agent2d 7, receptivity 1)",
+    "helios": "helios in 0 of 8 runs (agent2d 6, aut 1, gliders 1)",
 }
 
 
