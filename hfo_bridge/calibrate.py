@@ -11,7 +11,6 @@ is complete.
 import datetime
 import json
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -171,7 +170,7 @@ def calibrate(args):
             run_workers(spec, todo, args.workers)
     reference = {
         "meta": {
-            "command": "otlpp calibrate " + " ".join(sys.argv[2:]),
+            "command": args.command_line,
             "hfo_commit": args.hfo_commit or hfo_commit(root),
             "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d"),
             "setting": "bin/HFO --fullstate, 1 agent + 1 NPC offense, base goalie + defender, "

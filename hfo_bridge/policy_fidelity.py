@@ -13,7 +13,6 @@ the entry each run settled on. Every run resumes (`--resume`); the data file
 
 import datetime
 import json
-import sys
 import threading
 from collections import Counter
 from pathlib import Path
@@ -201,7 +200,7 @@ def run(args):
         picks.setdefault(teammate, []).append(records[max(records)]["policy"])
     data = {
         "meta": {
-            "command": "otlpp policy-fidelity " + " ".join(sys.argv[2:]),
+            "command": args.command_line,
             "hfo_commit": args.hfo_commit or hfo_commit(root),
             "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d"),
             "library": str(Path(args.library).resolve()),

@@ -2,6 +2,7 @@
 any compilation starts."""
 
 import argparse
+import shlex
 import sys
 
 
@@ -90,6 +91,7 @@ def _fit(args):
         args.scan_points,
         held,
         args.check_seeds,
+        args.command_line,
     )
 
 
@@ -233,7 +235,9 @@ def main(argv=None):
     )
     study.set_defaults(run=_reproduce)
 
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = parser.parse_args(argv)
+    args.command_line = "otlpp " + shlex.join(argv)  # what data files record as their maker
     args.run(args)
     return 0
 

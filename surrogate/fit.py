@@ -22,7 +22,6 @@ losses before and after, and which parameters stayed free.
 
 import datetime
 import json
-import sys
 from pathlib import Path
 
 import jax
@@ -602,11 +601,13 @@ def run(
     scan_points=5,
     held_fields=(),
     check_seeds=4,
+    command="otlpp fit",
 ):
     """`otlpp fit`: the formations, a coarse scan of `scan_fields` (`scan`), the search from
     there (`held_fields` kept as designed), the formations again at the search's values;
     check before and after on `check_episodes` fresh episodes per cell (held-out cells too)
-    split over `check_seeds` seeds, write the fit file, and print the table."""
+    split over `check_seeds` seeds, write the fit file (naming `command`, the command line
+    that made it), and print the table."""
     reference = fidelity.load_reference(reference_path)
     key = jax.random.key(seed + 2)
     formations, formation_history = fit_formations(
@@ -652,7 +653,7 @@ def run(
     loss = {source: fitted_loss(rows_, reference) for source, rows_ in rows.items()}
     fit = {
         "meta": {
-            "command": "otlpp fit " + " ".join(sys.argv[2:]),
+            "command": command,
             "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d"),
             "reference": {"path": str(reference_path), **reference["meta"]},
             "formation": {

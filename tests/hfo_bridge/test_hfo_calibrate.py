@@ -204,3 +204,13 @@ def test_resume_continues_the_cells_there_and_starts_the_new_ones(tmp_path):
         calibrate.open_cells(
             [calibrate.cell_spec("/hfo", "base", "noop", 3, 0, tmp_path / "x")], True
         )
+
+
+def test_the_data_file_names_the_command_line_it_was_given(monkeypatch, tmp_path):
+    """What a data file records as its maker is the argv `otlpp` ran with (quoted as a shell
+    would need it), also when called as `cli.main(argv)` from Python."""
+    seen = []
+    monkeypatch.setattr(calibrate, "calibrate", seen.append)
+    out = str(tmp_path / "a run")
+    cli.main(["calibrate", "--hfo-root", "/hfo", "--out", out, "--transitions"])
+    assert seen[0].command_line == f"otlpp calibrate --hfo-root /hfo --out '{out}' --transitions"

@@ -10,6 +10,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from hfo_bridge import launcher, validate
@@ -249,3 +250,21 @@ def test_shots_keep_the_ball_as_many_cycles_as_in_the_surrogate(hfo_root, tmp_pa
     (real_median, real_runs), (sim_median, sim_runs) = median_run(real), median_run(simulated)
     assert real_runs >= 20 and sim_runs >= 20
     assert real_median >= 2 and abs(real_median - sim_median) <= 0.5, (real_median, sim_median)
+
+
+def test_calibrate_keeps_the_real_pairs_for_identification(hfo_root, tmp_path):
+    """`otlpp calibrate --transitions`: the transitions file holds each episode's in-trial
+    (s, s') in play order, s' of one pair the s of the next, as `identification.load` reads it."""
+    from otlpp_jax import cli
+    from surrogate import identification
+
+    out = tmp_path / "cal"
+    argv = ["calibrate", "--hfo-root", str(hfo_root), "--teammates", "base"]
+    argv += ["--policies", "scripted", "--episodes", "3", "--workers", "1"]
+    cli.main([*argv, "--transitions", "--out", str(out)])
+    meta, cells = identification.load(out / "hfo_transitions.npz")
+    assert "--transitions" in meta["command"]
+    states, next_states, episodes = cells[("base", "scripted")]
+    assert sorted(set(episodes.tolist())) == [0, 1, 2] and np.all(np.diff(episodes) >= 0)
+    same = episodes[1:] == episodes[:-1]
+    np.testing.assert_allclose(states[1:][same], next_states[:-1][same], atol=1e-3)
