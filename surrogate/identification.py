@@ -24,7 +24,7 @@ from surrogate.env import EnvParams, HalfField2v2, observe
 TRANSITIONS_PATH = Path(__file__).parent / "data" / "hfo_transitions.npz"
 GAMES = 25  # OTLPP's identification games (paper, Section 5: PLASTIC-Policy for 25 games)
 ENVS_PER_STYLE = 16  # the surrogate envs that record each style's team model...
-MODEL_STEPS = 400  # ...each this many steps (about 70 episodes an env... 25,000 pairs a style)
+MODEL_STEPS = 400  # ...each this many steps: about 6,300 in-trial pairs (70 episodes) a style
 ENV = HalfField2v2()
 
 
