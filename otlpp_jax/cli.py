@@ -58,6 +58,10 @@ def _fit(args):
             f"--check-seeds {args.check_seeds} is more than --check-episodes "
             f"{args.check_episodes}: each seed needs at least one episode"
         )
+    if args.start not in fit.START_SOURCES:
+        raise SystemExit(
+            f"--start must be one of {', '.join(fit.START_SOURCES)}, got {args.start!r}"
+        )
     if args.scan_points < 2:
         raise SystemExit(f"--scan-points must be >= 2, got {args.scan_points}")
     unknown = [name for name in args.scan if name not in fit.field_names()]
@@ -92,6 +96,7 @@ def _fit(args):
         held,
         args.check_seeds,
         args.command_line,
+        args.start,
     )
 
 
@@ -198,8 +203,14 @@ def main(argv=None):
         action="append",
         default=[],
         metavar="GROUP[.FIELD]",
-        help="keep this fitted field, or every field of this group, as designed (repeatable), "
-        "e.g. defense",
+        help="keep this fitted field, or every field of this group, where the search starts "
+        "(repeatable), e.g. defense",
+    )
+    fitting.add_argument(
+        "--start",
+        default="designed",
+        help="where the search begins: designed (the styles as designed) or shipped (the "
+        "committed fit)",
     )
     fitting.set_defaults(run=_fit)
 

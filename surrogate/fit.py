@@ -138,6 +138,18 @@ def shipped():
     return unit_values(groups), formations
 
 
+START_SOURCES = ("designed", "shipped")  # where a fit's search may begin (`start_values`)
+
+
+def start_values(source):
+    """The unit values a fit begins from: the designed values, or the shipped fit's (a search
+    from the designed values of 10 generations of 8 ended far worse on the held-out cells
+    than fit14, 2026-12-18)."""
+    if source not in START_SOURCES:
+        raise ValueError(f"unknown start {source!r}; valid: {', '.join(START_SOURCES)}")
+    return designed_values() if source == "designed" else shipped()[0]
+
+
 def physical(unit_values):
     """{group: {field: value}} of one candidate given in [0, 1] of each range."""
     result = {}
@@ -602,20 +614,22 @@ def run(
     held_fields=(),
     check_seeds=4,
     command="otlpp fit",
+    start="designed",
 ):
-    """`otlpp fit`: the formations, a coarse scan of `scan_fields` (`scan`), the search from
-    there (`held_fields` kept as designed), the formations again at the search's values;
-    check before and after on `check_episodes` fresh episodes per cell (held-out cells too)
-    split over `check_seeds` seeds, write the fit file (naming `command`, the command line
-    that made it), and print the table."""
+    """`otlpp fit`: from `start` (`start_values`), the formations, a coarse scan of
+    `scan_fields` (`scan`), the search from there (`held_fields` kept where they start), the
+    formations again at the search's values; check before and after on `check_episodes`
+    fresh episodes per cell (held-out cells too) split over `check_seeds` seeds, write the fit
+    file (naming `command`, the command line that made it), and print the table."""
     reference = fidelity.load_reference(reference_path)
     key = jax.random.key(seed + 2)
+    begin = start_values(start)
     formations, formation_history = fit_formations(
-        reference, designed_values(), episodes, formation_iterations, key
+        reference, begin, episodes, formation_iterations, key
     )
     scan_key = jax.random.fold_in(key, 2)
-    start, scan_history = scan(
-        designed_values(),
+    scanned, scan_history = scan(
+        begin,
         scan_fields,
         scan_points,
         lambda candidates: losses(
@@ -629,7 +643,7 @@ def run(
         episodes,
         seed,
         formations=formations,
-        start=start,
+        start=scanned,
         held=held_fields,
     )
     if generations or scan_fields:
@@ -674,6 +688,7 @@ def run(
             },
             "search": {
                 "method": "antithetic evolution strategies (Adam steps)",
+                "start": start,
                 "generations": generations,
                 "population": population,
                 "episodes_per_cell": episodes,

@@ -165,6 +165,7 @@ def test_committed_fit_is_what_the_surrogate_plays():
         (["--scan", "helios.shot_range"], "--scan: unknown field helios.shot_range; valid: "),
         (["--scan", "helios.shot_safety", "--scan-points", "1"], "--scan-points must be >= 2"),
         (["--check-seeds", "0"], "--check-seeds must be positive, got 0"),
+        (["--start", "fit14"], "--start must be one of designed, shipped, got 'fit14'"),
         (["--check-episodes", "3", "--check-seeds", "4"], "--check-seeds 4 is more than"),
         (["--hold", "defence"], "--hold: unknown field or group defence; valid: agent2d, "),
         (["--hold", "aut"], "--hold: unknown field or group aut"),
@@ -428,3 +429,19 @@ def test_the_cell_loss_counts_the_defence_only_where_the_reference_has_it():
     assert fit.cell_loss({**real, "defense_view": real_view}, measured) == pytest.approx(
         without + fit.VIEW_WEIGHT * np.mean(residuals**2)
     )
+
+
+def test_the_search_may_start_from_the_shipped_fit(tmp_path, monkeypatch):
+    """`otlpp fit --start shipped` hands the start to `fit.run`, whose values are the shipped
+    fit's (`start_values`); an unknown start is refused by name."""
+    from otlpp_jax import cli
+
+    seen = []
+    monkeypatch.setattr(fit, "run", lambda *args: seen.append(args))
+    cli.main(["fit", "--out", str(tmp_path / "fit.json"), "--start", "shipped"])
+    assert seen[0][-1] == "shipped"
+    np.testing.assert_array_equal(fit.start_values("shipped"), fit.shipped()[0])
+    np.testing.assert_array_equal(fit.start_values("designed"), fit.designed_values())
+    assert not np.array_equal(fit.start_values("shipped"), fit.designed_values())
+    with pytest.raises(ValueError, match="unknown start 'fit14'; valid: designed, shipped"):
+        fit.start_values("fit14")
