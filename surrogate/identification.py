@@ -96,6 +96,9 @@ def team_models(key, policy, names=None, envs_per_style=ENVS_PER_STYLE, steps=MO
 
 @jax.jit
 def _final_beliefs(models, states, next_states, valid):
+    """UpdateBeliefs (Fig. 1 line 17) over one run's pairs from uniform beliefs, padded pairs
+    (`valid` False) skipped."""
+
     def step(current, pair):
         state, next_state, ok = pair
         updated = beliefs.update_beliefs(current, models, state, next_state)
