@@ -22,7 +22,9 @@ losses before and after, and which parameters stayed free.
 
 import datetime
 import json
+from collections.abc import Callable
 from pathlib import Path
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -199,32 +201,34 @@ def measure(candidates, reference, episodes, key, held_out=False, formations=Non
     return fidelity.measure_params(params, episodes, key)
 
 
+def pooled(views):
+    """View sums (team or defence) pooled over cells, in float64."""
+    return np.sum([np.asarray(v, np.float64) for v in views], axis=0)
+
+
 def team_coefficients(views):
     """{"teammate": `team_view.formation`'s coefficients on FORMATION_INPUTS} of team-view
     sums pooled over cells."""
-    sums = np.sum([np.asarray(v, np.float64) for v in views], axis=0)
-    return {"teammate": team_view.formation(sums, FORMATION_INPUTS)[0]}
+    return {"teammate": team_view.formation(pooled(views), FORMATION_INPUTS)[0]}
 
 
 def defense_coefficients(views):
     """{player: `defense_view.formation`'s coefficients} of defence-view sums pooled over
     cells."""
-    sums = np.sum([np.asarray(v, np.float64) for v in views], axis=0)
-    return {player: fit[0] for player, fit in defense_view.formation(sums)[0].items()}
+    return {player: fit[0] for player, fit in defense_view.formation(pooled(views))[0].items()}
 
 
 def ball_centre(views):
     """The ball's mean position (metres) over transitions with the teammate away from it,
     from team-view sums pooled over cells: where `centred_formation` takes its constants."""
-    moments = np.sum([np.asarray(v, np.float64) for v in views], axis=0)
-    moments = moments[-(team_view.FORMATION_VARIABLES**2) :]
+    moments = pooled(views)[-(team_view.FORMATION_VARIABLES**2) :]
     return moments[1:3] / moments[0]
 
 
 def defense_centre(views):
     """The ball's mean position (metres) over the steps of defence-view sums pooled over
     cells."""
-    moments = np.sum([np.asarray(v, np.float64) for v in views], axis=0)
+    moments = pooled(views)
     return moments[1:3] / moments[0]
 
 
@@ -265,14 +269,23 @@ def group_formation(group, centred, centre):
     return {**dict(zip(names, values.tolist(), strict=True)), **side}
 
 
+class FormationReader(NamedTuple):
+    """How one formation is read from rows ({cell: row}): the cells it pools (`keep`), the
+    view they hold it in, the coefficients of those views and the ball's centre in them."""
+
+    keep: Callable
+    view: str
+    coefficients: Callable
+    centre: Callable
+
+
 def formation_readers(reference):
-    """How each formation the fixed point fits is read from rows ({cell: row}, a reference's
-    cells or measured ones): {group: (cells' filter, view, coefficients of views, centre of
-    views)}. A teammate's formation from its own cells' team views; the defence's from every
-    cell's defence view, where the reference has one in each fitted cell."""
+    """{group: FormationReader} of each formation the fixed point fits: a teammate's from its
+    own cells' team views; the defence's from every cell's defence view, where the reference
+    has one in each fitted cell."""
     cells = list(fidelity.cells(reference, held_out=False))
     readers = {
-        fidelity.COUNTERPARTS[teammate]: (
+        fidelity.COUNTERPARTS[teammate]: FormationReader(
             lambda cell, teammate=teammate: cell[0] == teammate,
             "team_view",
             team_coefficients,
@@ -281,11 +294,8 @@ def formation_readers(reference):
         for teammate in dict.fromkeys(t for t, _, _ in cells)
     }
     if all("defense_view" in cell for *_, cell in cells):
-        readers["defense"] = (
-            lambda cell: True,
-            "defense_view",
-            defense_coefficients,
-            defense_centre,
+        readers["defense"] = FormationReader(
+            lambda cell: True, "defense_view", defense_coefficients, defense_centre
         )
     return readers
 
@@ -301,10 +311,12 @@ def fit_formations(reference, unit_values, episodes, iterations, key, progress=T
     real_rows = {(t, p): cell for t, p, cell in fidelity.cells(reference, held_out=False)}
 
     def read(group, rows, centre=None):
-        keep, view, coefficients, centre_of = readers[group]
-        views = [row[view] for cell, row in rows.items() if keep(cell)]
-        centre = centre_of(views) if centre is None else centre
-        return centred_formation(coefficients(views), FORMATION_GROUPS[group], centre), centre
+        reader = readers[group]
+        views = [row[reader.view] for cell, row in rows.items() if reader.keep(cell)]
+        centre = reader.centre(views) if centre is None else centre
+        return centred_formation(
+            reader.coefficients(views), FORMATION_GROUPS[group], centre
+        ), centre
 
     real, centres = {}, {}
     for group in readers:

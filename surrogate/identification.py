@@ -39,10 +39,10 @@ def load(path=TRANSITIONS_PATH):
     with np.load(path) as data:
         meta = json.loads(str(data["meta"]))
         names = sorted({k.rsplit("/", 1)[0] for k in data.files if k != "meta"})
+        dtypes = {"states": np.float32, "next_states": np.float32, "episodes": np.int32}
         cells = {
             tuple(name.split("/")): tuple(
-                np.asarray(data[f"{name}/{field}"], np.float32 if field != "episodes" else np.int32)
-                for field in ("states", "next_states", "episodes")
+                np.asarray(data[f"{name}/{field}"], dtype) for field, dtype in dtypes.items()
             )
             for name in names
         }
