@@ -25,8 +25,10 @@ class ActionParams:
     """How HFO's high-level kick actions behave for the agent (agent2d's behaviours,
     simplified); metres and cycles."""
 
-    short_dribble_distance: float = 3.0  # DRIBBLE pushes the ball this far ahead...
-    long_dribble_distance: float = 8.0  # ...DRIBBLE_TO the goal this far
+    short_dribble_distance: float = 3.0  # DRIBBLE pushes the ball this far ahead
+    # DRIBBLE_TO the goal keeps the ball this far in front after its kick and dashes
+    # (Body_Dribble2008's trap point).
+    long_dribble_ahead: float = controllers.DRIBBLE_TRAP_AHEAD
     # Metres of room HFO's dribble keeps from defenders beyond agent2d's own check (0).
     dribble_safety: float = 0.0
 
@@ -34,7 +36,7 @@ class ActionParams:
 # Valid range of every ActionParams field (the box the fit searches).
 ACTION_BOUNDS = {
     "short_dribble_distance": (0.5, 6.0),
-    "long_dribble_distance": (2.0, 15.0),
+    "long_dribble_ahead": (0.2, 1.0),
     "dribble_safety": (-2.0, 6.0),
 }
 # The agent's actions as in real HFO: as designed, with the committed fit.
@@ -76,12 +78,10 @@ def agent_command(action, state, intercept_points, shot_target, params):
     defenders = jnp.array(OPPONENTS)
     dribbler = (me, state.vel[AGENT], state.body[AGENT])
     defence = (opponents, state.vel[defenders], state.body[defenders])
-    (short_target, short_safe), (long_target, _) = (
-        controllers.dribble_target(dribbler, ball, defence, d, 0.0, params.dribble_safety, to_goal)
-        for d, to_goal in (
-            (params.short_dribble_distance, False),
-            (params.long_dribble_distance, True),
-        )
+    goal = jnp.array(task.GOAL_CENTRE)
+    to_goal = physics.heading(goal - me)
+    short_target, short_safe = controllers.dribble_target(
+        dribbler, ball, defence, params.short_dribble_distance, 0.0, params.dribble_safety
     )
     # HFO's DRIBBLE is agent2d's action chain with dribbles only: with no safe dribble worth
     # more than the ball where it is, the chain holds the ball (its default HoldBall).
@@ -96,13 +96,21 @@ def agent_command(action, state, intercept_points, shot_target, params):
                 ),
                 controllers.dribble_kick(ball, short_target),
             ),
-            controllers.dribble_kick(ball, long_target),
+            controllers.close_dribble_kick(
+                me, state.vel[AGENT], ball, to_goal, params.long_dribble_ahead
+            ),
             controllers.kick_velocity(ball, mate, PASS_END_SPEED),
         ]
     )
-    # A dribbler runs after its dribble kick (agent2d's dribble intention) instead of kicking.
-    running = (state.dribbling[0] > 0) & ((action == A.SHORT_DRIBBLE) | (action == A.LONG_DRIBBLE))
-    is_kick = (action <= A.PASS) & ~running
+    # A dribbler runs after its dribble kick (agent2d's dribble intention) instead of kicking;
+    # DRIBBLE_TO (Body_Dribble2008) walks the ball to the goal at its feet, kicking only when
+    # its turn or dash toward the goal would leave the ball out of reach.
+    running = (state.dribbling[0] > 0) & (action == A.SHORT_DRIBBLE)
+    goal_turn, goal_dash = controllers.go_to(me, state.vel[AGENT], state.body[AGENT], goal)
+    walks = (action == A.LONG_DRIBBLE) & controllers.keeps_ball(
+        me, state.vel[AGENT], state.body[AGENT], goal_dash, ball, state.ball_vel
+    )
+    is_kick = (action <= A.PASS) & ~running & ~walks
     kind = jnp.minimum(action, A.PASS)
     speed_fraction = jnp.select(
         [kind == A.SHOOT, kind == A.PASS],
@@ -129,8 +137,9 @@ def agent_command(action, state, intercept_points, shot_target, params):
             controllers.away_from(me, nearest_opponent, MOVE_DISTANCE),
         ]
     )
-    moves = (action >= A.GO_TO_BALL) | running
+    moves = (action >= A.GO_TO_BALL) | running | walks
     target = jnp.where(running, intercept_points[AGENT], targets[action])
     turn, dash = controllers.go_to(me, state.vel[AGENT], state.body[AGENT], target)
-    dribbles = is_kick & (((kind == A.SHORT_DRIBBLE) & ~holds) | (kind == A.LONG_DRIBBLE))
+    turn, dash = jnp.where(walks, goal_turn, turn), jnp.where(walks, goal_dash, dash)
+    dribbles = is_kick & (kind == A.SHORT_DRIBBLE) & ~holds
     return jnp.where(moves, turn, 0.0), jnp.where(moves, dash, 0.0), kick, is_kick, dribbles

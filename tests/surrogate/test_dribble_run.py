@@ -1,11 +1,14 @@
 """A dribbler runs after its dribble kick (agent2d's dribble intention: one kick, then dashes)
-instead of kicking the ball again while it is still within reach."""
+instead of kicking the ball again while it is still within reach; HFO's DRIBBLE_TO
+(Body_Dribble2008) walks the ball to the goal at its feet."""
 
+import jax
 import jax.numpy as jnp
+import numpy as np
 import pytest
 
 from otlpp_jax import task
-from surrogate import actions, controllers, styles, teammate
+from surrogate import actions, controllers, physics, styles, teammate
 from surrogate.features import AGENT, TEAMMATE
 
 A = task.Action
@@ -21,10 +24,9 @@ def _state(sim, positions, dribbling):
     return state.replace(dribbling=jnp.asarray(dribbling, jnp.int32))
 
 
-@pytest.mark.parametrize("action", [A.SHORT_DRIBBLE, A.LONG_DRIBBLE])
-def test_the_agent_kicks_then_runs_after_the_ball(sim, action):
+def test_the_agent_kicks_then_runs_after_the_ball(sim):
     points = jnp.tile(jnp.asarray(BALL), (4, 1))
-    params = actions.ActionParams()
+    params, action = actions.ActionParams(), A.SHORT_DRIBBLE
     fresh = actions.agent_command(action, _state(sim, POSITIONS, (0, 0)), points, SHOT[0], params)
     assert bool(fresh[3]) and bool(fresh[4])  # kicks, and it is a dribble kick
     running = actions.agent_command(action, _state(sim, POSITIONS, (2, 0)), points, SHOT[0], params)
@@ -65,3 +67,70 @@ def test_hfo_dribble_dribbles_even_with_a_safe_shot(sim):
     assert bool(dribble[4]) and float(jnp.linalg.norm(dribble[2])) < 1.5
     shoot = actions.agent_command(A.SHOOT, state, points, safe_shot, params)
     assert bool(shoot[3]) and not bool(shoot[4])  # a kick (or its parking kick), no dribble
+
+
+def test_dribble_to_dashes_while_the_ball_stays_at_its_feet_and_kicks_when_it_would_not(sim):
+    """Body_Dribble2008's canKickAfterDash: the ball 0.6 m ahead stays within reach after a
+    dash, so DRIBBLE_TO dashes; 0.9 m to the side of a player running at it, it would not."""
+    points = jnp.tile(jnp.asarray(BALL), (4, 1))
+    params = actions.ActionParams()
+    ahead = actions.agent_command(
+        A.LONG_DRIBBLE, _state(sim, POSITIONS, (0, 0)), points, SHOT[0], params
+    )
+    assert not bool(ahead[3]) and float(ahead[1]) > 0.0
+    aside = _state(sim, POSITIONS, (0, 0)).replace(
+        ball_pos=jnp.array([19.4, 0.9]), vel=jnp.zeros((4, 2)).at[AGENT].set(jnp.array([0.5, 0.0]))
+    )
+    kicked = actions.agent_command(A.LONG_DRIBBLE, aside, points, SHOT[0], params)
+    assert bool(kicked[3]) and not bool(kicked[4])  # a kick, and no run counted down after it
+
+
+@pytest.mark.parametrize("ahead", [0.3, 0.525, 0.9])
+def test_the_close_dribble_kick_traps_the_ball_ahead_after_its_dashes(ahead):
+    """The kick of `close_dribble_kick`, then rcssserver's noiseless moves (a plain loop: the
+    kick cycle, then DRIBBLE_TO_DASHES full dashes along the heading), leave the ball `ahead`
+    metres in front of the dribbler."""
+    pos, vel, ball, heading = (
+        np.array([30.0, 5.0]),
+        np.array([0.3, 0.1]),
+        np.array([30.6, 5.3]),
+        -0.2,
+    )
+    ball_vel = np.asarray(
+        controllers.close_dribble_kick(pos, vel, ball, heading, ahead), np.float64
+    )
+    direction = np.array([np.cos(heading), np.sin(heading)])
+    for cycle in range(controllers.DRIBBLE_TO_DASHES + 1):
+        if cycle:
+            vel = vel + physics.DASH_POWER_RATE * physics.MAX_POWER * direction
+            vel = vel * min(1.0, physics.PLAYER_SPEED_MAX / np.linalg.norm(vel))
+        pos, vel = pos + vel, vel * physics.PLAYER_DECAY
+        ball, ball_vel = ball + ball_vel, ball_vel * physics.BALL_DECAY
+    np.testing.assert_allclose(ball - pos, ahead * direction, atol=1e-5)
+
+
+def test_dribble_to_walks_the_ball_to_the_goal_at_its_feet(sim):
+    """Real HFO's DRIBBLE_TO the goal (base x long_dribbler, 200 episodes, 2026-12-18): the
+    ball within reach in 56% of steps, 0.61 m a step, 5 degrees (median) off the line to
+    the goal. From the ball at its feet, with the defence far off, the surrogate's agent keeps
+    it within reach in most of 30 steps and goes straight for the goal."""
+    start = sim.make_state(BALL, pos=((19.4, 0.0), (5.0, 30.0), (52.0, 30.0), (45.0, -30.0)))
+    states, kickable, path = [start], [], []
+    for _ in range(30):
+        state = states[-1]
+        kickable.append(
+            float(np.linalg.norm(state.ball_pos - state.pos[AGENT])) <= task.KICKABLE_AREA
+        )
+        path.append(np.asarray(state.pos[AGENT]))
+        _, after, *_ = sim.run_step([state], [A.LONG_DRIBBLE])
+        states.append(jax.tree.map(lambda x: jnp.asarray(x[0]), after))
+    path = np.array(path)
+    assert np.mean(kickable) >= 0.5, np.mean(kickable)
+    assert path[-1, 0] - path[0, 0] >= 12.0, path[-1]  # about 0.6 m a step or more
+    moves, to_goal = np.diff(path, axis=0), np.array(task.GOAL_CENTRE) - path[:-1]
+    moving = np.linalg.norm(moves, axis=1) > 0.3
+    cos = (
+        np.sum(moves * to_goal, 1) / np.linalg.norm(moves, axis=1) / np.linalg.norm(to_goal, axis=1)
+    )
+    off_goal = np.degrees(np.arccos(np.clip(cos[moving], -1.0, 1.0)))
+    assert np.median(off_goal) < 10.0, off_goal  # along the line to the goal centre
