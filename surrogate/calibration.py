@@ -147,6 +147,13 @@ POLICIES = {
 HELD_OUT_POLICIES = ("chaser",)
 
 
+def policy_by_index(index, key, hfo):
+    """The fixed policy `list(POLICIES)[index]`, the index traced: `play` compiles once for
+    every policy (`play(..., policy_by_index, ..., policy_params=index)`)."""
+    branches = [lambda k, h, p=p: jnp.asarray(p(k, h), jnp.int32) for p in POLICIES.values()]
+    return jax.lax.switch(index, branches, key, hfo)
+
+
 def end_zone(ball_x):
     """Index of END_ZONE_EDGES' zone the ball's x (metres) lies in."""
     return jnp.searchsorted(jnp.asarray(END_ZONE_EDGES), ball_x)

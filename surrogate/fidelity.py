@@ -84,8 +84,9 @@ def compare(real, measured):
 def measure_params(params_by_cell, episodes, key):
     """Rows (`calibration.summarize`) of `episodes` episodes for each cell and each params
     candidate: `params_by_cell` maps (teammate, policy) to EnvParams with a leading candidate
-    axis; returns {(teammate, policy): [row per candidate]}. One program call per policy
-    (cells x candidates x envs, each env playing EPISODES_PER_ENV episodes), every candidate
+    axis; returns {(teammate, policy): [row per candidate]}. One call per policy (cells x
+    candidates x envs, each env playing EPISODES_PER_ENV episodes) of one compiled program
+    (`calibration.policy_by_index`: compiling one program a policy cost 8x), every candidate
     on the same episodes (common random numbers)."""
     envs = -(-episodes // EPISODES_PER_ENV)
     by_policy = {}
@@ -101,9 +102,10 @@ def measure_params(params_by_cell, episodes, key):
             jax.random.fold_in(key, list(calibration.POLICIES).index(policy)),
             ENV,
             params,
-            calibration.POLICIES[policy],
+            calibration.policy_by_index,
             jnp.tile(jnp.arange(envs), count * len(cells_)),
             EPISODES_PER_ENV,
+            policy_params=jnp.int32(list(calibration.POLICIES).index(policy)),
         )
         # env order: cell, candidate, env
         totals = {

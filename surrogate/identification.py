@@ -49,11 +49,12 @@ def load(path=TRANSITIONS_PATH):
     return meta, cells
 
 
-@functools.partial(jax.jit, static_argnames=("policy", "steps"))
-def _rollout(key, params, policy, steps):
-    """`steps` steps of `policy` in every env of `params` (leading env axis): each step's
+@functools.partial(jax.jit, static_argnames=("steps",))
+def _rollout(key, params, policy_index, steps):
+    """`steps` steps of the fixed policy `list(calibration.POLICIES)[policy_index]` (traced:
+    one compile serves every policy) in every env of `params` (leading env axis): each step's
     12-feature (s, s') and whether s' is in the trial."""
-    act = calibration.POLICIES[policy]
+    act = functools.partial(calibration.policy_by_index, policy_index)
     num_envs = params.max_cycles.shape[0]
     reset_key, key = jax.random.split(key)
     _, states = jax.vmap(ENV.reset)(jax.random.split(reset_key, num_envs), params)
@@ -78,7 +79,10 @@ def surrogate_pairs(key, policy, names, envs_per_style=ENVS_PER_STYLE, steps=MOD
     picked = [styles.STYLES[n] for n in names]
     style = jax.tree.map(lambda *leaves: jnp.stack(leaves)[style_of], *picked)
     params = calibration.broadcast(EnvParams(style=picked[0]), len(style_of)).replace(style=style)
-    s, s_next, in_trial = (np.asarray(a) for a in _rollout(key, params, policy, steps))
+    s, s_next, in_trial = (
+        np.asarray(a)
+        for a in _rollout(key, params, list(calibration.POLICIES).index(policy), steps)
+    )
     pairs = {}
     for i, name in enumerate(names):
         keep = in_trial[:, style_of == i]

@@ -68,6 +68,21 @@ def test_observe_and_policies_batched_equal_eager(sim):
     assert (np.asarray(sim.policy_batch()(jnp.int32(1), keys, states)) == task.Action.NOOP).all()
 
 
+def test_policy_by_index_is_each_named_policy(sim):
+    """`calibration.policy_by_index` (one program for every fixed policy) acts as each policy
+    of `calibration.POLICIES` called by name, on the same keys and states."""
+    _, states = sim.reset_batch()(
+        jax.random.split(jax.random.key(5), sim.BATCH), sim.mixed_params()
+    )
+    _, hfo = sim.observe_batch()(states)
+    keys = jax.random.split(jax.random.key(6), sim.BATCH)
+    by_index = jax.jit(jax.vmap(calibration.policy_by_index, in_axes=(None, 0, 0)))
+    for index, (name, policy) in enumerate(calibration.POLICIES.items()):
+        np.testing.assert_array_equal(
+            by_index(jnp.int32(index), keys, hfo), jax.vmap(policy)(keys, hfo), err_msg=name
+        )
+
+
 def test_step_vmaps_over_keys_states_actions_and_mixed_params(sim):
     """One batch mixing the five styles: each env equals an eager, unbatched step."""
     n = sim.BATCH
