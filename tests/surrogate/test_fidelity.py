@@ -24,20 +24,19 @@ EPISODES = 400  # surrogate episodes a cell: a standard error of at most 0.025 a
 # Cells the surrogate misses today (issue 13 open; docs/fidelity.md has the figures). Strict:
 # a cell that starts meeting its targets fails here until it is taken off this list.
 KNOWN_MISSES = {  # surrogate vs real
-    ("base", "scripted"): "goal .32/.47, oob .30/.11",
-    ("base", "passer"): "goal .35/.42, oob .20/.12",
-    ("base", "chaser"): "goal .28/.21",
-    ("base", "shooter"): "captured .96/.91",
-    ("base", "dribbler"): "goal .01/.10, captured .57/.51, oob .42/.36; 88 cycles/130",
-    ("base", "long_dribbler"): "captured .70/.50, oob .25/.47",
-    ("helios", "noop"): "goal .33/.44, captured .35/.43, oob .13/.08, oot .19/.05; 96 cycles/78",
-    ("helios", "scripted"): "goal .36/.64, captured .32/.27, oob .31/.08",
-    ("helios", "random"): "goal .31/.47, captured .56/.46, oob .14/.07",
-    ("helios", "passer"): "goal .40/.67, captured .35/.25, oob .25/.08; 101 cycles/85",
-    ("helios", "chaser"): "goal .35/.28, captured .58/.64",
-    ("helios", "shooter"): "goal .01/.11, captured .95/.85",
-    ("helios", "dribbler"): "goal .00/.12, oob .44/.32; 91 cycles/118",
-    ("helios", "long_dribbler"): "goal .00/.09, captured .73/.50, oob .27/.41; 169 cycles/142",
+    ("base", "noop"): "captured .47/.56, oot .14/.07",
+    ("base", "scripted"): "goal .40/.47, oob .24/.11",
+    ("base", "passer"): "goal .33/.42, oob .18/.12",
+    ("base", "chaser"): "goal .31/.21",
+    ("base", "dribbler"): "goal .02/.10, captured .68/.51, oob .30/.36; 109 cycles/130",
+    ("base", "long_dribbler"): "captured .78/.50, oob .19/.47; 93 cycles/146",
+    ("helios", "noop"): "captured .21/.43, oob .14/.08, oot .23/.05; 99 cycles/78",
+    ("helios", "scripted"): "goal .56/.64, oob .21/.08",
+    ("helios", "random"): "goal .41/.47, oob .16/.07",
+    ("helios", "passer"): "goal .56/.67, oob .19/.08",
+    ("helios", "shooter"): "goal .02/.11, captured .93/.85",
+    ("helios", "dribbler"): "goal .02/.12, captured .64/.54",
+    ("helios", "long_dribbler"): "goal .01/.09, captured .74/.50, oob .25/.41; 98 cycles/142",
 }
 
 
@@ -90,11 +89,8 @@ def test_surrogate_meets_the_targets(measured, teammate, policy):
     assert not missed, f"{teammate} x {policy}: {missed}"
 
 
-# The committed fit's formations: helios waits where real helios does; base's y drifts with the
-# ball's x more than real base's.
-FORMATION_MISSES = {  # surrogate vs real
-    "base": "y drift -.23/-.16 (x 20.8/20.8 m, gain .54/.58)",
-}
+# The committed fit's formations: both teammates wait where the real ones do.
+FORMATION_MISSES = {}  # surrogate vs real
 
 
 @pytest.mark.parametrize(
@@ -169,7 +165,8 @@ def test_the_defence_view_counts_every_in_trial_step(measured):
 
 # Real teammates the five styles' team models do not yet pick out (identification, seed 0).
 IDENTIFICATION_MISSES = {  # runs that pick the counterpart
-    "helios": "helios in 0 of 8 runs (agent2d 6, aut 1, gliders 1)",
+    "base": "agent2d in 3 of 8 runs (helios 2, aut 2, gliders 1)",
+    "helios": "helios in 6 of 8 runs (agent2d 1, gliders 1)",
 }
 
 

@@ -15,9 +15,13 @@ MIN_DISTANCE_M = 2.0
 # agent2d and helios are fitted to real base and real helios (both agent2d's code), which play
 # alike: how far apart those two are is real HFO's to say (test_fidelity), not this check's.
 FITTED_PAIR = frozenset(fidelity.COUNTERPARTS.values())
-# The fit moved agent2d and helios to where real base and helios wait, behind the ball: where
-# aut, designed to trail, waits (issue 13: aut's design has to move away from them).
-KNOWN_CLOSE = {("agent2d", "aut"): "6.6 m apart, threshold 8.0", ("helios", "aut"): "7.6 m, 8.0"}
+# The committed fit (fit21) plays agent2d and helios within three times gliders' seed-to-seed
+# noise of gliders (the noisiest descriptor, 3.4 m between seeds); fit14 had them by aut
+# instead (issue 13: gliders' design has to move away from them).
+KNOWN_CLOSE = {
+    ("agent2d", "gliders"): "7.4 m apart, threshold 10.2",
+    ("helios", "gliders"): "8.9 m, 10.2",
+}
 
 
 def _descriptor(run, style_of_env, num_styles):
@@ -81,9 +85,9 @@ def test_named_styles_play_measurably_differently(sim):
 
 
 @pytest.mark.xfail(
-    strict=True, reason="issue 13: aut waits behind the ball as the fitted styles do"
+    strict=True, reason="issue 13: gliders plays within its noise of the fitted styles"
 )
-def test_aut_is_distinct_from_the_fitted_styles(sim):
+def test_gliders_is_distinct_from_the_fitted_styles(sim):
     close, noise_by_style = _close_pairs(sim)
     assert not set(close) & set(KNOWN_CLOSE), (close, noise_by_style)
 
