@@ -39,6 +39,7 @@ from surrogate import (
     defense_view,
     fidelity,
     fitted,
+    identification,
     styles,
     team_view,
 )
@@ -133,7 +134,7 @@ def shipped():
     new fit must beat before it replaces it."""
     groups = fitted.values()
     formations = {
-        group: {f: groups[group][f] for f in fields.values() if f in groups[group]}
+        group: {f: groups[group][f] for f in (*fields.values(), *STYLE_SIDE) if f in groups[group]}
         for group, fields in FORMATION_GROUPS.items()
         if group in groups
     }
@@ -258,6 +259,9 @@ def formation_values(centred, fields, centre):
     return np.array(values)
 
 
+STYLE_SIDE = {"support_width": 0.0}  # a fitted style formation has no side term
+
+
 def group_formation(group, centred, centre):
     """{field: value} of `group`'s fitted formation (FORMATION_GROUPS), inside its bounds;
     a style's with no side term."""
@@ -265,7 +269,7 @@ def group_formation(group, centred, centre):
     names = list(fields.values())
     low, high = np.array([GROUPS[group][1][f] for f in names]).T
     values = np.clip(formation_values(centred, fields, centre), low, high)
-    side = {"support_width": 0.0} if group in styles.DESIGNED_STYLES else {}
+    side = STYLE_SIDE if group in styles.DESIGNED_STYLES else {}
     return {**dict(zip(names, values.tolist(), strict=True)), **side}
 
 
@@ -495,24 +499,47 @@ CHECK_SOURCES = ("designed", "fitted", "shipped")
 BASELINES = ("designed", "shipped")  # what a candidate must beat on the check
 
 
-def check(values, formations, reference, episodes, key):
-    """The rows of the designed values, of `values` and of the shipped fit (`shipped`) for
-    every cell, held-out ones too, on the same `episodes` fresh episodes:
-    {cell: {source: row}} over CHECK_SOURCES."""
-    sources = dict(
+def check_sources(values, formations):
+    """{source: (unit values, formations)} of CHECK_SOURCES: the designed values, the
+    candidate's and the shipped fit's."""
+    return dict(
         zip(
             CHECK_SOURCES,
             [(designed_values(), None), (values, formations), shipped()],
             strict=True,
         )
     )
+
+
+def check(values, formations, reference, episodes, key):
+    """The rows of the designed values, of `values` and of the shipped fit (`shipped`) for
+    every cell, held-out ones too, on the same `episodes` fresh episodes:
+    {cell: {source: row}} over CHECK_SOURCES."""
     rows = {}
-    for source, (candidate, formations_) in sources.items():
+    for source, (candidate, formations_) in check_sources(values, formations).items():
         for held_out in (False, True):
             measured = measure(candidate, reference, episodes, key, held_out, formations_)
             for cell, per_candidate in measured.items():
                 rows.setdefault(cell, {})[source] = per_candidate[0]
     return rows
+
+
+def identification_shares(values, formations, key, transitions=None):
+    """{teammate: share of runs identifying its counterpart} (`identification.measure` over
+    the committed real pairs) when agent2d and helios play the unit `values` and every style
+    the candidate's defence and actions: how recognisable the candidate's teammates are as
+    the real ones, which outcomes alone do not say."""
+    _, cells = identification.load(transitions or identification.TRANSITIONS_PATH)
+    worlds = {
+        fidelity.COUNTERPARTS[t]: jax.tree.map(
+            lambda x: x[0], env_params(values[None], t, formations)
+        )
+        for t in fidelity.COUNTERPARTS
+    }
+    world = next(iter(worlds.values()))
+    for name in styles.STYLES:
+        worlds.setdefault(name, world.replace(style=styles.STYLES[name]))
+    return identification.counterpart_shares(identification.measure(cells, key, worlds=worlds))
 
 
 def held_out_loss(rows, reference):
@@ -565,23 +592,35 @@ def held_out_change(fit, summary, baseline="designed"):
     }
 
 
+def identifies_as_well(shares, baseline):
+    """Whether the fitted candidate identifies every real teammate at least as often as
+    `baseline` does (`identification_shares` of both, in the fit file since 2026-12-18;
+    true where either was not measured)."""
+    if "fitted" not in shares or baseline not in shares:
+        return True
+    return all(shares["fitted"][t] >= share for t, share in shares[baseline].items())
+
+
 def decide(fit, reference):
     """Apply the search's candidate (`values`, what the surrogate plays) only if the fresh
     check says that against each of BASELINES in it (the designed values; the shipped fit,
     in checks since 2026-12-18) it lowers the loss over the fitted cells, meets the targets
     in at least as many cells, and raises the loss of the cells held out of the fit (a fit
     that learns its policies by heart) by no more than one standard error over the check's
-    seeds (a single check seed moves a candidate's held-out loss by +-5); otherwise the
-    surrogate stays as designed (`values` empty)."""
+    seeds (a single check seed moves a candidate's held-out loss by +-5), and identifies
+    each real teammate no less often (`identifies_as_well`); otherwise the surrogate stays as
+    designed (`values` empty)."""
     loss = fit["meta"]["loss"]
     sources = [s for s in CHECK_SOURCES if s in next(iter(fit["check"].values()))]
     summary = {s: check_summary(fit["check"], reference, s) for s in sources}
     baselines = [b for b in BASELINES if b in sources]
     changes = {b: held_out_change(fit, summary, b) for b in baselines}
+    shares = fit["meta"].get("identification", {})
     accepted = all(
         loss["fitted"] < loss[b]
         and summary["fitted"]["cells_met"] >= summary[b]["cells_met"]
         and changes[b]["mean"] <= changes[b]["standard_error"]
+        and identifies_as_well(shares, b)
         for b in baselines
     )
     change = changes["designed"]
@@ -677,6 +716,10 @@ def run(
         for source in CHECK_SOURCES
     }
     loss = {source: fitted_loss(rows_, reference) for source, rows_ in rows.items()}
+    shares = {
+        source: identification_shares(candidate, formations_, jax.random.fold_in(check_key, 99))
+        for source, (candidate, formations_) in check_sources(best, formations).items()
+    }
     fit = {
         "meta": {
             "command": command,
@@ -712,6 +755,7 @@ def run(
                 "check_episodes_per_cell": check_episodes,
                 "held_out_by_seed": held_out_by_seed,
             },
+            "identification": shares,
             "free": {
                 "styles": [
                     f
@@ -769,6 +813,12 @@ def run(
             f"held-out loss change from {baseline} over {change['seeds']} check seeds: "
             f"{change['mean']:+.2f} (standard error {change['standard_error']:.2f}; accepted "
             "only if at most 1 SE)"
+        )
+    for source, by_teammate in shares.items():
+        print(
+            f"{source}: real teammates identified in "
+            + ", ".join(f"{t} {share:.0%}" for t, share in by_teammate.items())
+            + " of runs (accepted only if no lower than the designed values' and the shipped's)"
         )
     if not fit["accepted"]:
         print(f"rejected: no better than the designed values and the shipped fit ({out_path})")

@@ -71,14 +71,20 @@ def _rollout(key, params, policy_index, steps):
     return jax.lax.scan(step, states, jax.random.split(key, steps))[1]
 
 
-def surrogate_pairs(key, policy, names, envs_per_style=ENVS_PER_STYLE, steps=MODEL_STEPS):
+def surrogate_pairs(
+    key, policy, names, envs_per_style=ENVS_PER_STYLE, steps=MODEL_STEPS, worlds=None
+):
     """The surrogate's in-trial (s, s') of `policy` with each style of `names`, as real HFO
     records them (the pair that ends a trial is never seen): {name: (states, next_states)},
-    all styles in one vmapped rollout."""
+    all styles in one vmapped rollout. `worlds` ({name: EnvParams}) plays each style with its
+    own params (a fit's candidate: its styles, defence and actions); by default each named
+    style in `EnvParams(style=...)`."""
     style_of = np.repeat(np.arange(len(names)), envs_per_style)
-    picked = [styles.STYLES[n] for n in names]
-    style = jax.tree.map(lambda *leaves: jnp.stack(leaves)[style_of], *picked)
-    params = calibration.broadcast(EnvParams(style=picked[0]), len(style_of)).replace(style=style)
+    worlds = worlds or {n: EnvParams(style=styles.STYLES[n]) for n in names}
+    params = jax.tree.map(
+        lambda *leaves: jnp.stack([jnp.asarray(x) for x in leaves])[style_of],
+        *(worlds[n] for n in names),
+    )
     s, s_next, in_trial = (
         np.asarray(a)
         for a in _rollout(key, params, list(calibration.POLICIES).index(policy), steps)
@@ -90,11 +96,13 @@ def surrogate_pairs(key, policy, names, envs_per_style=ENVS_PER_STYLE, steps=MOD
     return pairs
 
 
-def team_models(key, policy, names=None, envs_per_style=ENVS_PER_STYLE, steps=MODEL_STEPS):
+def team_models(
+    key, policy, names=None, envs_per_style=ENVS_PER_STYLE, steps=MODEL_STEPS, worlds=None
+):
     """(names, stacked team models) of the styles `names` (all five by default), each fitted
-    on the surrogate's pairs of `policy` with it."""
+    on the surrogate's pairs of `policy` with it (`surrogate_pairs`' `worlds`)."""
     names = list(names or styles.STYLES)
-    pairs = surrogate_pairs(key, policy, names, envs_per_style, steps)
+    pairs = surrogate_pairs(key, policy, names, envs_per_style, steps, worlds)
     return names, team_model.stack([team_model.fit(*pairs[n]) for n in names])
 
 
@@ -139,15 +147,16 @@ def identify(models, states, next_states, episodes, games=GAMES):
     return np.asarray(final)
 
 
-def measure(cells, key, games=GAMES, envs_per_style=ENVS_PER_STYLE, steps=MODEL_STEPS):
+def measure(cells, key, games=GAMES, envs_per_style=ENVS_PER_STYLE, steps=MODEL_STEPS, worlds=None):
     """For each real cell ({(teammate, policy): pairs}, `load`): the styles' names, each run's
     final beliefs and identified style, and the share of runs that pick the counterpart
-    (`fidelity.COUNTERPARTS`). Team models per policy, on `key`."""
+    (`fidelity.COUNTERPARTS`). Team models per policy, on `key` (`surrogate_pairs`'
+    `worlds`)."""
     models = {}
     result = {}
     for (teammate, policy), (states, next_states, episodes) in cells.items():
         if policy not in models:
-            models[policy] = team_models(key, policy, None, envs_per_style, steps)
+            models[policy] = team_models(key, policy, None, envs_per_style, steps, worlds)
         names, stacked = models[policy]
         final = identify(stacked, states, next_states, episodes, games)
         picked = [names[i] for i in np.argmax(final, axis=1)]
@@ -159,6 +168,16 @@ def measure(cells, key, games=GAMES, envs_per_style=ENVS_PER_STYLE, steps=MODEL_
             "counterpart_share": float(np.mean([p == counterpart for p in picked])),
         }
     return result
+
+
+def counterpart_shares(result):
+    """{teammate: share of its runs, over every policy, that pick its counterpart style}."""
+    picks = {}
+    for (teammate, _), row in result.items():
+        picks.setdefault(teammate, []).extend(row["identified"])
+    return {
+        t: float(np.mean([p == fidelity.COUNTERPARTS[t] for p in ps])) for t, ps in picks.items()
+    }
 
 
 def report(result):

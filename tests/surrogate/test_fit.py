@@ -17,6 +17,7 @@ from surrogate import (
     fidelity,
     fit,
     fitted,
+    identification,
     styles,
     team_view,
 )
@@ -308,6 +309,32 @@ def test_a_candidate_must_also_beat_the_shipped_fit():
     )
 
 
+def test_a_candidate_that_identifies_a_real_teammate_less_often_is_rejected():
+    """decide with identification shares in the fit file (`fit.identification_shares`): a
+    candidate better on every outcome check is rejected when it identifies a real teammate
+    less often than the shipped fit does, and kept when it identifies each as often or more."""
+    fit_file = _fit_file((0.5, 0.3, 0.4), (0.5, 0.52, 0.45), shipped=((0.5, 0.3, 0.4), 8.0))
+    assert fit.decide(fit_file, _REFERENCE)["accepted"]
+    baseline = {"designed": {"base": 0.5, "helios": 0.0}, "shipped": {"base": 1.0, "helios": 0.0}}
+    for fitted_shares, accepted in (
+        ({"base": 0.375, "helios": 0.75}, False),
+        ({"base": 1.0, "helios": 0.0}, True),
+        ({"base": 1.0, "helios": 0.25}, True),
+    ):
+        fit_file["meta"]["identification"] = {**baseline, "fitted": fitted_shares}
+        assert fit.decide(fit_file, _REFERENCE)["accepted"] == accepted, fitted_shares
+
+
+def test_identification_shares_of_the_shipped_fit_are_the_surrogates():
+    """`identification_shares` of the shipped fit's values plays the styles the surrogate
+    plays now: the shares `identification.measure` gives with the default worlds."""
+    values, formations = fit.shipped()
+    key = jax.random.key(0)
+    _, cells = identification.load()
+    expected = identification.counterpart_shares(identification.measure(cells, key))
+    assert fit.identification_shares(values, formations, key) == expected
+
+
 def test_a_rejected_fit_never_replaces_an_accepted_fit_file(tmp_path):
     """written_path: a rejected fit goes beside an accepted fit file (NAME.rejected.json),
     so the surrogate keeps playing it; an accepted one, or one with no accepted file to keep,
@@ -335,8 +362,15 @@ def test_unit_values_invert_physical_and_the_shipped_fit_reads_the_fit_file():
             want = groups.get(group, {}).get(field, getattr(fit.GROUPS[group][0], field))
             assert value == pytest.approx(np.clip(want, low, high)), (group, field)
     for style, fields in formations.items():
-        assert set(fields) <= set(fit.FORMATION_GROUPS[style].values())
+        assert set(fields) <= set(fit.FORMATION_GROUPS[style].values()) | set(fit.STYLE_SIDE)
         assert all(groups[style][f] == v for f, v in fields.items())
+    # The shipped fit's candidate is the surrogate as it plays (its styles' side term too).
+    for teammate, name in fidelity.COUNTERPARTS.items():
+        style = fit.env_params(values[None], teammate, formations).style
+        for field in styles.FIELDS:
+            assert np.asarray(getattr(style, field))[0] == pytest.approx(
+                getattr(styles.STYLES[name], field), rel=1e-5, abs=1e-6
+            ), (name, field)
 
 
 def test_the_held_out_gate_allows_one_standard_error_over_the_check_seeds():

@@ -9,6 +9,7 @@ import pytest
 from hfo_bridge import calibrate
 from otlpp_jax import beliefs, task, team_model
 from surrogate import identification, styles
+from surrogate.env import EnvParams
 
 ENVS, STEPS = 8, 300  # small team models (about 2,300 pairs): one jit shape for the module
 
@@ -84,3 +85,24 @@ def test_a_surrogate_teammate_is_picked_out_of_the_five(surrogate_pairs, tmp_pat
 def test_a_missing_transitions_file_names_the_command(tmp_path):
     with pytest.raises(FileNotFoundError, match="otlpp calibrate --transitions"):
         identification.load(tmp_path / "none.npz")
+
+
+def test_surrogate_pairs_of_explicit_worlds_equal_the_default(surrogate_pairs):
+    """`worlds` naming each style's default EnvParams plays the same episodes as the default
+    (a fit's candidate goes through the same rollout)."""
+    worlds = {n: EnvParams(style=styles.STYLES[n]) for n in styles.STYLES}
+    again = identification.surrogate_pairs(
+        jax.random.key(0), "scripted", list(styles.STYLES), ENVS, STEPS, worlds
+    )
+    for name, (states, next_states) in surrogate_pairs.items():
+        np.testing.assert_array_equal(again[name][0], states, err_msg=name)
+        np.testing.assert_array_equal(again[name][1], next_states, err_msg=name)
+
+
+def test_counterpart_shares_pool_every_policy_of_a_teammate():
+    result = {
+        ("base", "scripted"): {"identified": ["agent2d", "helios"]},
+        ("base", "passer"): {"identified": ["agent2d", "agent2d"]},
+        ("helios", "scripted"): {"identified": ["aut", "helios", "helios", "helios"]},
+    }
+    assert identification.counterpart_shares(result) == {"base": 0.75, "helios": 0.75}
