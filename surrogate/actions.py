@@ -130,7 +130,7 @@ def agent_command(action, state, intercept_points, shot_target, params):
             me,
             me,
             intercept_points[AGENT],
-            jnp.array(task.GOAL_CENTRE),
+            goal,
             mate,
             controllers.away_from(me, mate, MOVE_DISTANCE),
             nearest_opponent,

@@ -108,17 +108,25 @@ def dribble_kick(ball_pos, target):
 
 
 DRIBBLE_TO_DASHES = 2  # HFO's DRIBBLE_TO is Body_Dribble(target, 1.0, max power, 2 dashes)
-DRIBBLE_KEEP_MARGIN = 0.15  # Body_Dribble dashes on while the ball stays this far inside reach
+# The dribbler dashes on while the ball stays this far inside its reach next cycle.
+# Body_Dribble2008's canKickAfterDash keeps 0.2 m plus a noise buffer; 0.15 is this
+# reduction's own (the fit did not search it).
+DRIBBLE_KEEP_MARGIN = 0.15
+
+
+def _dashed_velocity(vel, heading, power):
+    """A player's velocity after a dash of `power` along `heading` (noiseless, full stamina)."""
+    accel = physics.unit(heading) * (physics.DASH_POWER_RATE * jnp.asarray(power))[..., None]
+    return physics.limit(vel + accel, physics.PLAYER_SPEED_MAX)
 
 
 def close_dribble_kick(pos, vel, ball_pos, direction, ahead):
     """Ball velocity of Body_Dribble2008's kick: the ball lies `ahead` metres in front of the
     dribbler after the kick cycle and DRIBBLE_TO_DASHES full dashes along `direction` (a
     heading), so it stays at its feet (real DRIBBLE_TO keeps it 0.5-0.85 m away)."""
-    step = physics.unit(direction) * physics.DASH_POWER_RATE * physics.MAX_POWER
     position, velocity = pos + vel, vel * physics.PLAYER_DECAY  # the kick cycle coasts
     for _ in range(DRIBBLE_TO_DASHES):
-        velocity = physics.limit(velocity + step, physics.PLAYER_SPEED_MAX)
+        velocity = _dashed_velocity(velocity, direction, physics.MAX_POWER)
         position, velocity = position + velocity, velocity * physics.PLAYER_DECAY
     trap = position + physics.unit(direction) * ahead
     return (trap - ball_pos) / physics.travel(DRIBBLE_TO_DASHES + 1)
@@ -127,10 +135,7 @@ def close_dribble_kick(pos, vel, ball_pos, direction, ahead):
 def keeps_ball(pos, vel, body, dash, ball_pos, ball_vel):
     """Body_Dribble2008's doTurn and canKickAfterDash, reduced: this cycle's `dash` (0 for a
     turn) leaves the ball within reach next cycle, so the dribbler moves instead of kicking."""
-    velocity = physics.limit(
-        vel + physics.unit(body) * (physics.DASH_POWER_RATE * dash)[..., None],
-        physics.PLAYER_SPEED_MAX,
-    )
+    velocity = _dashed_velocity(vel, body, dash)
     gap = physics.norm(ball_pos + ball_vel - (pos + velocity))
     return gap < task.KICKABLE_AREA - DRIBBLE_KEEP_MARGIN
 

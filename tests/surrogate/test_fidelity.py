@@ -195,5 +195,5 @@ def test_the_real_teammates_are_identified(identified, teammate):
     pairs, pick the counterpart style in at least IDENTIFICATION_TARGET of the runs of
     GAMES games, over every policy recorded."""
     picks = [p for (t, _), row in identified.items() if t == teammate for p in row["identified"]]
-    share = np.mean([p == fidelity.COUNTERPARTS[teammate] for p in picks])
+    share = identification.counterpart_shares(identified)[teammate]
     assert share >= fidelity.IDENTIFICATION_TARGET, (teammate, picks)
