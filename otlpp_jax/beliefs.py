@@ -55,14 +55,22 @@ def _validate(beliefs, team_models, state, next_state, eta, sigma):
             )
 
 
-@jax.jit
-def _update(beliefs, team_models, state, next_state, eta, sigma):
+def log_factors(team_models, state, next_state, eta=ETA, sigma=SIGMA):
+    """log(1 - eta * loss) of one (s, s') for every model of the stacked library: what
+    UpdateBeliefs adds to each log belief (Fig. 1 line 17), so a run's beliefs are its pairs'
+    summed factors, normalised."""
     prob = jax.vmap(team_model.transition_probability, in_axes=(0, None, None, None))(
         team_models, state, next_state, sigma
     )
     # 1 - eta * (1 - P), written without cancellation; floored before the log.
-    factor = jnp.maximum((1.0 - eta) + eta * prob, MIN_BELIEF)
-    log_beliefs = jnp.log(jnp.maximum(beliefs, MIN_BELIEF)) + jnp.log(factor)
+    return jnp.log(jnp.maximum((1.0 - eta) + eta * prob, MIN_BELIEF))
+
+
+@jax.jit
+def _update(beliefs, team_models, state, next_state, eta, sigma):
+    log_beliefs = jnp.log(jnp.maximum(beliefs, MIN_BELIEF)) + log_factors(
+        team_models, state, next_state, eta, sigma
+    )
     new = jnp.exp(log_beliefs - jax.nn.logsumexp(log_beliefs))
     new = jnp.maximum(new, MIN_BELIEF)
     return new / jnp.sum(new)

@@ -62,6 +62,10 @@ def _fit(args):
         raise SystemExit(
             f"--start must be one of {', '.join(fit.START_SOURCES)}, got {args.start!r}"
         )
+    if args.identification_weight is None:
+        args.identification_weight = fit.IDENTIFICATION_WEIGHT
+    if args.identification_weight < 0:
+        raise SystemExit(f"--identification-weight must be >= 0, got {args.identification_weight}")
     if args.scan_points < 2:
         raise SystemExit(f"--scan-points must be >= 2, got {args.scan_points}")
     unknown = [name for name in args.scan if name not in fit.field_names()]
@@ -97,6 +101,7 @@ def _fit(args):
         args.check_seeds,
         args.command_line,
         args.start,
+        args.identification_weight,
     )
 
 
@@ -189,6 +194,13 @@ def main(argv=None):
         "rise by at most one standard error over them",
     )
     fitting.add_argument("--seed", type=int, default=0)
+    fitting.add_argument(
+        "--identification-weight",
+        type=float,
+        default=None,
+        help="weight of the real teammates' identification in the loss (0: outcomes only; "
+        "default surrogate.fit.IDENTIFICATION_WEIGHT)",
+    )
     fitting.add_argument(
         "--scan",
         action="append",

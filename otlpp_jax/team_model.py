@@ -86,8 +86,9 @@ def fit(states, next_states, max_size=None, key=None):
     )
 
 
-def stack(models):
-    """One library pytree with a leading model axis, padding smaller models to the largest."""
+def stack(models, rows=None):
+    """One library pytree with a leading model axis, padding smaller models to the largest,
+    or to `rows` transitions (one shape, so one compile, for libraries of varying sizes)."""
     models = list(models)
     if not models:
         raise ValueError("cannot stack an empty list of team models; need at least 1")
@@ -97,7 +98,11 @@ def stack(models):
             "team models to stack must be unstacked, with one feature count; got next_states "
             f"shapes {shapes}"
         )
-    rows = max(shape[0] for shape in shapes)
+    largest = max(shape[0] for shape in shapes)
+    if rows is None:
+        rows = largest
+    elif rows < largest:
+        raise ValueError(f"rows={rows} is fewer than the largest model's {largest} transitions")
 
     def pad(x, fill, axis=0):
         x = np.asarray(x)

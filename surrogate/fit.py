@@ -106,6 +106,8 @@ SPEED_TOLERANCE = 0.15  # relative error of the teammate's mean speed in a conte
 SPEED_FLOOR = 0.2  # ...plus this many metres a step
 VIEW_CAP = 3.0  # no team-view residual counts more than this many tolerances
 POSITION_TOLERANCE = 2.0  # metres: where a defender stands (`defense_residuals`)
+MARGIN_TOLERANCE = 0.005  # nats a pair: a run this far ahead of its rivals counts as sure...
+IDENTIFICATION_WEIGHT = 4.0  # ...and the real teammates' identification against a cell's loss
 
 
 def bounds(group, field):
@@ -402,6 +404,29 @@ def losses(rows, reference):
     return total / len(rows)
 
 
+def identification_losses(candidates, formations, key, transitions=None):
+    """Each candidate's identification loss: over the runs of the committed real pairs, the
+    mean of max(0, 1 - margin / MARGIN_TOLERANCE)^2 (`identification.margins`), 1 where the
+    counterpart ties its best rival and 0 once it leads by the tolerance: a smooth count of
+    the runs that would not pick it, which a search can descend."""
+    _, cells = identification.load(transitions or identification.TRANSITIONS_PATH)
+    worlds = [identification_worlds(c, formations) for c in candidates]
+    margins = identification.margins(cells, key, worlds)
+    shortfall = [np.maximum(0.0, 1.0 - m / MARGIN_TOLERANCE) ** 2 for m in margins.values()]
+    return np.mean(np.concatenate(shortfall, axis=1), axis=1)
+
+
+def objective(candidates, reference, episodes, key, formations, identification_weight):
+    """What the scan and the search minimise: each candidate's mean cell loss (`losses`)
+    plus `identification_weight` times its `identification_losses` (none at weight 0)."""
+    total = losses(measure(candidates, reference, episodes, key, formations=formations), reference)
+    if identification_weight:
+        total = total + identification_weight * identification_losses(
+            candidates, formations, jax.random.fold_in(key, 3)
+        )
+    return total
+
+
 def field_names():
     """Every FITTED parameter as `group.field`, the names `otlpp fit --scan` takes."""
     return [f"{group}.{field}" for group, field in FITTED]
@@ -453,9 +478,10 @@ def search(
     formations=None,
     start=None,
     held=(),
+    identification_weight=IDENTIFICATION_WEIGHT,
 ):
-    """Antithetic evolution strategies from `start` (the designed values unless given), the
-    `held` fields (`group.field`) kept where they start; returns (values, history).
+    """Antithetic evolution strategies on `objective` from `start` (the designed values unless
+    given), the `held` fields (`group.field`) kept where they start; returns (values, history).
 
     Each generation plays the current values and `population / 2` pairs of them moved by
     +-sigma along random directions, all on the same episodes (common random numbers: a
@@ -475,15 +501,13 @@ def search(
         candidates = np.concatenate(
             [centre[None], centre + sigma * directions, centre - sigma * directions]
         )
-        scores = losses(
-            measure(
-                np.clip(candidates, 0, 1),
-                reference,
-                episodes,
-                jax.random.fold_in(key, generation),
-                formations=formations,
-            ),
+        scores = objective(
+            np.clip(candidates, 0, 1),
             reference,
+            episodes,
+            jax.random.fold_in(key, generation),
+            formations,
+            identification_weight,
         )
         plus, minus = scores[1 : 1 + pairs], scores[1 + pairs :]
         gradient = ((plus - minus)[:, None] * directions).sum(axis=0) / (2 * sigma * pairs)
@@ -530,16 +554,23 @@ def identification_shares(values, formations, key, transitions=None):
     the candidate's defence and actions: how recognisable the candidate's teammates are as
     the real ones, which outcomes alone do not say."""
     _, cells = identification.load(transitions or identification.TRANSITIONS_PATH)
+    worlds = identification_worlds(values, formations)
+    return identification.counterpart_shares(identification.measure(cells, key, worlds=worlds))
+
+
+def identification_worlds(values, formations=None):
+    """{style: EnvParams} of the five styles when agent2d and helios play the unit `values`
+    and every style the candidate's defence and actions."""
     worlds = {
         fidelity.COUNTERPARTS[t]: jax.tree.map(
-            lambda x: x[0], env_params(values[None], t, formations)
+            lambda x: x[0], env_params(np.asarray(values)[None], t, formations)
         )
         for t in fidelity.COUNTERPARTS
     }
     world = next(iter(worlds.values()))
     for name in styles.STYLES:
         worlds.setdefault(name, world.replace(style=styles.STYLES[name]))
-    return identification.counterpart_shares(identification.measure(cells, key, worlds=worlds))
+    return worlds
 
 
 def held_out_loss(rows, reference):
@@ -666,6 +697,7 @@ def run(
     check_seeds=4,
     command="otlpp fit",
     start="designed",
+    identification_weight=IDENTIFICATION_WEIGHT,
 ):
     """`otlpp fit`: from `start` (`start_values`), the formations, a coarse scan of
     `scan_fields` (`scan`), the search from there (`held_fields` kept where they start), the
@@ -683,8 +715,8 @@ def run(
         begin,
         scan_fields,
         scan_points,
-        lambda candidates: losses(
-            measure(candidates, reference, episodes, scan_key, formations=formations), reference
+        lambda candidates: objective(
+            candidates, reference, episodes, scan_key, formations, identification_weight
         ),
     )
     best, history = search(
@@ -696,6 +728,7 @@ def run(
         formations=formations,
         start=scanned,
         held=held_fields,
+        identification_weight=identification_weight,
     )
     if generations or scan_fields:
         formations, more = fit_formations(
@@ -748,6 +781,10 @@ def run(
                 "population": population,
                 "episodes_per_cell": episodes,
                 "seed": seed,
+                "identification": {
+                    "weight": identification_weight,
+                    "margin_tolerance": MARGIN_TOLERANCE,
+                },
                 "history": history,
             },
             "loss": {

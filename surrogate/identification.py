@@ -128,23 +128,70 @@ def runs(episodes, games=GAMES):
     return np.where(run < complete, run, -1)
 
 
+def run_rows(episodes, games=GAMES):
+    """The pair indices of each complete run (`runs`); ValueError if there is none."""
+    run = runs(episodes, games)
+    if run.max() < 0:
+        raise ValueError(f"{episodes.max() + 1} episodes hold no run of {games} games")
+    return [np.flatnonzero(run == r) for r in range(run.max() + 1)]
+
+
 def identify(models, states, next_states, episodes, games=GAMES):
     """The beliefs at the end of each run of `games` real episodes, from uniform beliefs:
     (runs, models), the runs vmapped over pairs padded to the longest."""
-    run = runs(episodes, games)
-    count = run.max() + 1
-    if count < 1:
-        raise ValueError(f"{episodes.max() + 1} episodes hold no run of {games} games")
-    length = max(np.sum(run == r) for r in range(count))
+    by_run = run_rows(episodes, games)
+    count, length = len(by_run), max(len(rows) for rows in by_run)
     padded = np.zeros((count, length, states.shape[1]), np.float32)
     padded_next = np.zeros_like(padded)
     valid = np.zeros((count, length), bool)
-    for r in range(count):
-        rows = np.flatnonzero(run == r)
+    for r, rows in enumerate(by_run):
         padded[r, : len(rows)], padded_next[r, : len(rows)] = states[rows], next_states[rows]
         valid[r, : len(rows)] = True
     final = jax.vmap(_final_beliefs, in_axes=(None, 0, 0, 0))(models, padded, padded_next, valid)
     return np.asarray(final)
+
+
+@jax.jit
+def _log_factors(models, states, next_states):
+    """(pairs, models): each real pair's `beliefs.log_factors` under every stacked model, in
+    batches of pairs (the search holds batch x models x rows distances at once)."""
+    return jax.lax.map(
+        lambda pair: beliefs.log_factors(models, *pair), (states, next_states), batch_size=64
+    )
+
+
+def run_margins(factors, counterpart, episodes, games=GAMES):
+    """Per run of `games` episodes, from its pairs' log factors (pairs, ..., styles): the
+    counterpart style's summed factor minus the best rival's, per pair (nats). It is the run's
+    final log-belief ratio before the floor (`beliefs.MIN_BELIEF`) over its length: positive
+    where the run picks the counterpart, and smooth where the pick is not. (runs, ...)."""
+    by_run = run_rows(episodes, games)
+    totals = np.stack([factors[rows].sum(axis=0) for rows in by_run])
+    rivals = np.delete(totals, counterpart, axis=-1).max(axis=-1)
+    sizes = np.array([max(1, len(rows)) for rows in by_run]).reshape(-1, *[1] * (rivals.ndim - 1))
+    return (totals[..., counterpart] - rivals) / sizes
+
+
+def margins(cells, key, candidates, envs_per_style=ENVS_PER_STYLE, steps=MODEL_STEPS, games=GAMES):
+    """{(teammate, policy): `run_margins`, (candidates, runs)} of each candidate's five styles
+    ({style: EnvParams} a candidate, as `surrogate_pairs`' `worlds`) on the real cells: all
+    candidates' team models from one rollout a policy, on the same `key`, scored in one
+    search."""
+    names = list(styles.STYLES)
+    keyed = [(c, n) for c in range(len(candidates)) for n in names]
+    worlds = {(c, n): world[n] for c, world in enumerate(candidates) for n in names}
+    stacked, result = {}, {}
+    for (teammate, policy), (states, next_states, episodes) in cells.items():
+        if policy not in stacked:
+            pairs = surrogate_pairs(key, policy, keyed, envs_per_style, steps, worlds)
+            stacked[policy] = team_model.stack(
+                [team_model.fit(*pairs[k]) for k in keyed], rows=envs_per_style * steps
+            )
+        factors = np.asarray(_log_factors(stacked[policy], states, next_states), np.float64)
+        factors = factors.reshape(len(states), len(candidates), len(names))
+        counterpart = names.index(fidelity.COUNTERPARTS[teammate])
+        result[(teammate, policy)] = run_margins(factors, counterpart, episodes, games).T
+    return result
 
 
 def measure(cells, key, games=GAMES, envs_per_style=ENVS_PER_STYLE, steps=MODEL_STEPS, worlds=None):

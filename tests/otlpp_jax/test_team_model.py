@@ -87,6 +87,19 @@ def test_stack_pads_and_padding_is_never_nearest(random_transitions, np_rng):
     assert int(index[0]) < 5
 
 
+def test_stack_pads_to_a_given_row_count_and_refuses_fewer(random_transitions, np_rng):
+    small = team_model.fit(*random_transitions(np_rng, 5, (0.0, 0.0)))
+    big = team_model.fit(*random_transitions(np_rng, 12, (0.0, 0.0)))
+    library = team_model.stack([small, big], rows=20)
+    chex.assert_shape(library.next_states, (2, 20, task.NUM_FEATURES))
+    np.testing.assert_array_equal(library.size, [5, 12])
+    state = np_rng.uniform(-1, 1, task.NUM_FEATURES).astype(np.float32)
+    index = jax.vmap(team_model.nearest, in_axes=(0, None))(library, state)
+    np.testing.assert_array_equal(index, [team_model.nearest(m, state) for m in (small, big)])
+    with pytest.raises(ValueError, match="rows=11 is fewer than the largest model's 12"):
+        team_model.stack([small, big], rows=11)
+
+
 def test_bad_inputs_raise(random_transitions, np_rng):
     states, next_states = random_transitions(np_rng, 10, (0.0, 0.0))
     with pytest.raises(ValueError, match="shape"):

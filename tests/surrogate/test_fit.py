@@ -170,6 +170,7 @@ def test_committed_fit_is_what_the_surrogate_plays():
         (["--check-episodes", "3", "--check-seeds", "4"], "--check-seeds 4 is more than"),
         (["--hold", "defence"], "--hold: unknown field or group defence; valid: agent2d, "),
         (["--hold", "aut"], "--hold: unknown field or group aut"),
+        (["--identification-weight", "-1"], "--identification-weight must be >= 0, got -1.0"),
         (
             ["--hold", "defense", "--scan", "defense.press_cycles"],
             "--hold and --scan both name defense.press_cycles",
@@ -227,7 +228,9 @@ def test_held_fields_stay_where_the_search_starts_and_the_rest_descend(monkeypat
         fit, "losses", lambda candidates, reference: np.sum((candidates - want) ** 2, axis=1)
     )
     start = np.full(len(fit.FITTED), 0.1)
-    values, _ = fit.search(None, 30, 8, 1, progress=False, start=start, held=held)
+    values, _ = fit.search(
+        None, 30, 8, 1, progress=False, start=start, held=held, identification_weight=0
+    )
     is_held = np.array([name in held for name in fit.field_names()])
     np.testing.assert_array_equal(values[is_held], start.astype(np.float32)[is_held])
     assert np.mean(np.abs(values[~is_held] - 0.5)) < 0.4 / 2
@@ -323,6 +326,32 @@ def test_a_candidate_that_identifies_a_real_teammate_less_often_is_rejected():
     ):
         fit_file["meta"]["identification"] = {**baseline, "fitted": fitted_shares}
         assert fit.decide(fit_file, _REFERENCE)["accepted"] == accepted, fitted_shares
+
+
+def test_identification_loss_counts_each_run_short_of_the_margin(monkeypatch):
+    """identification_losses over `identification.margins`' runs (faked here: this tests the
+    loss): 0 for a run at least MARGIN_TOLERANCE ahead, 1 for a tie, growing quadratically
+    behind, averaged over every real run; `objective` adds it at its weight, and at weight 0
+    never measures it."""
+    tolerance = fit.MARGIN_TOLERANCE
+    fake = {
+        ("base", "scripted"): np.array([[tolerance, 0.0], [2 * tolerance, -tolerance]]),
+        ("helios", "passer"): np.array([[0.5 * tolerance], [tolerance]]),
+    }
+    monkeypatch.setattr(fit.identification, "margins", lambda cells, key, worlds: fake)
+    values = np.stack([fit.designed_values()] * 2)
+    losses = fit.identification_losses(values, None, jax.random.key(0))
+    np.testing.assert_allclose(losses, [(0 + 1 + 0.25) / 3, (0 + 4 + 0) / 3])
+    monkeypatch.setattr(fit, "measure", lambda candidates, *args, **kwargs: candidates)
+    monkeypatch.setattr(fit, "losses", lambda rows, reference: np.array([10.0, 20.0]))
+    total = fit.objective(values, None, 1, jax.random.key(0), None, 2.0)
+    np.testing.assert_allclose(total, [10.0 + 2 * 1.25 / 3, 20.0 + 2 * 4 / 3])
+
+    def forbidden(*args):
+        raise AssertionError("measured identification at weight 0")
+
+    monkeypatch.setattr(fit.identification, "margins", forbidden)
+    np.testing.assert_allclose(fit.objective(values, None, 1, jax.random.key(0), None, 0), [10, 20])
 
 
 def test_identification_shares_of_the_shipped_fit_are_the_surrogates():

@@ -35,6 +35,27 @@ def test_identify_matches_a_plain_loop_of_belief_updates():
         np.testing.assert_allclose(final[run], want, rtol=1e-4, atol=1e-7)
 
 
+def test_run_margins_are_the_final_log_belief_ratios_of_a_plain_loop():
+    """run_margins from `beliefs.log_factors` (the factors of `_log_factors`): each run's
+    counterpart log belief minus its best rival's after a plain loop of update_beliefs from
+    uniform beliefs (no belief near the floor here), over the run's pair count."""
+    rng = np.random.default_rng(1)
+    models = team_model.stack(
+        [team_model.fit(*rng.uniform(-1, 1, (2, n, task.NUM_FEATURES))) for n in (30, 50, 40)]
+    )
+    states, next_states = rng.uniform(-1, 1, (2, 70, task.NUM_FEATURES)).astype(np.float32)
+    episodes = np.repeat(np.arange(7), 10)
+    factors = np.asarray(identification._log_factors(models, states, next_states), np.float64)
+    margins = identification.run_margins(factors, 1, episodes, games=3)
+    for run, rows in enumerate([range(0, 30), range(30, 60)]):
+        final = beliefs.uniform(3)
+        for i in rows:
+            final = beliefs.update_beliefs(final, models, states[i], next_states[i])
+        log_final = np.log(np.asarray(final, np.float64))
+        want = (log_final[1] - max(log_final[0], log_final[2])) / len(rows)
+        assert margins[run] == pytest.approx(want, abs=2e-6)
+
+
 def test_identify_needs_one_whole_run():
     models = team_model.stack([team_model.fit(np.zeros((2, 12)), np.zeros((2, 12)))])
     with pytest.raises(ValueError, match="2 episodes hold no run of 25 games"):
@@ -106,3 +127,21 @@ def test_counterpart_shares_pool_every_policy_of_a_teammate():
         ("helios", "scripted"): {"identified": ["aut", "helios", "helios", "helios"]},
     }
     assert identification.counterpart_shares(result) == {"base": 0.75, "helios": 0.75}
+
+
+def test_margins_of_the_default_worlds_are_the_default_team_models(surrogate_pairs):
+    """margins for one candidate playing the default styles: the run margins of the five
+    default team models on `key`, padded to one shape, on fresh agent2d pairs standing in
+    for real base's, and positive exactly where `measure` picks the counterpart."""
+    episodes = np.arange(240) // 10
+    cells = {("base", "scripted"): (*(a[:240] for a in surrogate_pairs["agent2d"]), episodes)}
+    worlds = {n: EnvParams(style=styles.STYLES[n]) for n in styles.STYLES}
+    key = jax.random.key(1)
+    margins = identification.margins(cells, key, [worlds], ENVS, STEPS, games=4)
+    names, models = identification.team_models(key, "scripted", None, ENVS, STEPS)
+    factors = identification._log_factors(models, *cells[("base", "scripted")][:2])
+    want = identification.run_margins(np.asarray(factors, np.float64), 0, episodes, games=4)
+    assert names[0] == "agent2d" and want.shape == (6,)
+    np.testing.assert_allclose(margins[("base", "scripted")], want[None], rtol=1e-5, atol=1e-7)
+    picked = identification.measure(cells, key, 4, ENVS, STEPS)[("base", "scripted")]["identified"]
+    np.testing.assert_array_equal(want > 0, np.array(picked) == "agent2d")
