@@ -28,8 +28,17 @@ MODEL_STEPS = 400  # ...each this many steps: about 6,300 in-trial pairs (70 epi
 ENV = HalfField2v2()
 
 
+def still(states, next_states):
+    """The pairs in which no feature changed. Real HFO's DRIBBLE may hold the ball while
+    every player stands, until the trial's time runs out (a few episodes of the DRIBBLE
+    policies, but hundreds of pairs each); the surrogate never freezes, and a frozen step says
+    nothing of how the teammate moves."""
+    return np.all(states == next_states, axis=-1)
+
+
 def load(path=TRANSITIONS_PATH):
-    """(meta, {(teammate, policy): (states, next_states, episodes)}) of a transitions file."""
+    """(meta, {(teammate, policy): (states, next_states, episodes)}) of a transitions file,
+    its `still` pairs left out (counted in meta's `still_pairs_left_out`)."""
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(
@@ -46,7 +55,9 @@ def load(path=TRANSITIONS_PATH):
             )
             for name in names
         }
-    return meta, cells
+    moving = {cell: ~still(*arrays[:2]) for cell, arrays in cells.items()}
+    meta["still_pairs_left_out"] = {"/".join(c): int(np.sum(~m)) for c, m in moving.items()}
+    return meta, {cell: tuple(a[moving[cell]] for a in arrays) for cell, arrays in cells.items()}
 
 
 @functools.partial(jax.jit, static_argnames=("steps",))
@@ -257,7 +268,11 @@ def section(meta, result):
         "the five surrogate styles, each fitted on the surrogate's pairs of the same policy "
         f"({ENVS_PER_STYLE} envs x {MODEL_STEPS} steps a style), updated over runs of {GAMES} "
         "consecutive real episodes from uniform beliefs; the counterpart style in bold "
-        f"(target: picked in at least {fidelity.IDENTIFICATION_TARGET:.0%} of runs).",
+        f"(target: picked in at least {fidelity.IDENTIFICATION_TARGET:.0%} of runs). Left "
+        "out: pairs in which no feature changed (`identification.still`: HFO's DRIBBLE holding "
+        "the ball, every player standing until the trial's time runs out), "
+        + ", ".join(f"{n:,} of {cell}" for cell, n in meta["still_pairs_left_out"].items())
+        + ".",
         "",
         report(result),
         "",

@@ -98,9 +98,28 @@ def test_a_surrogate_teammate_is_picked_out_of_the_five(surrogate_pairs, tmp_pat
         path = tmp_path / "t.npz"
         np.savez_compressed(path, meta=np.array('{"command": "test"}'), **arrays)
         meta, cells = identification.load(path)
-        assert meta == {"command": "test"}
+        assert meta == {"command": "test", "still_pairs_left_out": {"base/scripted": 0}}
         final = identification.identify(models, *cells[("base", "scripted")], games=6)
         assert names[int(np.argmax(final[0]))] == name, (name, final)
+
+
+def test_load_leaves_out_the_pairs_in_which_nothing_moved(tmp_path):
+    """A frozen step (s' equal to s in every feature, real HFO's DRIBBLE holding the ball with
+    every player still) is left out and counted; a step that moved one feature is kept."""
+    rng = np.random.default_rng(3)
+    states = rng.uniform(-1, 1, (6, task.NUM_FEATURES)).astype(np.float32)
+    next_states = states.copy()
+    next_states[[0, 3], 4] += 0.01
+    arrays = {"base/scripted/states": states, "base/scripted/next_states": next_states}
+    arrays["base/scripted/episodes"] = np.array([0, 0, 0, 1, 1, 1], np.int32)
+    path = tmp_path / "t.npz"
+    np.savez_compressed(path, meta=np.array('{"command": "test"}'), **arrays)
+    meta, cells = identification.load(path)
+    assert meta["still_pairs_left_out"] == {"base/scripted": 4}
+    kept_states, kept_next, episodes = cells[("base", "scripted")]
+    np.testing.assert_array_equal(kept_states, states[[0, 3]])
+    np.testing.assert_array_equal(kept_next, next_states[[0, 3]])
+    np.testing.assert_array_equal(episodes, [0, 1])
 
 
 def test_a_missing_transitions_file_names_the_command(tmp_path):
