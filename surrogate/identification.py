@@ -114,7 +114,20 @@ def team_models(
     on the surrogate's pairs of `policy` with it (`surrogate_pairs`' `worlds`)."""
     names = list(names or styles.STYLES)
     pairs = surrogate_pairs(key, policy, names, envs_per_style, steps, worlds)
-    return names, team_model.stack([team_model.fit(*pairs[n]) for n in names])
+    return names, team_model.stack(equal_models(pairs, names, key))
+
+
+def equal_models(pairs, names, key):
+    """Team models of the `names` of `pairs` ({name: (states, next_states)}), each fitted on a
+    random subset (on `key`) of the smallest one's size. A nearest-neighbour model's
+    likelihoods grow with its pairs (twice the real pairs: 8-15 mnats a pair more, where
+    the styles differ by 1-10), so a style that ends fewer episodes would win for its count."""
+    size = min(len(pairs[n][0]) for n in names)
+    rng = np.random.default_rng(np.asarray(jax.random.key_data(key)).tolist())
+    subsets = [np.sort(rng.choice(len(pairs[n][0]), size, replace=False)) for n in names]
+    return [
+        team_model.fit(*(a[rows] for a in pairs[n])) for n, rows in zip(names, subsets, strict=True)
+    ]
 
 
 @jax.jit
@@ -186,8 +199,8 @@ def run_margins(factors, counterpart, episodes, games=GAMES):
 def margins(cells, key, candidates, envs_per_style=ENVS_PER_STYLE, steps=MODEL_STEPS, games=GAMES):
     """{(teammate, policy): `run_margins`, (candidates, runs)} of each candidate's five styles
     ({style: EnvParams} a candidate, as `surrogate_pairs`' `worlds`) on the real cells: all
-    candidates' team models from one rollout a policy, on the same `key`, scored in one
-    search."""
+    candidates' team models (`equal_models` within each candidate) from one rollout a policy,
+    on the same `key`, scored in one search."""
     names = list(styles.STYLES)
     keyed = [(c, n) for c in range(len(candidates)) for n in names]
     worlds = {(c, n): world[n] for c, world in enumerate(candidates) for n in names}
@@ -195,8 +208,11 @@ def margins(cells, key, candidates, envs_per_style=ENVS_PER_STYLE, steps=MODEL_S
     for (teammate, policy), (states, next_states, episodes) in cells.items():
         if policy not in stacked:
             pairs = surrogate_pairs(key, policy, keyed, envs_per_style, steps, worlds)
+            per_candidate = [
+                equal_models(pairs, [(c, n) for n in names], key) for c in range(len(candidates))
+            ]
             stacked[policy] = team_model.stack(
-                [team_model.fit(*pairs[k]) for k in keyed], rows=envs_per_style * steps
+                [m for models in per_candidate for m in models], rows=envs_per_style * steps
             )
         factors = np.asarray(_log_factors(stacked[policy], states, next_states), np.float64)
         factors = factors.reshape(len(states), len(candidates), len(names))

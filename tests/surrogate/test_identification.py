@@ -103,6 +103,25 @@ def test_a_surrogate_teammate_is_picked_out_of_the_five(surrogate_pairs, tmp_pat
         assert names[int(np.argmax(final[0]))] == name, (name, final)
 
 
+def test_equal_models_keep_the_smallest_count_of_each_styles_own_pairs():
+    """Each model holds a subset, as large as the smallest style's pairs, of its own rows
+    (s and s' kept together), the same subset for the same key and count."""
+    rng = np.random.default_rng(4)
+    pairs = {
+        name: tuple(rng.uniform(-1, 1, (2, n, task.NUM_FEATURES)).astype(np.float32))
+        for name, n in (("a", 40), ("b", 25), ("c", 60))
+    }
+    models = identification.equal_models(pairs, ["a", "b", "c"], jax.random.key(0))
+    assert [int(m.size) for m in models] == [25, 25, 25]
+    for name, model in zip("abc", models, strict=True):
+        states, next_states = pairs[name]
+        rows = [int(np.flatnonzero((states == s).all(axis=1))[0]) for s in np.asarray(model.states)]
+        assert len(set(rows)) == 25
+        np.testing.assert_array_equal(np.asarray(model.next_states), next_states[rows])
+    again = identification.equal_models(pairs, ["a", "b", "c"], jax.random.key(0))
+    np.testing.assert_array_equal(again[2].next_states, models[2].next_states)
+
+
 def test_load_leaves_out_the_pairs_in_which_nothing_moved(tmp_path):
     """A frozen step (s' equal to s in every feature, real HFO's DRIBBLE holding the ball with
     every player still) is left out and counted; a step that moved one feature is kept."""
