@@ -548,14 +548,16 @@ def check(values, formations, reference, episodes, key):
     return rows
 
 
-def identification_shares(values, formations, key, transitions=None):
+def identification_shares(values, formations, key, transitions=None, draws=identification.DRAWS):
     """{teammate: share of runs identifying its counterpart} (`identification.measure` over
     the committed real pairs) when agent2d and helios play the unit `values` and every style
     the candidate's defence and actions: how recognisable the candidate's teammates are as
     the real ones, which outcomes alone do not say."""
     _, cells = identification.load(transitions or identification.TRANSITIONS_PATH)
     worlds = identification_worlds(values, formations)
-    return identification.counterpart_shares(identification.measure(cells, key, worlds=worlds))
+    return identification.counterpart_shares(
+        identification.measure(cells, key, worlds=worlds, draws=draws)
+    )
 
 
 def identification_worlds(values, formations=None):

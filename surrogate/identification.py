@@ -26,6 +26,9 @@ GAMES = 25  # OTLPP's identification games (paper, Section 5: PLASTIC-Policy for
 ENVS_PER_STYLE = 16  # the surrogate envs that record each style's team model...
 MODEL_STEPS = 400  # ...each this many steps: about 6,300 in-trial pairs (70 episodes) a style
 ENV = HalfField2v2()
+# Team-model draws an identification pools: one draw's share of a teammate's 8 runs moved by
+# up to 0.5 between keys (shipped fit, 2026-12-18), more than the runs' own noise.
+DRAWS = 4
 
 
 def still(states, next_states):
@@ -221,22 +224,44 @@ def margins(cells, key, candidates, envs_per_style=ENVS_PER_STYLE, steps=MODEL_S
     return result
 
 
-def measure(cells, key, games=GAMES, envs_per_style=ENVS_PER_STYLE, steps=MODEL_STEPS, worlds=None):
+def draw_keys(key, draws=DRAWS):
+    """The keys of `draws` team-model draws: `key` itself, then `key` folded with 1, 2, ..."""
+    return [key] + [jax.random.fold_in(key, d) for d in range(1, draws)]
+
+
+def measure(
+    cells,
+    key,
+    games=GAMES,
+    envs_per_style=ENVS_PER_STYLE,
+    steps=MODEL_STEPS,
+    worlds=None,
+    draws=DRAWS,
+):
     """For each real cell ({(teammate, policy): pairs}, `load`): the styles' names, each run's
-    final beliefs and identified style, and the share of runs that pick the counterpart
-    (`fidelity.COUNTERPARTS`). Team models per policy, on `key` (`surrogate_pairs`'
-    `worlds`)."""
+    final beliefs and identified style under each of `draws` draws of the team models (per
+    policy, on `draw_keys(key, draws)`, `surrogate_pairs`' `worlds`), draw-major, and the
+    share of those picks that are the counterpart (`fidelity.COUNTERPARTS`)."""
     models = {}
     result = {}
     for (teammate, policy), (states, next_states, episodes) in cells.items():
         if policy not in models:
-            models[policy] = team_models(key, policy, None, envs_per_style, steps, worlds)
-        names, stacked = models[policy]
-        final = identify(stacked, states, next_states, episodes, games)
+            models[policy] = [
+                team_models(k, policy, None, envs_per_style, steps, worlds)
+                for k in draw_keys(key, draws)
+            ]
+        names = models[policy][0][0]
+        final = np.concatenate(
+            [
+                identify(stacked, states, next_states, episodes, games)
+                for _, stacked in models[policy]
+            ]
+        )
         picked = [names[i] for i in np.argmax(final, axis=1)]
         counterpart = fidelity.COUNTERPARTS[teammate]
         result[(teammate, policy)] = {
             "styles": names,
+            "draws": draws,
             "beliefs": np.round(final, 4).tolist(),
             "identified": picked,
             "counterpart_share": float(np.mean([p == counterpart for p in picked])),
@@ -256,9 +281,12 @@ def counterpart_shares(result):
 
 def report(result):
     """Markdown: per real cell, how often each style was identified over its runs."""
-    names = next(iter(result.values()))["styles"]
+    first = next(iter(result.values()))
+    names = first["styles"]
     lines = [
-        f"| real teammate | policy | runs of {GAMES} games | " + " | ".join(names) + " |",
+        f"| real teammate | policy | runs of {GAMES} games x {first['draws']} model draws | "
+        + " | ".join(names)
+        + " |",
         "|---" * (len(names) + 3) + "|",
     ]
     for (teammate, policy), row in result.items():
@@ -282,8 +310,10 @@ def section(meta, result):
         f"`{meta['command']}` (HFO {meta['hfo_commit'][:10]}, {meta['date']}): real HFO's "
         "in-trial (s, s') of fixed policies. PLASTIC-Policy's beliefs over team models of "
         "the five surrogate styles, each fitted on the surrogate's pairs of the same policy "
-        f"({ENVS_PER_STYLE} envs x {MODEL_STEPS} steps a style), updated over runs of {GAMES} "
-        "consecutive real episodes from uniform beliefs; the counterpart style in bold "
+        f"({ENVS_PER_STYLE} envs x {MODEL_STEPS} steps a style, equal sizes, "
+        f"{next(iter(result.values()))['draws']} draws), "
+        f"updated over runs of {GAMES} consecutive real episodes from uniform beliefs; the "
+        "counterpart style in bold "
         f"(target: picked in at least {fidelity.IDENTIFICATION_TARGET:.0%} of runs). Left "
         "out: pairs in which no feature changed (`identification.still`: HFO's DRIBBLE holding "
         "the ball, every player standing until the trial's time runs out), "

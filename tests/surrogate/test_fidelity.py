@@ -163,17 +163,18 @@ def test_the_defence_view_counts_every_in_trial_step(measured):
         assert np.all(at @ fits["goalie"][0][0] > 42.0), (cell, fits["goalie"])
 
 
-# Real teammates the five styles' team models do not yet pick out (identification, seed 0).
-IDENTIFICATION_MISSES = {  # runs that pick the counterpart
-    "base": "agent2d in 3 of 8 runs (helios 2, aut 2, gliders 1)",
-    "helios": "helios in 6 of 8 runs (agent2d 1, gliders 1)",
+# Real teammates the five styles' team models do not yet pick out (identification, seed 0,
+# 2 model draws of 8 runs each).
+IDENTIFICATION_MISSES = {  # picks of the counterpart
+    "base": "agent2d in 7 of 16 (helios 7, aut 2; passer 1 of 8)",
+    "helios": "helios in 11 of 16 (aut 4, agent2d 1; passer 3 of 8)",
 }
 
 
 @pytest.fixture(scope="module")
 def identified():
     _, cells = identification.load()
-    return identification.measure(cells, jax.random.key(0))
+    return identification.measure(cells, jax.random.key(0), draws=2)  # the docs pool 4
 
 
 def test_the_transitions_name_their_provenance():

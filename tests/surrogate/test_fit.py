@@ -360,8 +360,8 @@ def test_identification_shares_of_the_shipped_fit_are_the_surrogates():
     values, formations = fit.shipped()
     key = jax.random.key(0)
     _, cells = identification.load()
-    expected = identification.counterpart_shares(identification.measure(cells, key))
-    assert fit.identification_shares(values, formations, key) == expected
+    expected = identification.counterpart_shares(identification.measure(cells, key, draws=1))
+    assert fit.identification_shares(values, formations, key, draws=1) == expected
 
 
 def test_a_rejected_fit_never_replaces_an_accepted_fit_file(tmp_path):

@@ -181,5 +181,22 @@ def test_margins_of_the_default_worlds_are_the_default_team_models(surrogate_pai
     want = identification.run_margins(np.asarray(factors, np.float64), 0, episodes, games=4)
     assert names[0] == "agent2d" and want.shape == (6,)
     np.testing.assert_allclose(margins[("base", "scripted")], want[None], rtol=1e-5, atol=1e-7)
-    picked = identification.measure(cells, key, 4, ENVS, STEPS)[("base", "scripted")]["identified"]
-    np.testing.assert_array_equal(want > 0, np.array(picked) == "agent2d")
+    picked = identification.measure(cells, key, 4, ENVS, STEPS, draws=1)[("base", "scripted")]
+    np.testing.assert_array_equal(want > 0, np.array(picked["identified"]) == "agent2d")
+
+
+def test_measure_pools_its_draws_of_the_team_models(surrogate_pairs):
+    """measure with 2 draws: the picks of draw 0 (on `key`) then of draw 1 (on `key` folded
+    with 1), each as one draw on its own key, and the share over all of them."""
+    episodes = np.arange(240) // 10
+    cells = {("base", "scripted"): (*(a[:240] for a in surrogate_pairs["aut"]), episodes)}
+    key = jax.random.key(1)
+    both = identification.measure(cells, key, 4, ENVS, STEPS, draws=2)[("base", "scripted")]
+    alone = [
+        identification.measure(cells, k, 4, ENVS, STEPS, draws=1)[("base", "scripted")]
+        for k in (key, jax.random.fold_in(key, 1))
+    ]
+    assert both["identified"] == alone[0]["identified"] + alone[1]["identified"]
+    np.testing.assert_allclose(both["beliefs"], alone[0]["beliefs"] + alone[1]["beliefs"])
+    assert both["draws"] == 2 and len(both["identified"]) == 12
+    assert both["counterpart_share"] == np.mean(np.array(both["identified"]) == "agent2d")
