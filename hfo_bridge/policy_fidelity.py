@@ -35,6 +35,21 @@ from hfo_bridge.validate import (
 from otlpp_jax import dqn, task
 from surrogate import calibration, fidelity
 
+LIBRARY_RUN_FIELDS = ("preset", "seed", "library_timesteps", "team_model_size")
+
+
+def library_run(library_path):
+    """How the library was learned: LIBRARY_RUN_FIELDS and the DQN's hidden sizes from the
+    config.json of the `otlpp reproduce` run it belongs to (beside it), or None for a library
+    from elsewhere."""
+    config_path = Path(library_path).resolve().parent / "config.json"
+    if not config_path.is_file():
+        return None
+    config = json.loads(config_path.read_text())
+    return {field: config.get(field) for field in LIBRARY_RUN_FIELDS} | {
+        "hidden_sizes": config.get("dqn", {}).get("hidden_sizes")
+    }
+
 
 def greedy_policy(params, key, hfo_features):
     """A library entry's greedy action from the 24 HFO features (`calibration.play`'s form)."""
@@ -204,6 +219,7 @@ def run(args):
             "hfo_commit": args.hfo_commit or hfo_commit(root),
             "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d"),
             "library": str(Path(args.library).resolve()),
+            "library_run": library_run(args.library),
             "library_entries": list(library.names),
             "counterparts": fidelity.COUNTERPARTS,
             "end_zone_edges": calibration.END_ZONE_EDGES,

@@ -218,6 +218,21 @@ def _fraction(cell, outcome="goal"):
     return f"{cell[outcome]:.2f} ({low:.2f}-{high:.2f})"
 
 
+def library_lines(run):
+    """The page's line on how the measured library was learned (`library_run` in the
+    data file), none where it was not recorded."""
+    if not run:
+        return []
+    size = run["team_model_size"]
+    return [
+        "",
+        f"The library: the library stage of `otlpp reproduce --preset {run['preset']}` (seed "
+        f"{run['seed']}), {run['library_timesteps']:,} steps an entry, a DQN of hidden sizes "
+        f"{tuple(run['hidden_sizes'])}, team models of "
+        + (f"{size:,} pairs." if size else "every recorded pair."),
+    ]
+
+
 def policy_report(data):
     """Markdown of a learned-policy fidelity data file (`otlpp policy-fidelity`): each entry's
     goal fraction in both simulators, what it did and where its episodes ended, and which
@@ -383,6 +398,7 @@ def page(reference, fit, policies=None, current=None, identified=()):
             "## Learned policies and identification in real HFO",
             "",
             f"`{policies['meta']['command']}` ({policies['meta']['date']}).",
+            *library_lines(policies["meta"].get("library_run")),
             "",
             policy_report(policies),
         ]

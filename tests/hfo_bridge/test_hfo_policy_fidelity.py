@@ -1,6 +1,8 @@
 """`otlpp policy-fidelity` without a server: bad input refused before anything starts, real
 records pooled into a cell, and a library entry measured in the surrogate the same way."""
 
+import json
+
 import jax
 import numpy as np
 import pytest
@@ -96,3 +98,28 @@ def test_surrogate_cells_play_the_entry_greedily(counterpart_library):
     first, _ = jax.vmap(fidelity.ENV.reset)(reset_keys, params)
     want = np.eye(task.NUM_ACTIONS, dtype=int)[np.asarray(dqn.greedy(lib.policy(1), first))]
     np.testing.assert_array_equal(totals["actions"], want)
+
+
+def test_the_library_run_that_made_the_library_is_recorded_and_printed(tmp_path):
+    """library_run reads the `otlpp reproduce` config.json beside the library (none without
+    one), and the fidelity page says how the library was learned from it."""
+    from otlpp_jax.experiments import config as config_lib
+
+    run = tmp_path / "run"
+    (run / "library").mkdir(parents=True)
+    assert policy_fidelity.library_run(run / "library") is None
+    config = config_lib.resolve("tiny")
+    (run / "config.json").write_text(json.dumps(config.to_json()))
+    recorded = policy_fidelity.library_run(run / "library")
+    assert recorded == {
+        "preset": "tiny",
+        "seed": config.seed,
+        "library_timesteps": config.library_timesteps,
+        "team_model_size": config.team_model_size,
+        "hidden_sizes": list(config.dqn.hidden_sizes),
+    }
+    line = " ".join(fidelity.library_lines(recorded))
+    assert (
+        "`otlpp reproduce --preset tiny`" in line and f"{config.library_timesteps:,} steps" in line
+    )
+    assert fidelity.library_lines(None) == []
