@@ -496,13 +496,16 @@ def test_the_cell_loss_counts_the_defence_only_where_the_reference_has_it():
 
 def test_the_search_may_start_from_the_shipped_fit(tmp_path, monkeypatch):
     """`otlpp fit --start shipped` hands the start to `fit.run`, whose values are the shipped
-    fit's (`start_values`); an unknown start is refused by name."""
+    fit's (`start_values`), and the identification weight (IDENTIFICATION_WEIGHT unless
+    given); an unknown start is refused by name."""
     from otlpp_jax import cli
 
     seen = []
     monkeypatch.setattr(fit, "run", lambda *args: seen.append(args))
     cli.main(["fit", "--out", str(tmp_path / "fit.json"), "--start", "shipped"])
-    assert seen[0][-1] == "shipped"
+    cli.main(["fit", "--out", str(tmp_path / "fit.json"), "--identification-weight", "0"])
+    assert seen[0][-2:] == ("shipped", fit.IDENTIFICATION_WEIGHT)
+    assert seen[1][-2:] == ("designed", 0.0)
     np.testing.assert_array_equal(fit.start_values("shipped"), fit.shipped()[0])
     np.testing.assert_array_equal(fit.start_values("designed"), fit.designed_values())
     assert not np.array_equal(fit.start_values("shipped"), fit.designed_values())
