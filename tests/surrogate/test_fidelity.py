@@ -164,10 +164,10 @@ def test_the_defence_view_counts_every_in_trial_step(measured):
 
 
 # Real teammates the five styles' team models do not yet pick out (identification, seed 0,
-# 2 model draws of 8 runs each).
+# 2 model draws of 32 runs each).
 IDENTIFICATION_MISSES = {  # picks of the counterpart
-    "base": "agent2d in 7 of 16 (helios 7, aut 2; passer 1 of 8)",
-    "helios": "helios in 11 of 16 (aut 4, agent2d 1; passer 3 of 8)",
+    "base": "agent2d in 32 of 64 (helios 26, receptivity 4, aut 2; passer 14 of 32)",
+    "helios": "helios in 34 of 64 (agent2d 14, aut 13, receptivity 2, gliders 1; passer 3 of 32)",
 }
 
 

@@ -17,10 +17,10 @@ from surrogate import (
     fidelity,
     fit,
     fitted,
-    identification,
     styles,
     team_view,
 )
+from surrogate.env import EnvParams
 
 TEAMMATE, POLICY = "base", "scripted"
 
@@ -354,14 +354,16 @@ def test_identification_loss_counts_each_run_short_of_the_margin(monkeypatch):
     np.testing.assert_allclose(fit.objective(values, None, 1, jax.random.key(0), None, 0), [10, 20])
 
 
-def test_identification_shares_of_the_shipped_fit_are_the_surrogates():
-    """`identification_shares` of the shipped fit's values plays the styles the surrogate
-    plays now: the shares `identification.measure` gives with the default worlds."""
-    values, formations = fit.shipped()
-    key = jax.random.key(0)
-    _, cells = identification.load()
-    expected = identification.counterpart_shares(identification.measure(cells, key, draws=1))
-    assert fit.identification_shares(values, formations, key, draws=1) == expected
+def test_identification_worlds_of_the_shipped_fit_are_the_surrogates():
+    """The worlds `identification_shares` plays for the shipped fit's values are the ones
+    the surrogate plays now: each style's default EnvParams, leaf for leaf."""
+    worlds = fit.identification_worlds(*fit.shipped())
+    assert set(worlds) == set(styles.STYLES)
+    for name, world in worlds.items():
+        default = EnvParams(style=styles.STYLES[name])
+        assert jax.tree.structure(world) == jax.tree.structure(default), name
+        for got, want in zip(jax.tree.leaves(world), jax.tree.leaves(default), strict=True):
+            np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6, err_msg=name)
 
 
 def test_a_rejected_fit_never_replaces_an_accepted_fit_file(tmp_path):
