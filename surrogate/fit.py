@@ -106,8 +106,11 @@ SPEED_TOLERANCE = 0.15  # relative error of the teammate's mean speed in a conte
 SPEED_FLOOR = 0.2  # ...plus this many metres a step
 VIEW_CAP = 3.0  # no team-view residual counts more than this many tolerances
 POSITION_TOLERANCE = 2.0  # metres: where a defender stands (`defense_residuals`)
-MARGIN_TOLERANCE = 0.005  # nats a pair: a run this far ahead of its rivals counts as sure...
-IDENTIFICATION_WEIGHT = 4.0  # ...and the real teammates' identification against a cell's loss
+MARGIN_TOLERANCE = 0.005  # nats a pair: a run this far ahead of its rivals counts as sure
+# The identification loss against the mean cell loss: the shipped fit's is about 1 beside a
+# cell loss of 18, and 9 candidates around it spread 0.6-2.3 (2026-12-18), so at 4 it moves
+# the objective by up to 7, as much as the cells' own differences between candidates.
+IDENTIFICATION_WEIGHT = 4.0
 
 
 def bounds(group, field):
