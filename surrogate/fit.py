@@ -60,6 +60,7 @@ FITTED_STYLE_FIELDS = (
     "marking_response",
     "intercept_margin",
     "run_power",
+    "self_pass_distance",
 )
 # Formations the fixed point fits (`fit_formations`) rather than the search: {(player, axis,
 # input): field}, each a coefficient of the least squares of where a player stands on the

@@ -39,6 +39,9 @@ class TeammateStyle:
     marking_response: float  # how far it moves away from the nearest defender when waiting
     intercept_margin: float  # leaves a loose ball to the agent unless this much nearer to it
     run_power: float  # dash power while positioning (intercepts are always at full power)
+    # How far ahead it kicks the ball into free space to run onto (agent2d's SelfPass, its
+    # "long dribble": 5-20 dashes); 0 never does.
+    self_pass_distance: float = 0.0
 
 
 # Valid range of every field: the box `random_style` samples and `validate` checks.
@@ -60,6 +63,7 @@ STYLE_BOUNDS = {
     "marking_response": (0.0, 8.0),
     "intercept_margin": (-5.0, 5.0),
     "run_power": (30.0, 100.0),
+    "self_pass_distance": (0.0, 25.0),
 }
 FIELDS = tuple(f.name for f in dataclasses.fields(TeammateStyle))
 assert set(FIELDS) == set(STYLE_BOUNDS)

@@ -61,3 +61,33 @@ def test_passes_ahead_of_the_agent_only_when_worth_pass_lead_more_than_the_dribb
     assert _kick_angle_to_lead_spot(sim, LEAD_VALUE - 1.0) < 0.1
     # Needs more: it dribbles toward the goal instead, well off the line to that spot.
     assert _kick_angle_to_lead_spot(sim, LEAD_VALUE + 1.0) > 0.4
+
+
+def _ball_lead(sim, self_pass_distances):
+    """After one step of a teammate that never passes and cannot shoot, with the ball in open
+    field, for each `self_pass_distance`: (the ball's speed, its distance ahead of the
+    teammate)."""
+    params = sim.style_params("agent2d")
+    runs = [
+        params.replace(
+            style=params.style.replace(
+                pass_tendency=0.0,
+                shoot_range=8.0,
+                dribble_distance=DRIBBLE_DISTANCE,
+                dribble_angle=0.0,
+                self_pass_distance=distance,
+            )
+        )
+        for distance in self_pass_distances
+    ]
+    states = [sim.make_state(BALL, pos=POSITIONS)] * len(runs)
+    after = sim.run_step(states, [task.Action.NOOP] * len(runs), params=runs)[1]
+    return np.linalg.norm(after.ball_vel, axis=1), after.ball_pos[:, 0] - after.pos[:, 1, 0]
+
+
+def test_self_pass_kicks_the_ball_far_ahead_to_run_onto_in_open_field(sim):
+    """agent2d's SelfPass (`self_pass_distance`): with no defender near, the teammate rolls
+    the ball several metres ahead and runs after it; without one it dribbles at its feet."""
+    (short_speed, long_speed), (short_lead, long_lead) = _ball_lead(sim, (0.0, 12.0))
+    assert long_speed > 1.25 * short_speed
+    assert short_lead < 1.0 < long_lead - 0.5
