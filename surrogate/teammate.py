@@ -85,8 +85,7 @@ def teammate_command(state, style, intercept_points, reach_cycles, shot):
         dribbler, ball, defence, style.self_pass_distance, style.dribble_angle, style.dribble_safety
     )
     runs = long_safe & (
-        ~short_safe
-        | (controllers.field_value(long_target) > controllers.field_value(short_target))
+        ~short_safe | (controllers.field_value(long_target) > controllers.field_value(short_target))
     )
     dribble_target = jnp.where(runs, long_target, short_target)
     dribble_safe = short_safe | long_safe
