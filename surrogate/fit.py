@@ -449,7 +449,7 @@ def expand_fields(names):
     return [f"{g}.{f}" for g, f in FITTED if g in names or f"{g}.{f}" in names]
 
 
-def scan(values, fields, points, loss_of):
+def scan(values, fields, points, loss_of, progress=True):
     """A coarse coordinate scan before the search: for each `group.field` of `fields` in turn,
     `points` values evenly across its box, the others at the current values, scored in one
     call of `loss_of` (candidates -> losses); the best (the current values included) is kept.
@@ -457,7 +457,7 @@ def scan(values, fields, points, loss_of):
     a bound (helios's shot_safety, 2026-12-17). Returns (values, history)."""
     values = np.asarray(values, np.float64).copy()
     history = []
-    for name in fields:
+    for name in tqdm(fields, desc="scan", disable=not progress or not fields):
         index = field_names().index(name)
         candidates = np.repeat(values[None], points + 1, axis=0)
         candidates[1:, index] = np.linspace(0.0, 1.0, points)

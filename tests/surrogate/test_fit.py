@@ -203,7 +203,7 @@ def test_the_scan_finds_the_grid_minimum_of_a_separable_loss():
 
     start = fit.designed_values()
     start[index[2]] = want[2]
-    values, history = fit.scan(start, names, 5, loss_of)
+    values, history = fit.scan(start, names, 5, loss_of, progress=False)
     grid = np.linspace(0.0, 1.0, 5)
     brute = min(
         itertools.product(grid, grid), key=lambda p: (p[0] - want[0]) ** 2 + (p[1] - want[1]) ** 2
