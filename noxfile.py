@@ -8,9 +8,15 @@ nox.options.reuse_existing_virtualenvs = True
 
 @nox.session
 def test(session: nox.Session) -> None:
-    """The test suite: small configs, a few minutes on 2 CPU cores."""
+    """The test suite: small configs, on two pytest-xdist workers a file at a time (XLA's
+    compiles are single-threaded, so two workers keep both cores busy: 751 s on 2 cores
+    against 963 s in one process, 2026-12-18); module fixtures stay with their file."""
     session.install("-e", ".[test]")
-    session.run("pytest", *(session.posargs or ["-q"]), env={"JAX_PLATFORMS": "cpu"})
+    session.run(
+        "pytest",
+        *(session.posargs or ["-q", "-n", "2", "--dist", "loadfile"]),
+        env={"JAX_PLATFORMS": "cpu"},
+    )
 
 
 @nox.session
