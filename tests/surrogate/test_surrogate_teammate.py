@@ -35,21 +35,21 @@ DRIBBLE_SPOTS = _spots(BALL, (DRIBBLE_DISTANCE,), np.deg2rad([0, 30, -30, 60, -6
 LEAD_VALUE = field_value(LEAD_SPOT) - max(map(field_value, DRIBBLE_SPOTS))
 
 
+def _after_one_step(sim, *overrides):
+    """The state after one step from the scene above, for each dict of style `overrides` on
+    agent2d's, too far out to shoot and dribbling DRIBBLE_DISTANCE straight ahead."""
+    params = sim.style_params("agent2d")
+    scene = {"shoot_range": 8.0, "dribble_distance": DRIBBLE_DISTANCE, "dribble_angle": 0.0}
+    runs = [params.replace(style=params.style.replace(**scene, **o)) for o in overrides]
+    states = [sim.make_state(BALL, pos=POSITIONS)] * len(runs)
+    return sim.run_step(states, [task.Action.NOOP] * len(runs), params=runs)[1]
+
+
 def _kick_angle_to_lead_spot(sim, pass_lead):
     """Angle (radians) between the ball's velocity after one step and the line from the ball
     to the leading pass's spot, for an always-passing teammate needing `pass_lead` more value."""
-    params = sim.style_params("agent2d")
-    style = params.style.replace(
-        pass_tendency=1.0,
-        pass_opening=0.0,
-        pass_lead=pass_lead,
-        shoot_range=8.0,
-        dribble_distance=DRIBBLE_DISTANCE,
-        dribble_angle=0.0,
-    )
-    state = sim.make_state(BALL, pos=POSITIONS)
-    out = sim.run_step([state], [task.Action.NOOP], params=params.replace(style=style))
-    velocity = out[1].ball_vel[0]
+    always_passes = {"pass_tendency": 1.0, "pass_opening": 0.0, "pass_lead": pass_lead}
+    velocity = _after_one_step(sim, always_passes).ball_vel[0]
     to_spot = np.subtract(LEAD_SPOT, BALL)
     cosine = velocity @ to_spot / (np.linalg.norm(velocity) * np.linalg.norm(to_spot))
     return float(np.arccos(np.clip(cosine, -1.0, 1.0)))
@@ -63,31 +63,14 @@ def test_passes_ahead_of_the_agent_only_when_worth_pass_lead_more_than_the_dribb
     assert _kick_angle_to_lead_spot(sim, LEAD_VALUE + 1.0) > 0.4
 
 
-def _ball_lead(sim, self_pass_distances):
-    """After one step of a teammate that never passes and cannot shoot, with the ball in open
-    field, for each `self_pass_distance`: (the ball's speed, its distance ahead of the
-    teammate)."""
-    params = sim.style_params("agent2d")
-    runs = [
-        params.replace(
-            style=params.style.replace(
-                pass_tendency=0.0,
-                shoot_range=8.0,
-                dribble_distance=DRIBBLE_DISTANCE,
-                dribble_angle=0.0,
-                self_pass_distance=distance,
-            )
-        )
-        for distance in self_pass_distances
-    ]
-    states = [sim.make_state(BALL, pos=POSITIONS)] * len(runs)
-    after = sim.run_step(states, [task.Action.NOOP] * len(runs), params=runs)[1]
-    return np.linalg.norm(after.ball_vel, axis=1), after.ball_pos[:, 0] - after.pos[:, 1, 0]
-
-
 def test_self_pass_kicks_the_ball_far_ahead_to_run_onto_in_open_field(sim):
-    """agent2d's SelfPass (`self_pass_distance`): with no defender near, the teammate rolls
-    the ball several metres ahead and runs after it; without one it dribbles at its feet."""
-    (short_speed, long_speed), (short_lead, long_lead) = _ball_lead(sim, (0.0, 12.0))
+    """agent2d's SelfPass (`self_pass_distance`): with no defender near, a teammate that never
+    passes rolls the ball several metres ahead and runs after it; without one it dribbles the
+    ball at its feet."""
+    after = _after_one_step(
+        sim, *({"pass_tendency": 0.0, "self_pass_distance": d} for d in (0.0, 12.0))
+    )
+    short_speed, long_speed = np.linalg.norm(after.ball_vel, axis=1)
+    short_lead, long_lead = after.ball_pos[:, 0] - after.pos[:, 1, 0]
     assert long_speed > 1.25 * short_speed
     assert short_lead < 1.0 < long_lead - 0.5
