@@ -64,8 +64,15 @@ def _fit(args):
         )
     if args.identification_weight is None:
         args.identification_weight = fit.IDENTIFICATION_WEIGHT
+    args.sigma = fit.SIGMA if args.sigma is None else args.sigma
+    args.learning_rate = fit.LEARNING_RATE if args.learning_rate is None else args.learning_rate
     if args.identification_weight < 0:
         raise SystemExit(f"--identification-weight must be >= 0, got {args.identification_weight}")
+    for name in ("sigma", "learning_rate"):
+        if not getattr(args, name) > 0:
+            raise SystemExit(
+                f"--{name.replace('_', '-')} must be positive, got {getattr(args, name)}"
+            )
     if args.scan_points < 2:
         raise SystemExit(f"--scan-points must be >= 2, got {args.scan_points}")
     unknown = [name for name in args.scan if name not in fit.field_names()]
@@ -102,6 +109,8 @@ def _fit(args):
         args.command_line,
         args.start,
         args.identification_weight,
+        args.sigma,
+        args.learning_rate,
     )
 
 
@@ -200,6 +209,19 @@ def main(argv=None):
         default=None,
         help="weight of the real teammates' identification in the loss (0: outcomes only; "
         "default surrogate.fit.IDENTIFICATION_WEIGHT)",
+    )
+    fitting.add_argument(
+        "--sigma",
+        type=float,
+        default=None,
+        help="the search's perturbation, in units of each field's box "
+        "(default surrogate.fit.SIGMA)",
+    )
+    fitting.add_argument(
+        "--learning-rate",
+        type=float,
+        default=None,
+        help="the search's Adam step (default surrogate.fit.LEARNING_RATE)",
     )
     fitting.add_argument(
         "--scan",

@@ -112,6 +112,11 @@ MARGIN_TOLERANCE = 0.005  # nats a pair: a run this far ahead of its rivals coun
 # cell loss of 18, and 9 candidates around it spread 0.6-2.3 (2026-12-18), so at 4 it moves
 # the objective by up to 7, as much as the cells' own differences between candidates.
 IDENTIFICATION_WEIGHT = 4.0
+# The search's step: candidates +-SIGMA along random directions (unit values), Adam at
+# LEARNING_RATE. At 12 candidates and 64 episodes a cell its centre loss moved by as much as
+# its steps (fit26, 2026-12-18): `otlpp fit --sigma --learning-rate` take smaller ones.
+SIGMA = 0.05
+LEARNING_RATE = 0.03
 
 
 def bounds(group, field):
@@ -476,8 +481,8 @@ def search(
     population=24,
     episodes=128,
     seed=0,
-    sigma=0.05,
-    learning_rate=0.03,
+    sigma=SIGMA,
+    learning_rate=LEARNING_RATE,
     progress=True,
     formations=None,
     start=None,
@@ -704,9 +709,12 @@ def run(
     command="otlpp fit",
     start="designed",
     identification_weight=IDENTIFICATION_WEIGHT,
+    sigma=SIGMA,
+    learning_rate=LEARNING_RATE,
 ):
     """`otlpp fit`: from `start` (`start_values`), the formations, a coarse scan of
-    `scan_fields` (`scan`), the search from there (`held_fields` kept where they start), the
+    `scan_fields` (`scan`), the search from there (`held_fields` kept where they start; its
+    step set by `sigma` and `learning_rate`), the
     formations again at the search's values; check before and after on `check_episodes`
     fresh episodes per cell (held-out cells too) split over `check_seeds` seeds, write the fit
     file (naming `command`, the command line that made it), and print the table."""
@@ -735,6 +743,8 @@ def run(
         start=scanned,
         held=held_fields,
         identification_weight=identification_weight,
+        sigma=sigma,
+        learning_rate=learning_rate,
     )
     if generations or scan_fields:
         formations, more = fit_formations(
@@ -786,6 +796,8 @@ def run(
                 "generations": generations,
                 "population": population,
                 "episodes_per_cell": episodes,
+                "sigma": sigma,
+                "learning_rate": learning_rate,
                 "seed": seed,
                 "identification": {
                     "weight": identification_weight,

@@ -171,6 +171,8 @@ def test_committed_fit_is_what_the_surrogate_plays():
         (["--hold", "defence"], "--hold: unknown field or group defence; valid: agent2d, "),
         (["--hold", "aut"], "--hold: unknown field or group aut"),
         (["--identification-weight", "-1"], "--identification-weight must be >= 0, got -1.0"),
+        (["--sigma", "0"], "--sigma must be positive, got 0.0"),
+        (["--learning-rate", "nan"], "--learning-rate must be positive, got nan"),
         (
             ["--hold", "defense", "--scan", "defense.press_cycles"],
             "--hold and --scan both name defense.press_cycles",
@@ -498,16 +500,18 @@ def test_the_cell_loss_counts_the_defence_only_where_the_reference_has_it():
 
 def test_the_search_may_start_from_the_shipped_fit(tmp_path, monkeypatch):
     """`otlpp fit --start shipped` hands the start to `fit.run`, whose values are the shipped
-    fit's (`start_values`), and the identification weight (IDENTIFICATION_WEIGHT unless
-    given); an unknown start is refused by name."""
+    fit's (`start_values`), the identification weight and the search's step (SIGMA,
+    LEARNING_RATE and IDENTIFICATION_WEIGHT unless given); an unknown start is refused by
+    name."""
     from otlpp_jax import cli
 
     seen = []
     monkeypatch.setattr(fit, "run", lambda *args: seen.append(args))
-    cli.main(["fit", "--out", str(tmp_path / "fit.json"), "--start", "shipped"])
-    cli.main(["fit", "--out", str(tmp_path / "fit.json"), "--identification-weight", "0"])
-    assert seen[0][-2:] == ("shipped", fit.IDENTIFICATION_WEIGHT)
-    assert seen[1][-2:] == ("designed", 0.0)
+    out = ["fit", "--out", str(tmp_path / "fit.json")]
+    cli.main([*out, "--start", "shipped"])
+    cli.main([*out, "--identification-weight", "0", "--sigma", "0.02", "--learning-rate", "0.01"])
+    assert seen[0][-4:] == ("shipped", fit.IDENTIFICATION_WEIGHT, fit.SIGMA, fit.LEARNING_RATE)
+    assert seen[1][-4:] == ("designed", 0.0, 0.02, 0.01)
     np.testing.assert_array_equal(fit.start_values("shipped"), fit.shipped()[0])
     np.testing.assert_array_equal(fit.start_values("designed"), fit.designed_values())
     assert not np.array_equal(fit.start_values("shipped"), fit.designed_values())
