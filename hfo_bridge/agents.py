@@ -201,6 +201,8 @@ class PlasticAgent:
     """PLASTIC-Policy (Fig. 1): the greedy action of the argmax-belief library policy,
     beliefs updated on every in-trial (s, s')."""
 
+    phase = "identify"
+
     def __init__(self, library, eta=beliefs_lib.ETA, sigma=beliefs_lib.SIGMA, beliefs=None):
         self.library = library
         self.eta, self.sigma = eta, sigma
@@ -210,7 +212,7 @@ class PlasticAgent:
         self.policies = [numpy_greedy(library.policy(i)) for i in range(len(library))]
 
     def act(self, obs, features):
-        return self.policies[int(beliefs_lib.select_policy(self.beliefs))](obs)
+        return self.greedy()(obs)
 
     def warmup(self):
         obs = _dummy(task.NUM_FEATURES)
@@ -228,6 +230,21 @@ class PlasticAgent:
             "beliefs": [round(float(b), 6) for b in beliefs],
             "policy": self.library.names[int(np.argmax(beliefs))],
         }
+
+    def state(self):
+        """What PLASTIC carries between trials: its beliefs (for a run's checkpoints)."""
+        return {"beliefs": jnp.asarray(self.beliefs)}
+
+    def state_shape(self, phase):
+        return jax.eval_shape(self.state)
+
+    def restore(self, state):
+        self.beliefs = state["beliefs"]
+        return self
+
+    def greedy(self):
+        """The argmax-belief policy's greedy action, beliefs as they stand (a snapshot)."""
+        return self.policies[int(beliefs_lib.select_policy(self.beliefs))]
 
 
 class LearnerAgent:
@@ -277,6 +294,10 @@ class LearnerAgent:
 
     def summary(self):
         return {"env_steps": self.step, "updates": int(self.train_state.update_step)}
+
+    def greedy(self):
+        """The greedy action of the network as it stands (a snapshot of it, not exploring)."""
+        return numpy_greedy(self.train_state.params)
 
     def state(self):
         """What the learner carries between steps: train state (params, target params, Adam
@@ -335,6 +356,10 @@ class OTLPPAgent:
         params = transfer.transfer_knowledge(self.library.policy(chosen), fresh, self.num_layers)
         return LearnerAgent(learn_key, self.config, params)
 
+    def greedy(self):
+        """A snapshot: the learner's greedy action once transferred, PLASTIC's until then."""
+        return (self.learner or self.plastic).greedy()
+
     @property
     def phase(self):
         return "identify" if self.learner is None else "learn"
@@ -367,3 +392,45 @@ class OTLPPAgent:
             **self.plastic.summary(),
             **(self.learner.summary() if self.learner else {}),
         }
+
+
+class SnapshotAgent:
+    """A learning agent (PLASTIC, OTLPP or from scratch) whose stream of trials interleaves
+    learning episodes with snapshot games (the paper's evaluation, Sec. 5: the network as it
+    stands, played greedily, learning nothing). `schedule[i]` is trial i's kind, "learn" or
+    "snapshot"; `begin(i)` before each trial. Everything else is the agent's own."""
+
+    def __init__(self, agent, schedule):
+        self.agent, self.schedule = agent, schedule
+        self.snapshot = None
+
+    def begin(self, index):
+        self.snapshot = self.agent.greedy() if self.schedule[index] == "snapshot" else None
+
+    def act(self, obs, features):
+        return self.agent.act(obs, features) if self.snapshot is None else self.snapshot(obs)
+
+    def observe(self, obs, action, reward, next_obs, terminated, truncated, done, key):
+        if self.snapshot is None:
+            self.agent.observe(obs, action, reward, next_obs, terminated, truncated, done, key)
+
+    def warmup(self):
+        self.agent.warmup()
+
+    def summary(self):
+        kind = "learn" if self.snapshot is None else "snapshot"
+        return {"kind": kind, **self.agent.summary()}
+
+    @property
+    def phase(self):
+        return self.agent.phase
+
+    def state(self):
+        return self.agent.state()
+
+    def state_shape(self, phase):
+        return self.agent.state_shape(phase)
+
+    def restore(self, state):
+        self.agent.restore(state)
+        return self

@@ -1,4 +1,5 @@
-"""The `otlpp` subcommands that play in real HFO: `validate` and `calibrate`.
+"""The `otlpp` subcommands that play in real HFO: `validate`, `calibrate`, `policy-fidelity`
+and `reproduce-hfo`.
 
 Every argument is checked (HFO install, teammate, library, ports, run directory) before any
 server starts; errors name the bad value and the valid ones.
@@ -32,7 +33,7 @@ def _in_real_hfo(name, module, function):
 
 
 def add_commands(commands):
-    """Add `validate` and `calibrate` to the `otlpp` subparsers."""
+    """Add the real-HFO subcommands to the `otlpp` subparsers."""
     hfo_help = "HFO install (default: $HFO_ROOT)"
     run = commands.add_parser("validate", help="play a method in real HFO and report")
     run.add_argument("--hfo-root", default=None, help=hfo_help)
@@ -75,6 +76,24 @@ def add_commands(commands):
     )
     cal.add_argument("--write-transitions", default=None, help="also write the pairs here")
     cal.set_defaults(run=_in_real_hfo("calibrate", "calibrate", "calibrate"))
+
+    study = commands.add_parser(
+        "reproduce-hfo", help="the paper's study in real HFO with a surrogate-learned library"
+    )
+    study.add_argument("--hfo-root", default=None, help=hfo_help)
+    study.add_argument("--library", required=True, help="a library learned on the surrogate")
+    study.add_argument("--preset", default="hfo-quick", help="hfo-tiny, hfo-quick or hfo-paper")
+    study.add_argument("--teammates", default=None, help="comma-separated (default base,helios)")
+    study.add_argument("--seeds", type=int, default=None, help="runs per method and teammate")
+    study.add_argument(
+        "--set", action="append", metavar="KEY=VALUE", help="override a study key (repeatable)"
+    )
+    study.add_argument("--workers", type=int, default=2, help="cells at once, a server each")
+    study.add_argument("--ray-address", default=None, help="a cell per Ray task")
+    study.add_argument("--out", required=True, help="the study directory")
+    study.add_argument("--resume", action="store_true", help="continue the study in --out")
+    study.add_argument("--force", action="store_true", help="discard the study in --out")
+    study.set_defaults(run=_in_real_hfo("reproduce-hfo", "study", "reproduce_hfo"))
 
     check = commands.add_parser(
         "policy-fidelity", help="a surrogate-learned library in real HFO, and identification"

@@ -184,10 +184,12 @@ def run_episodes(
     in_process=False,
     key=None,
     after_record=None,
+    before_episode=None,
 ):
     """Play `episodes` (indices) on one server, replacing it (and the agent's process)
-    whenever it dies; each finished episode goes to the results file (or `on_record`), then
-    to `after_record(record, key)` with the loop's key (`key`, or one from the seed).
+    whenever it dies; `before_episode(index)` is called before each try of an episode; each
+    finished episode goes to the results file (or `on_record`), then to
+    `after_record(record, key)` with the loop's key (`key`, or one from the seed).
     Returns the number of restarts. With `in_process` (HFO's client in this process) a
     server death ends the call with ServerDown instead: the caller must start afresh."""
     out = Path(spec["out"])
@@ -203,6 +205,8 @@ def run_episodes(
             try:
                 if server is None:
                     server, env = connect(spec, port, spec["seed"] + restarts, in_process)
+                if before_episode is not None:
+                    before_episode(pending[0])
                 record, key = play_episode(env, agent, key)
             except (ServerDown, launcher.HFOError) as error:
                 # A server that died, or failed to start (bin/HFO's trainer can time out
@@ -308,15 +312,18 @@ def set_aside(out, first):
     os.replace(temporary, path)
 
 
-def run_learner(spec, port=None, connect=launch, checkpoint_every=CHECKPOINT_EVERY):
+def run_learner(spec, port=None, connect=launch, checkpoint_every=CHECKPOINT_EVERY, schedule=None):
     """Play a learner's episodes in order from this process (it outlives servers),
     checkpointing it at the start, every `checkpoint_every` episodes and at the end; a run
     with recorded episodes continues from its latest checkpoint, the episodes recorded after
     it set aside and played again (a checkpoint per episode would cost about as much as
-    the episode: a save of the paper's replay buffer takes 0.1-0.3 s)."""
+    the episode: a save of the paper's replay buffer takes 0.1-0.3 s). With `schedule` (each
+    episode's kind, `agents.SnapshotAgent`) snapshot games are interleaved with learning."""
     out = Path(spec["out"])
     library, config = load_library(spec["library"])
     agent = make_agent(spec, library, config, None)
+    if schedule is not None:
+        agent = agents.SnapshotAgent(agent, schedule)
     if read_results(out):
         key, first = restore_learner(out, agent, config)
     else:
@@ -331,7 +338,14 @@ def run_learner(spec, port=None, connect=launch, checkpoint_every=CHECKPOINT_EVE
 
     episodes = range(first, spec["episodes"])
     return run_episodes(
-        spec, episodes, port, agent, connect=connect, key=key, after_record=after_record
+        spec,
+        episodes,
+        port,
+        agent,
+        connect=connect,
+        key=key,
+        after_record=after_record,
+        before_episode=None if schedule is None else agent.begin,
     )
 
 

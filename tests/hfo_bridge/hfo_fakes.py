@@ -1,6 +1,9 @@
 """A fake HFOEnvironment and server, for the faults CI cannot stage with a real server (it
 dies mid-episode). A module of its own: `conftest` names clash across test directories."""
 
+import os
+from pathlib import Path
+
 SERVER_DOWN = 5
 
 
@@ -38,3 +41,46 @@ class FakeServer:
 
     def stop(self):
         self.stopped = True
+
+
+def recorded_trial():
+    """One recorded real trial with base (features and statuses, its end included)."""
+    import numpy as np
+
+    from otlpp_jax import task
+
+    with np.load(Path(__file__).parent / "data" / "trace.npz") as trace:
+        rows = trace["teammate"] == "base"
+        features, statuses = trace["next_features"][rows], trace["status"][rows]
+    end = int(np.argmax(statuses != task.Status.IN_GAME))
+    return features[: end + 1], statuses[: end + 1]
+
+
+class DyingHFO(FakeHFO):
+    """A fake whose whole process dies (os._exit) at cycle `die_at`, once: the first to get
+    there leaves `marker`, later fakes play on."""
+
+    def __init__(self, features, statuses, die_at, marker):
+        super().__init__(features, statuses)
+        self.die_at, self.marker = die_at, Path(marker)
+
+    def step(self):
+        if self.cycle == self.die_at and not self.marker.exists():
+            self.marker.write_text("died")
+            os._exit(1)
+        return super().step()
+
+
+def replay_connect(spec, port, seed, in_process):
+    """`validate.launch`'s form: a fake server replaying `recorded_trial` every episode (a
+    module-level function, so that spawned study workers can use it). With FAKE_DIE_AT and
+    FAKE_DIE_MARKER set, the first cell to reach that cycle kills its worker."""
+    from hfo_bridge.env import HFOEnv
+    from hfo_bridge.link import LocalLink
+
+    trial = recorded_trial()
+    if os.environ.get("FAKE_DIE_AT"):
+        fake = DyingHFO(*trial, int(os.environ["FAKE_DIE_AT"]), os.environ["FAKE_DIE_MARKER"])
+    else:
+        fake = FakeHFO(*trial)
+    return FakeServer(9000), HFOEnv(LocalLink(fake))

@@ -1,0 +1,211 @@
+"""`otlpp reproduce-hfo` against the fake server (`hfo_fakes.replay_connect`): every cell's
+trials recorded once, a study whose worker died resumed to the same records as one that ran
+through, the metrics and report from the run directories, and bad input refused before any
+server starts."""
+
+import json
+from pathlib import Path
+
+import jax
+import pytest
+from hfo_fakes import recorded_trial, replay_connect
+
+from hfo_bridge import launcher, study, validate
+from otlpp_jax import cli, dqn, library, task, team_model
+
+ENTRIES = ("agent2d", "helios", "aut")
+
+
+@pytest.fixture(scope="module")
+def study_library(tmp_path_factory):
+    """Three untrained entries, the counterparts of both real teammates among them."""
+    config = dqn.DQNConfig(hidden_sizes=(16,), learning_starts=1, buffer_size=8, batch_size=4)
+    states = jax.numpy.zeros((4, task.NUM_FEATURES))
+    lib = library.make(
+        [dqn.init_params(jax.random.key(i), config) for i in range(len(ENTRIES))],
+        [team_model.fit(states, states + i) for i in range(len(ENTRIES))],
+        list(ENTRIES),
+    )
+    path = tmp_path_factory.mktemp("study-lib") / "library"
+    library.save(path, lib, config)
+    return path
+
+
+def _study(out, library_path, **overrides):
+    config = study.resolve("hfo-tiny", {"teammates": ["base"], **overrides})
+    spec = {
+        "hfo_root": "/nowhere",
+        "library": str(library_path),
+        "library_entries": list(ENTRIES),
+        "config": {**vars(config), "teammates": list(config.teammates)},
+        "out": str(out),
+    }
+    study.open_study(out, spec, resume=False, force=False)
+    return spec
+
+
+def _records(spec):
+    """Every cell's records, without wall-clock time."""
+    config = study.study_config(spec)
+    return {
+        cell: [
+            {k: v for k, v in r.items() if k != "seconds"}
+            for _, r in sorted(validate.read_results(spec["out"] + "/" + str(cell.path)).items())
+        ]
+        for cell in study.cells(config)
+    }
+
+
+@pytest.fixture(scope="module")
+def whole(study_library, tmp_path_factory):
+    spec = _study(tmp_path_factory.mktemp("whole") / "study", study_library)
+    study.play(spec, workers=2, connect=replay_connect, progress=False)
+    return spec
+
+
+def test_schedule_puts_a_snapshot_before_learning_and_after_every_block():
+    config = study.resolve("hfo-tiny", {"episodes": 4, "snapshot_every": 2, "snapshot_games": 1})
+    assert study.schedule(config) == ["snapshot", "learn", "learn"] * 2 + ["snapshot"]
+
+
+def test_every_cell_records_each_trial_once(whole):
+    config = study.study_config(whole)
+    records = _records(whole)
+    assert len(records) == 5  # base x (PLASTIC, OTLPP) x 2 conditions + from scratch
+    kinds = study.schedule(config)
+    for cell, played in records.items():
+        assert [r["episode"] for r in played] == list(range(len(kinds))), cell
+        assert [r["kind"] for r in played] == kinds, cell
+        if cell.method != "plastic":
+            learned = [r for r in played if r["kind"] == "learn"]
+            identified = config.identify_games if cell.method == "otlpp" else 0
+            assert learned[-1]["env_steps"] == sum(r["steps"] for r in learned[identified:])
+            # A snapshot learns nothing: the learner's step count stands still through it.
+            last = played[-config.snapshot_games :]
+            assert {r["env_steps"] for r in last} == {learned[-1]["env_steps"]}
+
+
+def test_the_left_out_library_lacks_the_counterpart(whole):
+    kept, _ = library.load(study.library_path(whole["out"], "base", "kept"))
+    left, _ = library.load(study.library_path(whole["out"], "base", "left_out"))
+    assert kept.names == ENTRIES and left.names == ("helios", "aut")
+    records = _records(whole)
+    for cell, played in records.items():
+        if cell.method != "scratch":
+            names = ENTRIES if cell.condition == "kept" else ("helios", "aut")
+            assert {r["policy"] for r in played} <= set(names)
+
+
+def test_a_study_whose_worker_died_resumes_to_the_same_records(
+    whole, study_library, tmp_path, monkeypatch
+):
+    """The first worker dies inside its cell's fifth trial (os._exit: no cleanup); the study
+    replaces it and that cell resumes from its checkpoint, ending with the records of the study
+    that ran through."""
+    trial_length = len(recorded_trial()[1])
+    monkeypatch.setenv("FAKE_DIE_AT", str(4 * trial_length + trial_length // 2))
+    monkeypatch.setenv("FAKE_DIE_MARKER", str(tmp_path / "died"))
+    spec = _study(tmp_path / "study", study_library)
+    study.play(spec, workers=1, connect=replay_connect, progress=False)
+    assert (tmp_path / "died").exists()
+    assert _records(spec) == _records(whole)
+
+
+def test_metrics_and_report_come_from_the_run_directories(whole):
+    text = study.write_outputs(whole)
+    config = study.study_config(whole)
+    rows = json.loads((Path(whole["out"]) / "metrics.json").read_text())
+    assert len(rows) == 5 * config.num_snapshots
+    records = _records(whole)
+    for row in rows:
+        cell = study.Cell(row["teammate"], row["condition"], row["method"], row["seed"])
+        snapshot = [r for r in records[cell] if r["kind"] == "snapshot"][
+            row["snapshot"] * config.snapshot_games : (row["snapshot"] + 1) * config.snapshot_games
+        ]
+        assert row["goals"] == sum(r["status"] == "GOAL" for r in snapshot)
+        assert row["goal_fraction"] == row["goals"] / config.snapshot_games
+    assert "| base | OTLPP |" in text and "| base | from scratch |" in text
+    assert "0.40" in text  # the paper's OTLPP with base beside ours
+    assert (Path(whole["out"]) / "figures" / study.FIGURE).is_file()
+    assert (Path(whole["out"]) / "metrics.csv").read_text().count("\n") == len(rows) + 1
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--preset", "hfo-huge"], "unknown preset 'hfo-huge'"),
+        (["--teammates", "base,messi"], "unknown: ['messi']"),
+        (["--seeds", "0"], "seeds must be >= 1; got 0"),
+        (["--set", "episodes=5"], "episodes=5 must be a multiple of snapshot_every=2"),
+        (["--set", "colour=red"], "unknown study keys ['colour']"),
+        (["--set", "window=wide"], "window='wide' has the wrong type"),
+    ],
+)
+def test_bad_input_is_refused_before_any_server_starts(
+    args, message, study_library, tmp_path, monkeypatch
+):
+    monkeypatch.setattr(launcher.Server, "start", lambda self: pytest.fail("server started"))
+    out = tmp_path / "study"
+    command = ["reproduce-hfo", "--preset", "hfo-tiny", "--library", str(study_library)]
+    with pytest.raises(SystemExit) as error:
+        cli.main([*command, "--hfo-root", str(tmp_path), "--out", str(out), *args])
+    assert message in str(error.value)
+    assert not out.exists()
+
+
+def test_a_library_of_other_dimensions_is_refused(tmp_path):
+    config = dqn.DQNConfig(hidden_sizes=(4,), num_features=5)
+    states = jax.numpy.zeros((2, 5))
+    lib = library.make(
+        [dqn.init_params(jax.random.key(0), config)], [team_model.fit(states, states)], ["x"]
+    )
+    library.save(tmp_path / "lib", lib, config)
+    with pytest.raises(SystemExit, match="trained for 5 features"):
+        cli.main(
+            ["reproduce-hfo", "--library", str(tmp_path / "lib"), "--out", str(tmp_path / "s")]
+        )
+
+
+def test_a_directory_of_another_study_or_none_is_refused_untouched(study_library, tmp_path):
+    spec = _study(tmp_path / "study", study_library)
+    before = (tmp_path / "study" / study.STUDY).read_text()
+    other = {**spec, "config": {**spec["config"], "episodes": 8}}
+    with pytest.raises(validate.RunError, match="already holds a study"):
+        study.open_study(tmp_path / "study", other, resume=False, force=False)
+    with pytest.raises(validate.RunError, match="config.episodes"):
+        study.open_study(tmp_path / "study", other, resume=True, force=False)
+    assert (tmp_path / "study" / study.STUDY).read_text() == before
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "notes.txt").write_text("mine")
+    for force in (False, True):
+        with pytest.raises(validate.RunError, match="not a reproduce-hfo study"):
+            study.open_study(tmp_path / "mine", spec, resume=False, force=force)
+    assert [p.name for p in (tmp_path / "mine").iterdir()] == ["notes.txt"]
+
+
+@pytest.mark.hfo
+def test_hfo_tiny_study_in_real_hfo(hfo_root, study_library, tmp_path):
+    """The hfo-tiny preset end to end with real servers, two at once: every cell complete,
+    a metrics row per cell and snapshot, the report written (81 s on 2 cores, 2026-12-21)."""
+    out = tmp_path / "study"
+    cli.main(
+        [
+            "reproduce-hfo",
+            "--hfo-root",
+            hfo_root,
+            "--library",
+            str(study_library),
+            "--preset",
+            "hfo-tiny",
+            "--workers",
+            "2",
+            "--out",
+            str(out),
+        ]
+    )
+    config = study.resolve("hfo-tiny")
+    rows = json.loads((out / "metrics.json").read_text())
+    assert len(rows) == len(study.cells(config)) * config.num_snapshots
+    assert {r["teammate"] for r in rows} == {"base", "helios"}
+    assert all(0.0 <= r["goal_fraction"] <= 1.0 for r in rows)
+    assert "## Counterpart left out" in (out / "report.md").read_text()
