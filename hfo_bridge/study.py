@@ -185,24 +185,25 @@ def library_path(out, teammate, condition):
     return Path(out) / "libraries" / f"{teammate}-{condition}"
 
 
+def check_library(library, config, where):
+    """RunError unless `library` holds each teammate's counterpart and another entry (what
+    the left-out condition identifies among)."""
+    for teammate in config.teammates:
+        counterpart = fidelity.COUNTERPARTS[teammate]
+        if counterpart not in library.names or len(library) < 2:
+            raise RunError(
+                f"--library {where} holds {list(library.names)}: the study needs "
+                f"{counterpart!r} (the counterpart of {teammate}) and at least one other entry"
+            )
+
+
 def write_libraries(out, library_dir, config):
     """The library each condition plays with, saved under OUT/libraries: the whole library
-    (kept) and the library without the teammate's counterpart (left out). RunError if the
-    library lacks a counterpart or would be empty without it."""
+    (kept) and the library without the teammate's counterpart (left out)."""
     library, dqn_config = validate.load_library(library_dir)
     for teammate in config.teammates:
         counterpart = fidelity.COUNTERPARTS[teammate]
-        if counterpart not in library.names:
-            raise RunError(
-                f"--library {library_dir} has no {counterpart!r} entry (the counterpart of "
-                f"{teammate}); it holds {list(library.names)}"
-            )
         others = [name for name in library.names if name != counterpart]
-        if not others:
-            raise RunError(
-                f"--library {library_dir} holds only {counterpart!r}: leaving it out for "
-                f"{teammate} leaves nothing to identify"
-            )
         for condition, names in (("kept", library.names), ("left_out", others)):
             path = library_path(out, teammate, condition)
             if not path.exists():
@@ -287,6 +288,7 @@ def prepare(args):
     if args.workers < 1:
         raise RunError(f"--workers must be >= 1, got {args.workers}")
     library, _ = validate.load_library(args.library)
+    check_library(library, config, args.library)
     root = launcher.check_root(args.hfo_root)
     for teammate in config.teammates:
         launcher.check_teammate(teammate, root)
@@ -298,12 +300,6 @@ def prepare(args):
         "config": dataclasses.asdict(config),
         "out": str(Path(args.out).resolve()),
     }
-    for teammate in config.teammates:
-        if fidelity.COUNTERPARTS[teammate] not in library.names:
-            raise RunError(
-                f"--library {args.library} has no {fidelity.COUNTERPARTS[teammate]!r} entry "
-                f"(the counterpart of {teammate}); it holds {list(library.names)}"
-            )
     return study
 
 

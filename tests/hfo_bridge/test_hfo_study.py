@@ -209,3 +209,10 @@ def test_hfo_tiny_study_in_real_hfo(hfo_root, study_library, tmp_path):
     assert {r["teammate"] for r in rows} == {"base", "helios"}
     assert all(0.0 <= r["goal_fraction"] <= 1.0 for r in rows)
     assert "## Counterpart left out" in (out / "report.md").read_text()
+
+
+def test_a_library_without_a_counterpart_is_refused(study_library, tmp_path):
+    lib, config = library.load(study_library)
+    library.save(tmp_path / "lib", library.select(lib, ["helios", "aut"]), config)
+    with pytest.raises(SystemExit, match="needs 'agent2d' \\(the counterpart of base\\)"):
+        cli.main(["reproduce-hfo", "--library", str(tmp_path / "lib"), "--out", str(tmp_path)])
