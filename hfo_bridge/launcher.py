@@ -302,6 +302,12 @@ def reap(log_dir, port):
     note_path.unlink()
 
 
+def reap_all(log_dir):
+    """`reap` every noted server in `log_dir` (after a worker was killed, ports unknown)."""
+    for note_path in Path(log_dir).glob("server-*.json"):
+        reap(log_dir, int(note_path.stem.removeprefix("server-")))
+
+
 def group_alive(pgid):
     """True while any process of group `pgid` exists (for leak checks)."""
     try:

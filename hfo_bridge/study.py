@@ -14,12 +14,12 @@ cell is complete, `metrics.json`/`.csv` (a row per cell and snapshot), `report.m
 `figures/` are written from the run directories alone (`report`).
 """
 
-import concurrent.futures
 import csv
 import dataclasses
 import json
 import multiprocessing
 import shutil
+import sys
 import time
 from pathlib import Path
 
@@ -29,6 +29,7 @@ from matplotlib.figure import Figure
 from tqdm import tqdm
 
 from hfo_bridge import launcher, validate
+from hfo_bridge.link import redirect_output, start_failure
 from hfo_bridge.validate import RunError
 from otlpp_jax import library as library_lib
 from otlpp_jax.experiments import config as config_lib
@@ -43,7 +44,9 @@ CONDITION_TITLES = {
 }
 NO_LIBRARY = "none"
 TEAMMATES = tuple(fidelity.COUNTERPARTS)  # the teammates HFO has offline
-MAX_WORKER_FAILURES = 3  # worker deaths in a row, no cell finished, that stop the study
+MAX_WORKER_FAILURES = 3  # a cell's worker deaths in a row, no trial recorded between them
+BAD_RUN = 2  # a worker's exit code after a RunError
+RAY_NEEDS = ", and --out on a filesystem every node shares"
 # The paper's Table 2 (goal fraction averaged over its runs) and the calibration's four-line
 # `scripted` rule (1,000 real episodes a teammate, surrogate/data/hfo_reference.json).
 PAPER = {"otlpp": {"base": 0.40, "helios": 0.62}, "plastic": {"base": 0.37, "helios": 0.61}}
@@ -206,8 +209,11 @@ def write_libraries(out, library_dir, config):
         others = [name for name in library.names if name != counterpart]
         for condition, names in (("kept", library.names), ("left_out", others)):
             path = library_path(out, teammate, condition)
-            if not path.exists():
-                library_lib.save(path, library_lib.select(library, list(names)), dqn_config)
+            if not path.exists():  # written whole or not at all: a temporary name, renamed
+                partial = path.with_name(path.name + ".partial")
+                shutil.rmtree(partial, ignore_errors=True)
+                library_lib.save(partial, library_lib.select(library, list(names)), dqn_config)
+                partial.rename(path)
 
 
 def cell_spec(study, cell):
@@ -227,12 +233,17 @@ def cell_spec(study, cell):
     }
 
 
-def run_cell(study, cell, connect=validate.launch):
+def launch(spec, port, seed, in_process):
+    """`validate.launch` with the server noted in the cell's logs: a worker killed without
+    cleaning up leaves its server for `play` to end (`launcher.reap_all`)."""
+    return validate.launch(spec, port, seed, in_process, note=True)
+
+
+def run_cell(study, cell, connect=launch):
     """Play what is missing of one cell (resuming its learner); returns the cell."""
     config = study_config(study)
     spec = cell_spec(study, cell)
-    validate.open_run(spec, resume=Path(spec["out"], validate.RUN).exists())
-    if len(validate.read_results(spec["out"])) < spec["episodes"]:
+    if validate.open_run(spec, resume=Path(spec["out"], validate.RUN).exists()):
         validate.run_learner(
             spec,
             connect=connect,
@@ -243,17 +254,22 @@ def run_cell(study, cell, connect=validate.launch):
 
 
 def open_study(out, study, resume, force):
-    """Write `study` as the study in `out`, or check it against the one there: RunError,
-    touching nothing, for another study (unless `force`, which only a study dir allows) or
-    a directory that is not a study. Only `seeds` may grow on `--resume`."""
+    """Write `study` as the study in `out`, or check it against the one there. RunError,
+    touching nothing: a directory that is not a study (even with `force`), a study there
+    without `resume` or `force`, `resume` with other settings (only `seeds` may grow), both
+    flags, or a library inside `out` (`force` would delete it)."""
     out = Path(out)
     path = out / STUDY
-    if out.exists() and any(out.iterdir()) and not path.exists():
+    if resume and force:
+        raise RunError("--resume continues the study in --out and --force discards it: pick one")
+    if Path(study["library"]).resolve().is_relative_to(out.resolve()):
+        raise RunError(f"--library {study['library']} lies inside --out {out}; move it out")
+    if out.exists() and (not out.is_dir() or any(out.iterdir())) and not path.exists():
         raise RunError(f"{out} is not a reproduce-hfo study directory; choose another --out")
     if path.exists() and not force:
-        saved = json.loads(path.read_text())
         if not resume:
             raise RunError(f"{out} already holds a study; pass --resume to continue it or --force")
+        saved = json.loads(path.read_text())
         changed = {
             key: (saved.get(key), value)
             for key, value in study.items()
@@ -263,12 +279,13 @@ def open_study(out, study, resume, force):
             {
                 f"config.{key}": (saved["config"].get(key), value)
                 for key, value in study["config"].items()
-                if key != "seeds" and saved["config"].get(key) != value
+                if saved["config"].get(key) != value
+                and not (key == "seeds" and value > saved["config"]["seeds"])
             }
         )
         if changed:
             raise RunError(f"--resume with other settings than {path}: {changed}; or --force")
-    elif resume and not path.exists():
+    elif resume:
         raise RunError(f"--resume: no study to continue in {out}")
     if force and path.exists():
         shutil.rmtree(out)
@@ -279,14 +296,15 @@ def open_study(out, study, resume, force):
 def prepare(args):
     """Everything checked before any server starts: the study spec."""
     overrides = config_lib.parse_overrides(args.set or [])
-    for name in ("seeds",):
-        if getattr(args, name) is not None:
-            overrides[name] = getattr(args, name)
+    if args.seeds is not None:
+        overrides["seeds"] = args.seeds
     if args.teammates:
         overrides["teammates"] = [t.strip() for t in args.teammates.split(",")]
     config = resolve(args.preset, overrides)
     if args.workers < 1:
         raise RunError(f"--workers must be >= 1, got {args.workers}")
+    if args.ray_address:
+        validate.import_ray(RAY_NEEDS)
     library, _ = validate.load_library(args.library)
     check_library(library, config, args.library)
     root = launcher.check_root(args.hfo_root)
@@ -303,47 +321,86 @@ def prepare(args):
     return study
 
 
-def play(study, workers=1, ray_address=None, connect=validate.launch, progress=True):
-    """Play every cell's missing trials, `workers` cells at once in worker processes (when a
-    worker dies the others are stopped too, and every unfinished cell resumes from its
-    checkpoint in fresh workers), or on a Ray cluster."""
+def recorded(study, cell):
+    """Trials recorded so far in `cell`."""
+    return len(validate.read_results(Path(study["out"]) / cell.path))
+
+
+def _cell_worker(started, study, cell, connect):
+    """A worker process: one cell, its output in the cell's logs. A RunError (a damaged
+    checkpoint, a run directory that does not match) exits with BAD_RUN: replaying would not
+    help."""
+    started.set()
+    launcher.exit_on_sigterm()  # the study ends workers with SIGTERM: stop their servers
+    logs = Path(study["out"]) / cell.path / "logs"
+    logs.mkdir(parents=True, exist_ok=True)
+    redirect_output(logs / "worker.log")
+    try:
+        run_cell(study, cell, connect)
+    except RunError as error:
+        print(f"otlpp reproduce-hfo: {error}", file=sys.stderr, flush=True)
+        sys.exit(BAD_RUN)
+
+
+def play(study, workers=1, ray_address=None, connect=launch, progress=True):
+    """Play every cell's missing trials, `workers` cells at once, each in a worker process
+    of its own (a server each), or on a Ray cluster. A worker that dies is started again
+    on its cell, which resumes from its checkpoint; the study stops when a cell fails
+    MAX_WORKER_FAILURES times in a row without recording a trial, or with a RunError."""
     config = study_config(study)
     write_libraries(study["out"], study["library"], config)
     todo = cells(config)
     if ray_address:
         return play_ray(study, todo, ray_address)
     context = multiprocessing.get_context("spawn")
-    broken = 0  # worker deaths in a row with no cell finished between them
+    running, failures = {}, {}
+
+    def start(cell):
+        started = context.Event()
+        proc = context.Process(target=_cell_worker, args=(started, study, cell, connect))
+        proc.start()
+        running[cell] = (proc, started, recorded(study, cell))
+
     with tqdm(total=len(todo), desc="cells", disable=not progress) as bar:
-        while todo:
-            with concurrent.futures.ProcessPoolExecutor(workers, mp_context=context) as pool:
-                futures = {pool.submit(run_cell, study, cell, connect): cell for cell in todo}
-                for future in concurrent.futures.as_completed(futures):
-                    try:
-                        future.result()
-                    except concurrent.futures.process.BrokenProcessPool:
+        try:
+            while todo or running:
+                while todo and len(running) < workers:
+                    start(todo.pop(0))
+                for cell, (proc, started, before) in list(running.items()):
+                    proc.join(timeout=0.5)
+                    if proc.exitcode is None:
                         continue
-                    todo.remove(futures[future])
-                    broken = 0
-                    bar.update()
-            if todo:
-                broken += 1
-                if broken >= MAX_WORKER_FAILURES:
-                    raise launcher.HFOError(
-                        f"study workers died {broken} times without finishing a cell; the "
-                        f"cells' logs are under {Path(study['out']) / 'runs'}"
-                    )
+                    del running[cell]
+                    logs = Path(study["out"]) / cell.path / "logs"
+                    launcher.reap_all(logs)
+                    if proc.exitcode == 0:
+                        bar.update()
+                        continue
+                    if not started.is_set():
+                        raise start_failure(proc.exitcode)
+                    tail = (logs / "worker.log").read_text()[-2000:]
+                    if proc.exitcode == BAD_RUN:
+                        raise RunError(f"{cell.path}: {tail.strip().splitlines()[-1]}")
+                    progressed = recorded(study, cell) > before
+                    failures[cell] = 1 if progressed else failures.get(cell, 0) + 1
+                    if failures[cell] >= MAX_WORKER_FAILURES:
+                        raise launcher.HFOError(
+                            f"the worker of {cell.path} died {failures[cell]} times in a row "
+                            f"without recording a trial (exit code {proc.exitcode}); its log "
+                            f"ends:\n{tail}"
+                        )
+                    todo.insert(0, cell)
+        finally:
+            for cell, (proc, *_) in running.items():
+                if proc.is_alive():
+                    proc.terminate()
+                    proc.join(timeout=10)
+                launcher.reap_all(Path(study["out"]) / cell.path / "logs")
 
 
 def play_ray(study, todo, address):
     """Each cell a Ray task owning one server for its life."""
-    try:
-        import ray
-    except ImportError as error:
-        raise ImportError(
-            "--ray-address needs Ray: pip install 'otlpp-jax[cluster]'; HFO must be installed "
-            "at the same --hfo-root on every node, and OUT on a filesystem every node shares"
-        ) from error
+    ray = validate.import_ray(RAY_NEEDS)
     ray.init(address=address)
     remote = ray.remote(num_cpus=2)(run_cell)
     ray.get([remote.remote(study, cell) for cell in todo])
@@ -353,56 +410,52 @@ def play_ray(study, todo, address):
 
 
 def cell_rows(study, cell):
-    """The cell's metrics rows, one per snapshot: its greedy goal fraction, the online goal
-    fraction of the `window` learning episodes before it, and the entry PLASTIC/OTLPP
-    had identified by then."""
+    """The cell's metrics rows, one per snapshot k: the goal fraction of its greedy games,
+    the online goal fraction of the `window` learning episodes before it and of all of
+    them, and the entry PLASTIC/OTLPP had identified by then. Trials are in `schedule`
+    order: snapshot k's games start at k * (snapshot_games + snapshot_every)."""
     config = study_config(study)
     records = validate.read_results(Path(study["out"]) / cell.path)
     kinds = schedule(config)
     if len(records) < len(kinds):
         raise RunError(f"{cell.path} is not complete ({len(records)} of {len(kinds)} trials)")
-    learned, snapshots = [], {}
-    snapshot = 0
-    for index, kind in enumerate(kinds):
-        record = records[index]
-        if kind == "learn":
-            learned.append(record)
-            snapshot = len(learned) // config.snapshot_every
-        else:
-            snapshots.setdefault(snapshot, []).append((record, list(learned)))
+    played = [records[i] for i in range(len(kinds))]
+    if [r["kind"] for r in played] != kinds:
+        raise RunError(f"{cell.path}: its trials do not follow the study's schedule")
+    games, block = config.snapshot_games, config.snapshot_games + config.snapshot_every
+    learned = [r for r in played if r["kind"] == "learn"]
     rows = []
-    for index, games in sorted(snapshots.items()):
-        before = games[0][1]
+    for k in range(config.num_snapshots):
+        snapshot = played[k * block : k * block + games]
+        before = learned[: k * config.snapshot_every]
         window = before[-config.window :]
-        goals = sum(r["status"] == "GOAL" for r, _ in games)
-        last = games[-1][0]
+        goals = _goals(snapshot)
         rows.append(
             {
                 "teammate": cell.teammate,
                 "condition": cell.condition,
                 "method": cell.method,
                 "seed": cell.seed,
-                "snapshot": index,
-                "episode": index * config.snapshot_every,
-                "goal_fraction": goals / len(games),
+                "snapshot": k,
+                "episode": k * config.snapshot_every,
+                "goal_fraction": goals / games,
                 "goals": goals,
-                "games": len(games),
-                "online_goal_fraction": (
-                    sum(r["status"] == "GOAL" for r in window) / len(window) if window else None
-                ),
-                "learn_goal_fraction": (
-                    sum(r["status"] == "GOAL" for r in before) / len(before) if before else None
-                ),
-                "identified": last.get("policy"),
-                "steps_per_second": _rate(r for r, _ in games),
+                "games": games,
+                "online_goal_fraction": _goals(window) / len(window) if window else None,
+                "online_goal_fraction_all": _goals(before) / len(before) if before else None,
+                "identified": snapshot[-1].get("policy"),
+                "steps_per_second": _rate(snapshot),
                 "learn_steps_per_second": _rate(window),
             }
         )
     return rows
 
 
+def _goals(records):
+    return sum(r["status"] == "GOAL" for r in records)
+
+
 def _rate(records):
-    records = list(records)
     seconds = sum(r["seconds"] for r in records)
     return round(sum(r["steps"] for r in records) / seconds, 1) if seconds else None
 
@@ -413,23 +466,33 @@ def metrics(study):
 
 
 def interval(values):
-    """(mean, sd, 95% t-interval half-width) over seeds; the half-width nan for one seed."""
+    """(mean, sd, 95% t-interval half-width) over seeds; sd and half-width nan for one seed."""
     values = np.asarray(values, float)
     if len(values) < 2:
-        return values.mean(), 0.0, float("nan")
+        return values.mean(), float("nan"), float("nan")
     sd = values.std(ddof=1)
     return values.mean(), sd, scipy.stats.t.ppf(0.975, len(values) - 1) * sd / np.sqrt(len(values))
 
 
 def _cell_text(values):
     mean, sd, half = interval(values)
-    ci = "" if np.isnan(half) else f" [{mean - half:.2f}, {mean + half:.2f}]"
-    return f"{mean:.2f} ± {sd:.2f}{ci}"
+    if np.isnan(sd):
+        return f"{mean:.2f}"
+    return f"{mean:.2f} ± {sd:.2f} [{mean - half:.2f}, {mean + half:.2f}]"
 
 
-def _paper_text(method, teammate):
-    value = PAPER.get(method, {}).get(teammate)
-    return "—" if value is None else f"{value:.2f}"
+def _number_text(value, digits=2):
+    return "—" if value is None else f"{value:.{digits}f}"
+
+
+def method_rows(rows, teammate, method, condition):
+    """The rows of `method` with `teammate` in library `condition` (from scratch: its one)."""
+    wanted = NO_LIBRARY if method == "scratch" else condition
+    return [
+        r
+        for r in rows
+        if (r["teammate"], r["method"], r["condition"]) == (teammate, method, wanted)
+    ]
 
 
 def report(study, rows, reference=None):
@@ -437,16 +500,12 @@ def report(study, rows, reference=None):
     figure, the identification picks and steps per second."""
     config = study["config"]
     reference = reference or fidelity.load_reference()
-    scripted = {
-        t: reference["cells"][t]["scripted"]["goal"]
-        for t in config["teammates"]
-        if "scripted" in reference["cells"].get(t, {})
-    }
+    scripted = {t: reference["cells"].get(t, {}).get("scripted", {}).get("goal") for t in TEAMMATES}
     last = max(r["snapshot"] for r in rows)
     lines = [
         f"# The paper's study in real HFO ({config['preset']})",
         "",
-        f"`{study.get('command', 'otlpp reproduce-hfo')}`; library `{study['library']}` "
+        f"`{study['command']}`; library `{study['library']}` "
         f"(entries {', '.join(study['library_entries'])}); {config['seeds']} seeds, "
         f"{config['episodes']} learning episodes a run, a snapshot of "
         f"{config['snapshot_games']} greedy games every {config['snapshot_every']}; OTLPP "
@@ -454,7 +513,8 @@ def report(study, rows, reference=None):
         "",
         "Each cell: mean ± sd over seeds [95% t-interval] of the goal fraction over a run's "
         "learning episodes (the paper's table averages its runs' episodes), then of the last "
-        "snapshot. The paper's numbers and the four-line scripted rule (real HFO) beside them.",
+        "and the first snapshot. The paper's numbers and the four-line scripted rule (real "
+        "HFO, `surrogate/data/hfo_reference.json`) beside them.",
     ]
     for condition in CONDITIONS:
         lines += [
@@ -467,23 +527,16 @@ def report(study, rows, reference=None):
         ]
         for teammate in config["teammates"]:
             for method in METHODS:
-                wanted = NO_LIBRARY if method == "scratch" else condition
-                picked = [
-                    r
-                    for r in rows
-                    if r["teammate"] == teammate
-                    and r["method"] == method
-                    and r["condition"] == wanted
-                ]
+                picked = method_rows(rows, teammate, method, condition)
                 final = [r for r in picked if r["snapshot"] == last]
                 first = [r for r in picked if r["snapshot"] == 0]
                 lines.append(
                     f"| {teammate} | {LABELS[method]} | "
-                    f"{_cell_text([r['learn_goal_fraction'] for r in final])} | "
+                    f"{_cell_text([r['online_goal_fraction_all'] for r in final])} | "
                     f"{_cell_text([r['goal_fraction'] for r in final])} | "
                     f"{_cell_text([r['goal_fraction'] for r in first])} | "
-                    f"{_paper_text(method, teammate)} | "
-                    f"{scripted.get(teammate, float('nan')):.2f} |"
+                    f"{_number_text(PAPER.get(method, {}).get(teammate))} | "
+                    f"{_number_text(scripted[teammate])} |"
                 )
     lines += [
         "",
@@ -497,11 +550,10 @@ def report(study, rows, reference=None):
     for teammate in config["teammates"]:
         for condition in CONDITIONS:
             for method in ("plastic", "otlpp"):
-                key = (teammate, condition, method)
                 picks = [
                     r["identified"]
-                    for r in rows
-                    if r["snapshot"] == last and (r["teammate"], r["condition"], r["method"]) == key
+                    for r in method_rows(rows, teammate, method, condition)
+                    if r["snapshot"] == last
                 ]
                 text = ", ".join(f"{name} {picks.count(name)}" for name in sorted(set(picks)))
                 lines.append(f"| {teammate} | {condition} | {LABELS[method]} | {text} |")
@@ -514,18 +566,18 @@ def report(study, rows, reference=None):
     ]
     for method in METHODS:
         mine = [r for r in rows if r["method"] == method]
-        learn = [r["learn_steps_per_second"] for r in mine if r["learn_steps_per_second"]]
-        greedy = [r["steps_per_second"] for r in mine if r["steps_per_second"]]
-        lines.append(
-            f"| {LABELS[method]} | {np.mean(learn) if learn else float('nan'):.0f} | "
-            f"{np.mean(greedy) if greedy else float('nan'):.0f} |"
-        )
+        rates = [
+            [r[name] for r in mine if r[name]]
+            for name in ("learn_steps_per_second", "steps_per_second")
+        ]
+        texts = [_number_text(np.mean(r) if r else None, 0) for r in rates]
+        lines.append(f"| {LABELS[method]} | {texts[0]} | {texts[1]} |")
     return "\n".join(lines) + "\n"
 
 
 def figure(study, rows, path):
-    """Snapshot goal fraction over learning episodes, mean and a one-sd band over seeds, one
-    panel per teammate and condition."""
+    """Snapshot goal fraction over learning episodes, mean and a one-sd band over seeds
+    (ddof 1, as the table), one panel per teammate and condition."""
     config = study["config"]
     fig = Figure(figsize=(4.5 * len(CONDITIONS), 3.5 * len(config["teammates"])))
     axes = fig.subplots(len(config["teammates"]), len(CONDITIONS), squeeze=False)
@@ -533,17 +585,13 @@ def figure(study, rows, path):
         for j, condition in enumerate(CONDITIONS):
             ax = axes[i][j]
             for method in METHODS:
-                wanted = NO_LIBRARY if method == "scratch" else condition
-                picked = [
-                    r
-                    for r in rows
-                    if (r["teammate"], r["method"], r["condition"]) == (teammate, method, wanted)
-                ]
+                picked = method_rows(rows, teammate, method, condition)
                 episodes = sorted({r["episode"] for r in picked})
                 table = np.array(
                     [[r["goal_fraction"] for r in picked if r["episode"] == e] for e in episodes]
                 )
-                mean, sd = table.mean(axis=1), table.std(axis=1)
+                mean = table.mean(axis=1)
+                sd = table.std(axis=1, ddof=1) if table.shape[1] > 1 else np.zeros_like(mean)
                 ax.plot(episodes, mean, color=COLOURS[method], label=LABELS[method])
                 ax.fill_between(episodes, mean - sd, mean + sd, color=COLOURS[method], alpha=0.2)
             ax.set_title(f"{teammate}, counterpart {condition.replace('_', ' ')}")
@@ -574,7 +622,7 @@ def write_outputs(study):
 def reproduce_hfo(args):
     """`otlpp reproduce-hfo`: check, play what is missing, write and print the report."""
     study = prepare(args)
-    study["command"] = getattr(args, "command_line", "otlpp reproduce-hfo")
+    study["command"] = args.command_line
     open_study(study["out"], study, args.resume, args.force)
     start = time.perf_counter()
     play(study, workers=args.workers, ray_address=args.ray_address)

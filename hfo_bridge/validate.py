@@ -155,17 +155,17 @@ def play_episode(env, agent, key):
     }, key
 
 
-def launch(spec, port, seed, in_process=False):
-    """A started server and an agent connected to it: (server, HFOEnv). With `in_process`
-    the server is noted in the logs, so that whoever outlives this process (HFO's client may
-    `exit` it) can end the server (`launcher.reap`)."""
+def launch(spec, port, seed, in_process=False, note=None):
+    """A started server and an agent connected to it: (server, HFOEnv). With `note` (default:
+    `in_process`) the server is noted in the logs, so that whoever outlives this process (HFO's
+    client may `exit` it) can end the server (`launcher.reap`)."""
     server = launcher.Server(
         spec["hfo_root"],
         spec["teammate"],
         port=port,
         seed=seed,
         log_dir=Path(spec["out"]) / "logs",
-        note=in_process,
+        note=in_process if note is None else note,
     ).start()
     try:
         return server, HFOEnv.connect(server, in_process=in_process)
@@ -416,15 +416,22 @@ def run_workers(spec, remaining, workers, port=None):
             launcher.reap(Path(spec["out"]) / "logs", port)
 
 
-def run_ray(spec, remaining, address, chunk=10):
-    """Fan chunks of episodes out to a Ray cluster; each task owns one server for its life."""
+def import_ray(needs=""):
+    """The `ray` module, or an ImportError saying how to install it (and what else a cluster
+    `needs`)."""
     try:
         import ray
     except ImportError as error:
         raise ImportError(
             "--ray-address needs Ray: pip install 'otlpp-jax[cluster]'; HFO must be installed "
-            "at the same --hfo-root on every node"
+            f"at the same --hfo-root on every node{needs}"
         ) from error
+    return ray
+
+
+def run_ray(spec, remaining, address, chunk=10):
+    """Fan chunks of episodes out to a Ray cluster; each task owns one server for its life."""
+    ray = import_ray()
 
     @ray.remote(num_cpus=2)
     def play_chunk(spec, episodes):

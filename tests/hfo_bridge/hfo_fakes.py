@@ -73,13 +73,14 @@ class DyingHFO(FakeHFO):
 
 def replay_connect(spec, port, seed, in_process):
     """`validate.launch`'s form: a fake server replaying `recorded_trial` every episode (a
-    module-level function, so that spawned study workers can use it). With FAKE_DIE_AT and
-    FAKE_DIE_MARKER set, the first cell to reach that cycle kills its worker."""
+    module-level function, so that spawned study workers can use it). With FAKE_DIE_AT,
+    FAKE_DIE_IN and FAKE_DIE_MARKER set, the first run whose directory contains FAKE_DIE_IN
+    to reach cycle FAKE_DIE_AT kills its worker."""
     from hfo_bridge.env import HFOEnv
     from hfo_bridge.link import LocalLink
 
     trial = recorded_trial()
-    if os.environ.get("FAKE_DIE_AT"):
+    if os.environ.get("FAKE_DIE_AT") and os.environ["FAKE_DIE_IN"] in spec["out"]:
         fake = DyingHFO(*trial, int(os.environ["FAKE_DIE_AT"]), os.environ["FAKE_DIE_MARKER"])
     else:
         fake = FakeHFO(*trial)

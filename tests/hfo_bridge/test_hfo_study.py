@@ -4,14 +4,16 @@ through, the metrics and report from the run directories, and bad input refused 
 server starts."""
 
 import json
+import re
 from pathlib import Path
 
 import jax
+import numpy as np
 import pytest
 from hfo_fakes import recorded_trial, replay_connect
 
-from hfo_bridge import launcher, study, validate
-from otlpp_jax import cli, dqn, library, task, team_model
+from hfo_bridge import agents, launcher, study, validate
+from otlpp_jax import beliefs, cli, dqn, library, task, team_model
 
 ENTRIES = ("agent2d", "helios", "aut")
 
@@ -58,8 +60,13 @@ def _records(spec):
 
 @pytest.fixture(scope="module")
 def whole(study_library, tmp_path_factory):
+    """The study played through, cell after cell in this process (`play`'s workers are
+    tested by the study whose worker dies)."""
     spec = _study(tmp_path_factory.mktemp("whole") / "study", study_library)
-    study.play(spec, workers=2, connect=replay_connect, progress=False)
+    config = study.study_config(spec)
+    study.write_libraries(spec["out"], spec["library"], config)
+    for cell in study.cells(config):
+        study.run_cell(spec, cell, connect=replay_connect)
     return spec
 
 
@@ -99,35 +106,111 @@ def test_the_left_out_library_lacks_the_counterpart(whole):
 def test_a_study_whose_worker_died_resumes_to_the_same_records(
     whole, study_library, tmp_path, monkeypatch
 ):
-    """The first worker dies inside its cell's fifth trial (os._exit: no cleanup); the study
-    replaces it and that cell resumes from its checkpoint, ending with the records of the study
+    """OTLPP's worker (left-out library) dies inside its seventh trial (os._exit: no cleanup),
+    two trials after its checkpoint; the study starts it again, the cell resumes from the
+    checkpoint and plays those two again, and every cell ends with the records of the study
     that ran through."""
     trial_length = len(recorded_trial()[1])
-    monkeypatch.setenv("FAKE_DIE_AT", str(4 * trial_length + trial_length // 2))
+    monkeypatch.setenv("FAKE_DIE_AT", str(6 * trial_length + trial_length // 2))
+    monkeypatch.setenv("FAKE_DIE_IN", "left_out/otlpp")
     monkeypatch.setenv("FAKE_DIE_MARKER", str(tmp_path / "died"))
     spec = _study(tmp_path / "study", study_library)
-    study.play(spec, workers=1, connect=replay_connect, progress=False)
+    study.play(spec, workers=2, connect=replay_connect, progress=False)
     assert (tmp_path / "died").exists()
+    cell = tmp_path / "study" / "runs" / "base" / "left_out" / "otlpp" / "seed-0"
+    replaced = (cell / validate.REPLACED).read_text().splitlines()
+    assert [json.loads(line)["episode"] for line in replaced] == [4, 5]
     assert _records(spec) == _records(whole)
 
 
-def test_metrics_and_report_come_from_the_run_directories(whole):
-    text = study.write_outputs(whole)
+def test_metrics_are_the_records_counted_by_hand(study_library, tmp_path):
+    """A cell's records written by hand (random outcomes and speeds), its metrics rows
+    against a plain count over the schedule."""
+    spec = _study(tmp_path / "study", study_library, episodes=6, snapshot_every=2, window=3)
+    config = study.study_config(spec)
+    cell = study.Cell("base", "kept", "otlpp", 0)
+    out = tmp_path / "study" / cell.path
+    out.mkdir(parents=True)
+    rng = np.random.default_rng(0)
+    kinds = study.schedule(config)
+    for episode, kind in enumerate(kinds):
+        validate.append_result(
+            out,
+            {
+                "episode": episode,
+                "kind": kind,
+                "status": str(rng.choice(["GOAL", "CAPTURED_BY_DEFENSE", "OUT_OF_TIME"])),
+                "steps": int(rng.integers(20, 90)),
+                "seconds": float(rng.uniform(0.05, 0.3)),
+                "policy": str(rng.choice(ENTRIES)),
+            },
+        )
+    records = [validate.read_results(out)[i] for i in range(len(kinds))]
+    rows = study.cell_rows(spec, cell)
+    assert [r["snapshot"] for r in rows] == list(range(config.num_snapshots))
+    learned, games = [], []
+    for record in records + [None]:
+        if record is not None and record["kind"] == "snapshot":
+            games.append(record)
+            continue
+        if games:  # a snapshot just ended
+            row = rows[len(learned) // config.snapshot_every]
+            goals = [g["status"] == "GOAL" for g in games]
+            assert (row["goals"], row["games"]) == (sum(goals), config.snapshot_games)
+            assert row["episode"] == len(learned)
+            assert row["identified"] == games[-1]["policy"]
+            window = [r["status"] == "GOAL" for r in learned[-config.window :]]
+            every = [r["status"] == "GOAL" for r in learned]
+            assert row["online_goal_fraction"] == (np.mean(window) if window else None)
+            assert row["online_goal_fraction_all"] == (np.mean(every) if every else None)
+            steps, seconds = sum(g["steps"] for g in games), sum(g["seconds"] for g in games)
+            assert row["steps_per_second"] == round(steps / seconds, 1)
+            games = []
+        if record is not None:
+            learned.append(record)
+    shuffled = study.Cell("base", "kept", "plastic", 0)
+    (tmp_path / "study" / shuffled.path).mkdir(parents=True)
+    for episode, record in enumerate(records[1:] + records[:1]):
+        validate.append_result(tmp_path / "study" / shuffled.path, {**record, "episode": episode})
+    with pytest.raises(validate.RunError, match="do not follow the study's schedule"):
+        study.cell_rows(spec, shuffled)
+
+
+def test_report_and_figure_from_the_study(whole):
+    text = study.write_outputs({**whole, "command": "otlpp reproduce-hfo (test)"})
     config = study.study_config(whole)
     rows = json.loads((Path(whole["out"]) / "metrics.json").read_text())
     assert len(rows) == 5 * config.num_snapshots
-    records = _records(whole)
-    for row in rows:
-        cell = study.Cell(row["teammate"], row["condition"], row["method"], row["seed"])
-        snapshot = [r for r in records[cell] if r["kind"] == "snapshot"][
-            row["snapshot"] * config.snapshot_games : (row["snapshot"] + 1) * config.snapshot_games
-        ]
-        assert row["goals"] == sum(r["status"] == "GOAL" for r in snapshot)
-        assert row["goal_fraction"] == row["goals"] / config.snapshot_games
-    assert "| base | OTLPP |" in text and "| base | from scratch |" in text
-    assert "0.40" in text  # the paper's OTLPP with base beside ours
+    assert "| base | OTLPP | 1.00 | 1.00 | 1.00 | 0.40 | 0.47 |" in text  # one seed: no ±
+    assert "| base | from scratch |" in text
+    assert re.search(r"\| base \| kept \| OTLPP \| (agent2d|helios|aut) 1 \|", text)
     assert (Path(whole["out"]) / "figures" / study.FIGURE).is_file()
     assert (Path(whole["out"]) / "metrics.csv").read_text().count("\n") == len(rows) + 1
+
+
+def test_snapshot_games_play_the_greedy_policy_and_learn_nothing(study_library):
+    """A snapshot trial acts greedily (no exploration key drawn) and leaves the learner's
+    state and PLASTIC's beliefs as they were; a learning trial is the agent's own."""
+    lib, config = validate.load_library(study_library)
+    learner = agents.LearnerAgent(jax.random.key(0), config)
+    plastic = agents.PlasticAgent(lib)
+    obs = np.random.default_rng(1).uniform(-1, 1, (6, task.NUM_FEATURES)).astype(np.float32)
+    for agent in (learner, plastic):
+        wrapped = agents.SnapshotAgent(agent, ["snapshot", "learn"])
+        wrapped.begin(0)
+        before = jax.tree.map(np.asarray, agent.state())
+        greedy = agent.greedy()
+        for s, s_next in zip(obs[:-1], obs[1:], strict=True):
+            assert wrapped.act(s, None) == greedy(s)
+            wrapped.observe(s, 0, 0.0, s_next, False, False, False, key=jax.random.key(2))
+        jax.tree.map(np.testing.assert_array_equal, jax.tree.map(np.asarray, agent.state()), before)
+        assert wrapped.summary()["kind"] == "snapshot"
+        wrapped.begin(1)
+        still = np.zeros(task.NUM_FEATURES, np.float32)  # what the first team model predicts
+        wrapped.observe(still, 0, 0.0, still, False, False, False, key=jax.random.key(2))
+        assert wrapped.summary()["kind"] == "learn"
+    assert learner.step == 1
+    assert not np.allclose(plastic.beliefs, beliefs.uniform(len(lib)))
 
 
 @pytest.mark.parametrize(
@@ -186,7 +269,8 @@ def test_a_directory_of_another_study_or_none_is_refused_untouched(study_library
 @pytest.mark.hfo
 def test_hfo_tiny_study_in_real_hfo(hfo_root, study_library, tmp_path):
     """The hfo-tiny preset end to end with real servers, two at once: every cell complete,
-    a metrics row per cell and snapshot, the report written (81 s on 2 cores, 2026-12-21)."""
+    a metrics row per cell and snapshot, the report written (149 s on 2 cores beside
+    a fit, 2026-12-21)."""
     out = tmp_path / "study"
     cli.main(
         [
@@ -216,3 +300,20 @@ def test_a_library_without_a_counterpart_is_refused(study_library, tmp_path):
     library.save(tmp_path / "lib", library.select(lib, ["helios", "aut"]), config)
     with pytest.raises(SystemExit, match="needs 'agent2d' \\(the counterpart of base\\)"):
         cli.main(["reproduce-hfo", "--library", str(tmp_path / "lib"), "--out", str(tmp_path)])
+
+
+def test_resume_lets_seeds_grow_and_force_starts_afresh(study_library, tmp_path):
+    spec = _study(tmp_path / "study", study_library)
+    (tmp_path / "study" / "runs").mkdir()
+    more = {**spec, "config": {**spec["config"], "seeds": 2}}
+    study.open_study(tmp_path / "study", more, resume=True, force=False)
+    with pytest.raises(validate.RunError, match="config.seeds"):
+        study.open_study(tmp_path / "study", spec, resume=True, force=False)
+    with pytest.raises(validate.RunError, match="pick one"):
+        study.open_study(tmp_path / "study", spec, resume=True, force=True)
+    inside = {**spec, "library": str(tmp_path / "study" / "libraries" / "base-kept")}
+    with pytest.raises(validate.RunError, match="lies inside --out"):
+        study.open_study(tmp_path / "study", inside, resume=False, force=True)
+    assert (tmp_path / "study" / "runs").is_dir()
+    study.open_study(tmp_path / "study", spec, resume=False, force=True)
+    assert [p.name for p in (tmp_path / "study").iterdir()] == [study.STUDY]
