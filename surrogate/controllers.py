@@ -473,18 +473,13 @@ def dribble_courses(dribbler, ball_pos, opponents, distance, wing_angle, safety,
     straight ahead, turned `wing_angle` toward the player's wing; with `toward_goal` (HFO's
     DRIBBLE_TO the goal, Body_Dribble) around the goal's direction. `dribbler` and
     `opponents` are (pos, vel, body); the opponents (goalie, defender) in that order.
-    `distance` may be several distances (the teammate's short dribble and self pass): one
-    search over all their spots, in that order. Returns (spots, steps ahead)."""
+    Returns (spots, steps ahead)."""
     pos, vel, body = dribbler
     wing = jnp.where(pos[1] >= 0.0, 1.0, -1.0)
     forward = physics.heading(jnp.array(task.GOAL_CENTRE) - pos) if toward_goal else 0.0
     shares = jnp.where(toward_goal, 1.0, DRIBBLE_DASH_SHARES)
-    lengths = jnp.atleast_1d(distance)
-    angles = jnp.tile(
-        jnp.repeat(forward + wing * wing_angle + DRIBBLE_ANGLES, len(DRIBBLE_DASH_SHARES)),
-        len(lengths),
-    )
-    distances = jnp.ravel(jnp.tile(shares, len(DRIBBLE_ANGLES))[None] * lengths[:, None])
+    angles = jnp.repeat(forward + wing * wing_angle + DRIBBLE_ANGLES, len(DRIBBLE_DASH_SHARES))
+    distances = jnp.tile(shares * distance, len(DRIBBLE_ANGLES))
     targets = clamp_to_field(ball_pos + physics.unit(angles) * distances[:, None], 2.0)
     offsets = targets - (pos + vel)  # the kick cycle carries the dribbler on
     turns = turn_steps(
@@ -526,7 +521,7 @@ def dribble_courses(dribbler, ball_pos, opponents, distance, wing_angle, safety,
 def dribble_target(dribbler, ball_pos, opponents, distance, wing_angle, safety, toward_goal=False):
     """(spot, safe): of `dribble_courses`, the safe spot agent2d's dribbles and HFO's DRIBBLE
     value most (`field_value`), or with `toward_goal` the one nearest the goal; failing a
-    safe one, the one an opponent is least ahead at. Of equal values, the first distance's."""
+    safe one, the one an opponent is least ahead at."""
     targets, ahead = dribble_courses(
         dribbler, ball_pos, opponents, distance, wing_angle, safety, toward_goal
     )

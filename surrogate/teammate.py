@@ -77,16 +77,18 @@ def teammate_command(state, style, intercept_points, reach_cycles, shot):
     defenders = jnp.array(OPPONENTS)
     defence = (opponents, state.vel[defenders], state.body[defenders])
     dribbler = (me, state.vel[TEAMMATE], state.body[TEAMMATE])
-    # agent2d's ShortDribble and SelfPass (the ball kicked far ahead into space no defender
-    # reaches first) in one search: the safe spot of either that is worth most.
-    dribble_target, dribble_safe = controllers.dribble_target(
-        dribbler,
-        ball,
-        defence,
-        jnp.stack([style.dribble_distance, style.self_pass_distance]),
-        style.dribble_angle,
-        style.dribble_safety,
+    short_target, short_safe = controllers.dribble_target(
+        dribbler, ball, defence, style.dribble_distance, style.dribble_angle, style.dribble_safety
     )
+    # agent2d's SelfPass: the ball kicked far ahead into space no defender reaches first.
+    long_target, long_safe = controllers.dribble_target(
+        dribbler, ball, defence, style.self_pass_distance, style.dribble_angle, style.dribble_safety
+    )
+    runs = long_safe & (
+        ~short_safe | (controllers.field_value(long_target) > controllers.field_value(short_target))
+    )
+    dribble_target = jnp.where(runs, long_target, short_target)
+    dribble_safe = short_safe | long_safe
     # agent2d's action chain keeps the best of: a safe dribble, or holding the ball where it is.
     dribbles = dribble_safe & (
         controllers.field_value(dribble_target) > controllers.field_value(ball)

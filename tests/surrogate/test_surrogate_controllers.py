@@ -98,33 +98,3 @@ def test_a_dribble_goes_around_a_defender_in_its_way():
     target = np.array(target)
     assert bool(safe)
     assert abs(target[1] + 15.0) > 2.0 and target[0] >= 20.0 - 1e-4
-
-
-@pytest.mark.parametrize(
-    "opponents",
-    [FAR_OPPONENTS, (jnp.array([[50.0, 0.0], [27.0, -14.0]]), jnp.zeros((2, 2)), jnp.zeros(2))],
-    ids=["open field", "defender ahead"],
-)
-def test_one_search_over_two_distances_is_both_searches(opponents):
-    """The teammate's short dribble and self pass as one search: the spots of each distance
-    in order, and the chosen spot the one each search alone would give, compared by a plain
-    rule (the self pass when it is safe and worth more, or the short dribble is unsafe)."""
-    me = jnp.array([20.0, -15.0])
-    distances = jnp.array([3.0, 12.0])
-    both_spots, both_ahead = controllers.dribble_courses(
-        _dribbler(me), me, opponents, distances, 0.3, 0.5
-    )
-    for i, distance in enumerate(distances):
-        spots, ahead = controllers.dribble_courses(_dribbler(me), me, opponents, distance, 0.3, 0.5)
-        block = slice(i * len(spots), (i + 1) * len(spots))
-        np.testing.assert_allclose(both_spots[block], spots, rtol=1e-6)
-        np.testing.assert_allclose(both_ahead[block], ahead, rtol=1e-6)
-    (short, short_safe), (far, far_safe) = (
-        controllers.dribble_target(_dribbler(me), me, opponents, d, 0.3, 0.5) for d in distances
-    )
-    spot, safe = controllers.dribble_target(_dribbler(me), me, opponents, distances, 0.3, 0.5)
-    value = controllers.field_value
-    runs = bool(far_safe) and (not bool(short_safe) or float(value(far)) > float(value(short)))
-    assert bool(safe) == (bool(short_safe) or bool(far_safe))
-    if safe:
-        np.testing.assert_allclose(spot, far if runs else short, rtol=1e-6)
