@@ -50,6 +50,20 @@ RAY_NEEDS = ", and --out on a filesystem every node shares"
 # The paper's Table 2 (goal fraction averaged over its runs) and the calibration's four-line
 # `scripted` rule (1,000 real episodes a teammate, surrogate/data/hfo_reference.json).
 PAPER = {"otlpp": {"base": 0.40, "helios": 0.62}, "plastic": {"base": 0.37, "helios": 0.61}}
+# The DQN fields a study may set for its learners (`--set dqn.exploration_steps=...`); the
+# rest are the library's.
+LEARNER_FIELDS = (
+    "learning_rate",
+    "gamma",
+    "batch_size",
+    "buffer_size",
+    "learning_starts",
+    "start_e",
+    "end_e",
+    "exploration_steps",
+    "target_network_frequency",
+    "train_frequency",
+)
 LABELS = {"plastic": "PLASTIC-Policy", "otlpp": "OTLPP", "scratch": "from scratch"}
 COLOURS = {"plastic": "tab:blue", "otlpp": "tab:red", "scratch": "tab:green"}
 FIGURE = "learning_curves.png"
@@ -69,6 +83,7 @@ class StudyConfig:
     window: int = 100  # learning episodes of the online goal fraction's moving window
     checkpoint_every: int = validate.CHECKPOINT_EVERY  # trials between learner checkpoints
     seed: int = 0
+    dqn: dict = dataclasses.field(default_factory=dict)  # LEARNER_FIELDS over the library's
 
     def __post_init__(self):
         unknown = [t for t in self.teammates if t not in TEAMMATES]
@@ -92,6 +107,12 @@ class StudyConfig:
             raise RunError(
                 f"episodes={self.episodes} must be a multiple of "
                 f"snapshot_every={self.snapshot_every}"
+            )
+        shape = sorted(set(self.dqn) - set(LEARNER_FIELDS))
+        if shape:
+            raise RunError(
+                f"dqn keys {shape} cannot change for a study (the network is the library's); "
+                f"valid: {list(LEARNER_FIELDS)}"
             )
         if self.identify_games >= self.episodes:
             raise RunError(
@@ -139,10 +160,13 @@ def resolve(preset, overrides=None):
     if unknown:
         raise RunError(f"unknown study keys {unknown}; valid keys: {sorted(fields)}")
     try:
+        dqn = {**PRESETS[preset].get("dqn", {}), **values.pop("dqn", {})}
+        typed = config_lib.make_dqn(dqn)  # each field known and of its type
+        dqn = {name: getattr(typed, name) for name in dqn}
         values = {k: config_lib.coerce(StudyConfig, k, v) for k, v in values.items()}
     except ValueError as error:
         raise RunError(str(error)) from None
-    return StudyConfig(preset=preset, **values)
+    return StudyConfig(preset=preset, dqn=dqn, **values)
 
 
 def study_config(study):
@@ -229,6 +253,7 @@ def cell_spec(study, cell):
         "episodes": len(schedule(study_config(study))),
         "seed": config["seed"] + 1000 * cell.seed,
         "identify_games": config["identify_games"],
+        "dqn": config["dqn"],
         "out": str(Path(study["out"]) / cell.path),
     }
 
@@ -509,7 +534,8 @@ def report(study, rows, reference=None):
         f"(entries {', '.join(study['library_entries'])}); {config['seeds']} seeds, "
         f"{config['episodes']} learning episodes a run, a snapshot of "
         f"{config['snapshot_games']} greedy games every {config['snapshot_every']}; OTLPP "
-        f"identifies over {config['identify_games']} games.",
+        f"identifies over {config['identify_games']} games; the learners' DQN is the "
+        f"library's{' with ' + str(config['dqn']) if config['dqn'] else ''}.",
         "",
         "Each cell: mean ± sd over seeds [95% t-interval] of the goal fraction over a run's "
         "learning episodes (the paper's table averages its runs' episodes), then of the last "

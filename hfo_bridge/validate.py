@@ -14,6 +14,7 @@ continues the learner where it was. `--ray-address` fans the episodes out to a R
 (the `cluster` extra), one server per task.
 """
 
+import dataclasses
 import json
 import math
 import multiprocessing
@@ -321,6 +322,7 @@ def run_learner(spec, port=None, connect=launch, checkpoint_every=CHECKPOINT_EVE
     episode's kind, `agents.SnapshotAgent`) snapshot games are interleaved with learning."""
     out = Path(spec["out"])
     library, config = load_library(spec["library"])
+    config = dataclasses.replace(config, **spec.get("dqn", {}))  # a study's learner settings
     agent = make_agent(spec, library, config, None)
     if schedule is not None:
         agent = agents.SnapshotAgent(agent, schedule)

@@ -9,11 +9,12 @@ from pathlib import Path
 
 import jax
 import numpy as np
+import orbax.checkpoint as ocp
 import pytest
 from hfo_fakes import recorded_trial, replay_connect
 
 from hfo_bridge import agents, launcher, study, validate
-from otlpp_jax import beliefs, cli, dqn, library, task, team_model
+from otlpp_jax import beliefs, checkpoint, cli, dqn, library, task, team_model
 
 ENTRIES = ("agent2d", "helios", "aut")
 
@@ -68,6 +69,24 @@ def whole(study_library, tmp_path_factory):
     for cell in study.cells(config):
         study.run_cell(spec, cell, connect=replay_connect)
     return spec
+
+
+def test_the_learners_take_the_studys_dqn_settings(study_library, tmp_path):
+    """`--set dqn.exploration_steps=...` reaches the learners (their checkpoints' config); the
+    network's shape is the library's and cannot be set."""
+    spec = _study(tmp_path / "study", study_library, dqn={"exploration_steps": 7, "end_e": 0})
+    study.write_libraries(spec["out"], spec["library"], study.study_config(spec))
+    cell = study.Cell("base", study.NO_LIBRARY, "scratch", 0)
+    study.run_cell(spec, cell, connect=replay_connect)
+    path = tmp_path / "study" / cell.path / validate.LEARNER
+    with ocp.CheckpointManager(path) as manager:
+        step = manager.latest_step()
+        meta = checkpoint.restore(manager, step, path, "learner", meta=ocp.args.JsonRestore())
+    meta = meta["meta"]
+    assert (meta["config"]["exploration_steps"], meta["config"]["end_e"]) == (7, 0.0)
+    assert meta["config"]["hidden_sizes"] == [16]
+    with pytest.raises(validate.RunError, match="cannot change for a study"):
+        study.resolve("hfo-tiny", {"dqn": {"hidden_sizes": [8]}})
 
 
 def test_schedule_puts_a_snapshot_before_learning_and_after_every_block():
