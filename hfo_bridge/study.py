@@ -253,7 +253,7 @@ def cell_spec(study, cell):
         "episodes": len(schedule(study_config(study))),
         "seed": config["seed"] + 1000 * cell.seed,
         "identify_games": config["identify_games"],
-        "dqn": config["dqn"],
+        "dqn": study_config(study).dqn,
         "out": str(Path(study["out"]) / cell.path),
     }
 
