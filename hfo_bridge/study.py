@@ -76,11 +76,11 @@ class StudyConfig:
     preset: str
     teammates: tuple[str, ...] = TEAMMATES
     seeds: int = 3
-    episodes: int = 500  # learning episodes a cell (OTLPP's identification games included)
-    snapshot_every: int = 100  # learning episodes between snapshots
-    snapshot_games: int = 50  # greedy games a snapshot (the paper's 200)
+    episodes: int = 200  # learning episodes a cell (OTLPP's identification games included)
+    snapshot_every: int = 50  # learning episodes between snapshots
+    snapshot_games: int = 30  # greedy games a snapshot (the paper's 200)
     identify_games: int = 25  # OTLPP's PLASTIC phase (the paper's)
-    window: int = 100  # learning episodes of the online goal fraction's moving window
+    window: int = 50  # learning episodes of the online goal fraction's moving window
     checkpoint_every: int = validate.CHECKPOINT_EVERY  # trials between learner checkpoints
     seed: int = 0
     dqn: dict = dataclasses.field(default_factory=dict)  # LEARNER_FIELDS over the library's
@@ -136,8 +136,16 @@ PRESETS = {
         "window": 2,
         "checkpoint_every": 4,
     },
-    # About an hour on 2 cores (2 servers), 3 seeds.
-    "hfo-quick": {},
+    # About an hour on 2 cores (2 servers), 3 seeds: sized from the rates of a 1-seed study
+    # of 500 learning episodes a cell (2026-12-21: learning ~100 steps/s a server, snapshot
+    # games ~250, about 80-100 steps a trial), whose exploration is set to its ~16k steps.
+    "hfo-quick": {
+        "episodes": 200,
+        "snapshot_every": 50,
+        "snapshot_games": 30,
+        "window": 50,
+        "dqn": {"exploration_steps": 10_000},
+    },
     # The paper's budget (Sec. 5: 100,000 episodes, 200-game snapshots), for a Ray cluster.
     "hfo-paper": {
         "seeds": 10,
