@@ -539,7 +539,7 @@ def report(study, rows, reference=None):
         f"# The paper's study in real HFO ({config['preset']})",
         "",
         f"`{study['command']}`; library `{study['library']}` "
-        f"(entries {', '.join(study['library_entries'])}); {config['seeds']} seeds, "
+        f"(entries {', '.join(study['library_entries'])}); seeds: {config['seeds']}, "
         f"{config['episodes']} learning episodes a run, a snapshot of "
         f"{config['snapshot_games']} greedy games every {config['snapshot_every']}; OTLPP "
         f"identifies over {config['identify_games']} games; the learners' DQN is the "
