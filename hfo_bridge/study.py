@@ -162,13 +162,16 @@ def resolve(preset, overrides=None):
     """The StudyConfig of `preset` with `overrides` (a dict); RunError naming a bad value."""
     if preset not in PRESETS:
         raise RunError(f"unknown preset {preset!r}; valid presets: {sorted(PRESETS)}")
-    values = {**PRESETS[preset], **(overrides or {})}
+    try:
+        values = config_lib.merge(PRESETS[preset], overrides or {})
+    except ValueError as error:
+        raise RunError(str(error)) from None
     fields = {f.name for f in dataclasses.fields(StudyConfig)} - {"preset"}
     unknown = sorted(set(values) - fields)
     if unknown:
         raise RunError(f"unknown study keys {unknown}; valid keys: {sorted(fields)}")
     try:
-        dqn = {**PRESETS[preset].get("dqn", {}), **values.pop("dqn", {})}
+        dqn = values.pop("dqn", {})
         typed = config_lib.make_dqn(dqn)  # each field known and of its type
         dqn = {name: getattr(typed, name) for name in dqn}
         values = {k: config_lib.coerce(StudyConfig, k, v) for k, v in values.items()}
@@ -248,9 +251,14 @@ def write_libraries(out, library_dir, config):
                 partial.rename(path)
 
 
+def cell_dir(study, cell):
+    """The cell's run directory (a `hfo_bridge.validate` run)."""
+    return Path(study["out"]) / cell.path
+
+
 def cell_spec(study, cell):
     """The validation-run spec (`hfo_bridge.validate`) of one cell."""
-    config = study["config"]
+    config = study_config(study)
     condition = CONDITIONS[0] if cell.condition == NO_LIBRARY else cell.condition
     return {
         "hfo_root": study["hfo_root"],
@@ -258,11 +266,11 @@ def cell_spec(study, cell):
         "library": str(library_path(study["out"], cell.teammate, condition)),
         "method": cell.method,
         "policy": None,
-        "episodes": len(schedule(study_config(study))),
-        "seed": config["seed"] + 1000 * cell.seed,
-        "identify_games": config["identify_games"],
-        "dqn": study_config(study).dqn,
-        "out": str(Path(study["out"]) / cell.path),
+        "episodes": len(schedule(config)),
+        "seed": config.seed + 1000 * cell.seed,
+        "identify_games": config.identify_games,
+        "dqn": config.dqn,
+        "out": str(cell_dir(study, cell)),
     }
 
 
@@ -356,7 +364,7 @@ def prepare(args):
 
 def recorded(study, cell):
     """Trials recorded so far in `cell`."""
-    return len(validate.read_results(Path(study["out"]) / cell.path))
+    return len(validate.read_results(cell_dir(study, cell)))
 
 
 def _cell_worker(started, study, cell, connect):
@@ -365,7 +373,7 @@ def _cell_worker(started, study, cell, connect):
     help."""
     started.set()
     launcher.exit_on_sigterm()  # the study ends workers with SIGTERM: stop their servers
-    logs = Path(study["out"]) / cell.path / "logs"
+    logs = cell_dir(study, cell) / "logs"
     logs.mkdir(parents=True, exist_ok=True)
     redirect_output(logs / "worker.log")
     try:
@@ -373,6 +381,28 @@ def _cell_worker(started, study, cell, connect):
     except RunError as error:
         print(f"otlpp reproduce-hfo: {error}", file=sys.stderr, flush=True)
         sys.exit(BAD_RUN)
+
+
+def ended(study, cell, proc, started, before, failures):
+    """After `cell`'s worker exited: its noted server reaped; True if the cell is complete,
+    False to start it again (a death); raises for a child that failed while starting, a
+    RunError in it, or MAX_WORKER_FAILURES deaths in a row without a trial recorded."""
+    logs = cell_dir(study, cell) / "logs"
+    launcher.reap_all(logs)
+    if proc.exitcode == 0:
+        return True
+    if not started.is_set():
+        raise start_failure(proc.exitcode)
+    tail = (logs / "worker.log").read_text()[-2000:]
+    if proc.exitcode == BAD_RUN:
+        raise RunError(f"{cell.path}: {tail.strip().splitlines()[-1]}")
+    failures[cell] = 1 if recorded(study, cell) > before else failures.get(cell, 0) + 1
+    if failures[cell] >= MAX_WORKER_FAILURES:
+        raise launcher.HFOError(
+            f"the worker of {cell.path} died {failures[cell]} times in a row without "
+            f"recording a trial (exit code {proc.exitcode}); its log ends:\n{tail}"
+        )
+    return False
 
 
 def play(study, workers=1, ray_address=None, connect=launch, progress=True):
@@ -404,31 +434,16 @@ def play(study, workers=1, ray_address=None, connect=launch, progress=True):
                     if proc.exitcode is None:
                         continue
                     del running[cell]
-                    logs = Path(study["out"]) / cell.path / "logs"
-                    launcher.reap_all(logs)
-                    if proc.exitcode == 0:
+                    if ended(study, cell, proc, started, before, failures):
                         bar.update()
-                        continue
-                    if not started.is_set():
-                        raise start_failure(proc.exitcode)
-                    tail = (logs / "worker.log").read_text()[-2000:]
-                    if proc.exitcode == BAD_RUN:
-                        raise RunError(f"{cell.path}: {tail.strip().splitlines()[-1]}")
-                    progressed = recorded(study, cell) > before
-                    failures[cell] = 1 if progressed else failures.get(cell, 0) + 1
-                    if failures[cell] >= MAX_WORKER_FAILURES:
-                        raise launcher.HFOError(
-                            f"the worker of {cell.path} died {failures[cell]} times in a row "
-                            f"without recording a trial (exit code {proc.exitcode}); its log "
-                            f"ends:\n{tail}"
-                        )
-                    todo.insert(0, cell)
+                    else:
+                        todo.insert(0, cell)
         finally:
             for cell, (proc, *_) in running.items():
                 if proc.is_alive():
                     proc.terminate()
                     proc.join(timeout=10)
-                launcher.reap_all(Path(study["out"]) / cell.path / "logs")
+                launcher.reap_all(cell_dir(study, cell) / "logs")
 
 
 def play_ray(study, todo, address):
@@ -448,7 +463,7 @@ def cell_rows(study, cell):
     them, and the entry PLASTIC/OTLPP had identified by then. Trials are in `schedule`
     order: snapshot k's games start at k * (snapshot_games + snapshot_every)."""
     config = study_config(study)
-    records = validate.read_results(Path(study["out"]) / cell.path)
+    records = validate.read_results(cell_dir(study, cell))
     kinds = schedule(config)
     if len(records) < len(kinds):
         raise RunError(f"{cell.path} is not complete ({len(records)} of {len(kinds)} trials)")

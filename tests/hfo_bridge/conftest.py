@@ -4,11 +4,11 @@ install when HFO_ROOT is set (the fakes for faults CI cannot stage are in `hfo_f
 import os
 from pathlib import Path
 
-import jax
 import numpy as np
 import pytest
+from hfo_fakes import untrained_library
 
-from otlpp_jax import dqn, library, task, team_model
+from otlpp_jax import dqn
 
 TRACE_PATH = Path(__file__).parent / "data" / "trace.npz"
 
@@ -33,12 +33,4 @@ def hfo_root():
 def small_library(tmp_path_factory):
     """A tiny (untrained) library of this task's dimensions."""
     config = dqn.DQNConfig(hidden_sizes=(16,), learning_starts=1, buffer_size=8)
-    states = jax.numpy.zeros((4, task.NUM_FEATURES))
-    lib = library.make(
-        [dqn.init_params(jax.random.key(0), config)],
-        [team_model.fit(states, states)],
-        ["untrained"],
-    )
-    path = tmp_path_factory.mktemp("lib") / "library"
-    library.save(path, lib, config)
-    return path
+    return untrained_library(tmp_path_factory.mktemp("lib") / "library", config, ["untrained"])

@@ -1,5 +1,6 @@
 """A fake HFOEnvironment and server, for the faults CI cannot stage with a real server (it
-dies mid-episode). A module of its own: `conftest` names clash across test directories."""
+dies mid-episode), and the untrained libraries the bridge's tests play. A module of its own:
+`conftest` names clash across test directories."""
 
 import os
 from pathlib import Path
@@ -85,3 +86,20 @@ def replay_connect(spec, port, seed, in_process):
     else:
         fake = FakeHFO(*trial)
     return FakeServer(9000), HFOEnv(LocalLink(fake))
+
+
+def untrained_library(path, config, names):
+    """Save a library of untrained entries named `names` at `path`: entry i's team model
+    predicts the next state as the state plus i (so beliefs can tell them apart)."""
+    import jax
+
+    from otlpp_jax import dqn, library, team_model
+
+    states = jax.numpy.zeros((4, config.num_features))
+    lib = library.make(
+        [dqn.init_params(jax.random.key(i), config) for i in range(len(names))],
+        [team_model.fit(states, states + i) for i in range(len(names))],
+        list(names),
+    )
+    library.save(path, lib, config)
+    return path

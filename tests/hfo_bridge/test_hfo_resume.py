@@ -8,12 +8,11 @@ import shutil
 import jax
 import numpy as np
 import pytest
-from hfo_fakes import FakeHFO, FakeServer
+from hfo_fakes import FakeHFO, FakeServer, recorded_trial
 
 from hfo_bridge import validate
 from hfo_bridge.env import HFOEnv
 from hfo_bridge.link import LocalLink
-from otlpp_jax import task
 
 
 class Crash(Exception):
@@ -34,13 +33,10 @@ class CrashingHFO(FakeHFO):
 
 
 @pytest.fixture(scope="module")
-def trial(trace):
+def trial():
     """One recorded trial: a fake replaying it starts every episode alike, so a resumed run
     on a new server sees what an uninterrupted one does."""
-    rows = trace["teammate"] == "base"
-    features, statuses = trace["next_features"][rows], trace["status"][rows]
-    end = int(np.argmax(statuses != task.Status.IN_GAME))
-    return features[: end + 1], statuses[: end + 1]
+    return recorded_trial()
 
 
 def _connect(trial, crash_at=None):

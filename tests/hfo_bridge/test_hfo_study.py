@@ -11,10 +11,10 @@ import jax
 import numpy as np
 import orbax.checkpoint as ocp
 import pytest
-from hfo_fakes import recorded_trial, replay_connect
+from hfo_fakes import recorded_trial, replay_connect, untrained_library
 
 from hfo_bridge import agents, launcher, study, validate
-from otlpp_jax import beliefs, checkpoint, cli, dqn, library, task, team_model
+from otlpp_jax import beliefs, checkpoint, cli, dqn, library, task
 
 ENTRIES = ("agent2d", "helios", "aut")
 
@@ -23,15 +23,7 @@ ENTRIES = ("agent2d", "helios", "aut")
 def study_library(tmp_path_factory):
     """Three untrained entries, the counterparts of both real teammates among them."""
     config = dqn.DQNConfig(hidden_sizes=(16,), learning_starts=1, buffer_size=8, batch_size=4)
-    states = jax.numpy.zeros((4, task.NUM_FEATURES))
-    lib = library.make(
-        [dqn.init_params(jax.random.key(i), config) for i in range(len(ENTRIES))],
-        [team_model.fit(states, states + i) for i in range(len(ENTRIES))],
-        list(ENTRIES),
-    )
-    path = tmp_path_factory.mktemp("study-lib") / "library"
-    library.save(path, lib, config)
-    return path
+    return untrained_library(tmp_path_factory.mktemp("study-lib") / "library", config, ENTRIES)
 
 
 def _study(out, library_path, **overrides):
@@ -53,7 +45,7 @@ def _records(spec):
     return {
         cell: [
             {k: v for k, v in r.items() if k != "seconds"}
-            for _, r in sorted(validate.read_results(spec["out"] + "/" + str(cell.path)).items())
+            for _, r in sorted(validate.read_results(study.cell_dir(spec, cell)).items())
         ]
         for cell in study.cells(config)
     }
@@ -256,12 +248,7 @@ def test_bad_input_is_refused_before_any_server_starts(
 
 
 def test_a_library_of_other_dimensions_is_refused(tmp_path):
-    config = dqn.DQNConfig(hidden_sizes=(4,), num_features=5)
-    states = jax.numpy.zeros((2, 5))
-    lib = library.make(
-        [dqn.init_params(jax.random.key(0), config)], [team_model.fit(states, states)], ["x"]
-    )
-    library.save(tmp_path / "lib", lib, config)
+    untrained_library(tmp_path / "lib", dqn.DQNConfig(hidden_sizes=(4,), num_features=5), ["x"])
     with pytest.raises(SystemExit, match="trained for 5 features"):
         cli.main(
             ["reproduce-hfo", "--library", str(tmp_path / "lib"), "--out", str(tmp_path / "s")]
