@@ -12,6 +12,7 @@ with the next trial's first state (terminal transitions do not bootstrap). The l
 resumed run `restore` them (validation's --resume).
 """
 
+import collections
 import functools
 
 import jax
@@ -63,7 +64,9 @@ def _update_beliefs(beliefs, team_models, obs, next_obs, eta, sigma):
 
 @functools.partial(jax.jit, static_argnames="config")
 def _explore(key, params, obs, step, config):
-    return dqn.act(key, params, obs, dqn.epsilon(step, config))
+    """Epsilon-greedy `dqn.act` and the key for the next call (one dispatch, not two)."""
+    key, act_key = jax.random.split(key)
+    return dqn.act(act_key, params, obs, dqn.epsilon(step, config)), key
 
 
 @functools.partial(jax.jit, static_argnames="config", donate_argnums=(0, 1))
@@ -86,6 +89,18 @@ def _learn(train_state, buffer_state, transition, key, step, config):
 @functools.partial(jax.jit, static_argnames="policy")
 def _function_act(policy, key, step, features):
     return policy(jax.random.fold_in(key, step), features)
+
+
+def _transition(obs, action, reward, next_obs, terminated):
+    """A `replay.Transition` of NumPy values: jit takes them as they are, where `jnp`
+    scalars would cost a dispatch each (together more than the DQN update itself)."""
+    return replay.Transition(
+        obs=np.asarray(obs, np.float32),
+        action=np.int32(action),
+        reward=np.float32(reward),
+        next_obs=np.asarray(next_obs, np.float32),
+        terminated=np.bool_(terminated),
+    )
 
 
 def _dummy(num_features):
@@ -127,12 +142,12 @@ class RecordingAgent:
 
     def _reset(self):
         self.states, self.next_states, self.features = [], [], []
-        self.last_features = None
+        self.acted = collections.deque()  # features of states acted in, not yet observed
         self.actions = np.zeros(task.NUM_ACTIONS, np.int64)
         self.end_ball = None
 
     def act(self, obs, features):
-        self.last_features = np.asarray(features, np.float32)
+        self.acted.append(np.asarray(features, np.float32))
         return self.agent.act(obs, features)
 
     def warmup(self):
@@ -144,6 +159,7 @@ class RecordingAgent:
     def observe(self, obs, action, reward, next_obs, terminated, truncated, done, key):
         self.agent.observe(obs, action, reward, next_obs, terminated, truncated, done, key)
         self.actions[int(action)] += 1
+        features = self.acted.popleft()  # obs's (the next state may be acted in already)
         if done:
             x, y = (np.asarray(obs)[i] for i in BALL_XY)
             ball = (task.unnormalize(x, *task.X_RANGE), task.unnormalize(y, *task.Y_RANGE))
@@ -151,7 +167,7 @@ class RecordingAgent:
         else:
             self.states.append(np.asarray(obs, np.float32))
             self.next_states.append(np.asarray(next_obs, np.float32))
-            self.features.append(self.last_features)
+            self.features.append(features)
 
     def summary(self):
         if self.states:
@@ -262,31 +278,19 @@ class LearnerAgent:
         self.step = 0
 
     def act(self, obs, features):
-        self.key, key = jax.random.split(self.key)
-        return int(_explore(key, self.train_state.params, obs, self.step, self.config))
+        action, self.key = _explore(self.key, self.train_state.params, obs, self.step, self.config)
+        return int(action)
 
     def warmup(self):
         """Compile acting and learning on copies (learning donates its inputs)."""
         obs = _dummy(self.config.num_features)
         _explore(self.key, self.train_state.params, obs, 0, self.config)
         copies = jax.tree.map(jnp.copy, (self.train_state, self.buffer_state))
-        transition = replay.Transition(
-            obs=jnp.asarray(obs),
-            action=jnp.int32(0),
-            reward=jnp.float32(0),
-            next_obs=jnp.asarray(obs),
-            terminated=jnp.bool_(False),
-        )
+        transition = _transition(obs, 0, 0.0, obs, False)
         jax.block_until_ready(_learn(*copies, transition, self.key, 0, self.config))
 
     def observe(self, obs, action, reward, next_obs, terminated, truncated, done, key):
-        transition = replay.Transition(
-            obs=jnp.asarray(obs, jnp.float32),
-            action=jnp.int32(action),
-            reward=jnp.float32(reward),
-            next_obs=jnp.asarray(next_obs, jnp.float32),
-            terminated=jnp.bool_(terminated),
-        )
+        transition = _transition(obs, action, reward, next_obs, terminated)
         self.train_state, self.buffer_state, _ = _learn(
             self.train_state, self.buffer_state, transition, key, self.step, self.config
         )

@@ -136,18 +136,24 @@ def agent_for(spec):
 
 
 def play_episode(env, agent, key):
-    """Play the current trial to its end with `agent`: its outcome, length and speed."""
+    """Play the current trial to its end with `agent`: its outcome, length and speed.
+
+    The next action is chosen before the agent observes the step that led to it, so what it
+    learns from that step (a DQN or belief update, dispatched asynchronously by JAX) runs
+    while the server simulates the next one instead of delaying it: acting lags learning by
+    one step."""
     obs = env.observe()
     start = time.perf_counter()
+    action = agent.act(obs, env.features)
     while True:
         key, sub = jax.random.split(key)
-        action = agent.act(obs, env.features)
         next_obs, reward, terminated, truncated, info = env.step(action)
         done = terminated or truncated
+        next_action = None if done else agent.act(next_obs, env.features)
         agent.observe(obs, action, reward, next_obs, terminated, truncated, done, key=sub)
-        obs = next_obs
         if done:
             break
+        obs, action = next_obs, next_action
     return {
         "status": task.Status(info["status"]).name,
         "steps": info["episode_steps"],

@@ -3,6 +3,8 @@ with a real server (it dies mid-episode), plus results-file and statistics handl
 
 import json
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 import scipy.stats
@@ -174,8 +176,6 @@ def test_gym_env_over_the_bridge(trace):
 
 
 def test_numpy_greedy_is_dqn_greedy(trace):
-    import jax
-
     from otlpp_jax import dqn
 
     params = dqn.init_params(jax.random.key(3), dqn.DQNConfig())
@@ -184,3 +184,81 @@ def test_numpy_greedy_is_dqn_greedy(trace):
     expected = np.asarray(dqn.greedy(params, observations))
     assert [greedy(obs) for obs in observations] == expected.tolist()
     assert len(set(expected.tolist())) > 1  # the check can tell actions apart
+
+
+class _CallLog:
+    """An agent that logs the loop's calls and checks that each observe gets the state and
+    action of the act at the same place in the sequence."""
+
+    def __init__(self):
+        self.calls, self.acted, self.observed = [], [], 0
+
+    def act(self, obs, features):
+        action = [A.GO_TO_GOAL, A.GO_TO_BALL][len(self.acted) % 2]
+        self.acted.append((obs.copy(), action))
+        self.calls.append("act")
+        return action
+
+    def observe(self, obs, action, reward, next_obs, terminated, truncated, done, key):
+        acted_obs, acted_action = self.acted[self.observed]
+        np.testing.assert_array_equal(obs, acted_obs)
+        assert action == acted_action
+        self.observed += 1
+        self.calls.append("observe")
+
+    def warmup(self):
+        """Nothing to compile."""
+
+    def summary(self):
+        return {}
+
+
+def test_next_action_is_chosen_before_the_step_is_observed(trace):
+    """play_episode acts in the next state before observing the step into it (so learning
+    overlaps the server's next step); every step is observed once, with its own action."""
+    env, _ = _env(trace)
+    agent = _CallLog()
+    record, _ = validate.play_episode(env, agent, jax.random.key(0))
+    steps = record["steps"]
+    assert steps > 2
+    assert agent.calls == ["act"] + ["act", "observe"] * (steps - 1) + ["observe"]
+
+
+def test_learner_agent_is_the_cores_replay_and_update_step_by_step(trace):
+    """LearnerAgent's jitted step (NumPy transitions in) against a plain loop over the core's
+    replay buffer and `dqn.update` (jnp transitions in), from the same keys."""
+    from otlpp_jax import dqn, loop, replay
+
+    config = dqn.DQNConfig(
+        hidden_sizes=(8,), batch_size=4, buffer_size=32, learning_starts=6, exploration_steps=20
+    )
+    observations = trace["features"][:, list(task.SELECTED_FEATURES)][:21].astype(np.float32)
+    agent = agents.LearnerAgent(jax.random.key(5), config)
+    init_key, _ = jax.random.split(jax.random.key(5))
+    train_state = dqn.init(init_key, config)
+    buffer = loop.make_buffer(config)
+    buffer_state = buffer.init(replay.example_transition(config.num_features))
+    keys = jax.random.split(jax.random.key(6), len(observations) - 1)
+    for step, (key, obs, next_obs) in enumerate(
+        zip(keys, observations[:-1], observations[1:], strict=True)
+    ):
+        action, reward, terminated = step % task.NUM_ACTIONS, 0.1 * step, step % 7 == 6
+        agent.observe(obs, action, reward, next_obs, terminated, False, terminated, key)
+        buffer_state = buffer.add(
+            buffer_state,
+            replay.Transition(
+                obs=jnp.asarray(obs),
+                action=jnp.int32(action),
+                reward=jnp.float32(reward),
+                next_obs=jnp.asarray(next_obs),
+                terminated=jnp.bool_(terminated),
+            ),
+        )
+        if buffer.can_sample(buffer_state):
+            train_state, _ = dqn.update(train_state, buffer.sample(buffer_state, key), config)
+    assert int(agent.train_state.update_step) == int(train_state.update_step)
+    assert int(train_state.update_step) == len(keys) - config.learning_starts + 1
+    for got, want in zip(
+        jax.tree.leaves(agent.train_state.params), jax.tree.leaves(train_state.params), strict=True
+    ):
+        np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6)
