@@ -460,7 +460,8 @@ def play_ray(study, todo, address):
 def cell_rows(study, cell):
     """The cell's metrics rows, one per snapshot k: the goal fraction of its greedy games,
     the online goal fraction of the `window` learning episodes before it and of all of
-    them, and the entry PLASTIC/OTLPP had identified by then. Trials are in `schedule`
+    them, and the entry PLASTIC/OTLPP had identified by then (its beliefs after the last
+    learning episode: snapshot games change nothing; None before any). Trials are in `schedule`
     order: snapshot k's games start at k * (snapshot_games + snapshot_every)."""
     config = study_config(study)
     records = validate.read_results(cell_dir(study, cell))
@@ -491,7 +492,7 @@ def cell_rows(study, cell):
                 "games": games,
                 "online_goal_fraction": _goals(window) / len(window) if window else None,
                 "online_goal_fraction_all": _goals(before) / len(before) if before else None,
-                "identified": snapshot[-1].get("policy"),
+                "identified": before[-1].get("policy") if before else None,
                 "steps_per_second": _rate(snapshot),
                 "learn_steps_per_second": _rate(window),
             }

@@ -169,7 +169,7 @@ def test_metrics_are_the_records_counted_by_hand(study_library, tmp_path):
             goals = [g["status"] == "GOAL" for g in games]
             assert (row["goals"], row["games"]) == (sum(goals), config.snapshot_games)
             assert row["episode"] == len(learned)
-            assert row["identified"] == games[-1]["policy"]
+            assert row["identified"] == (learned[-1]["policy"] if learned else None)
             window = [r["status"] == "GOAL" for r in learned[-config.window :]]
             every = [r["status"] == "GOAL" for r in learned]
             assert row["online_goal_fraction"] == (np.mean(window) if window else None)
