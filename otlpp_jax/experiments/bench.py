@@ -373,6 +373,68 @@ def end_to_end_learning(ctx):
     return figures
 
 
+BRIDGE_STEPS = 200  # bridge agent steps per timed call
+
+
+def _bridge_steps(agent, observations):
+    """`hfo_bridge.validate.play_episode`'s calls without a server: act in the next state,
+    then observe the step into it (the update overlaps nothing here: all of it is counted)."""
+    key = jax.random.key(0)
+    action = agent.act(observations[0], None)
+    for step in range(BRIDGE_STEPS):
+        key, sub = jax.random.split(key)
+        obs, next_obs = observations[step], observations[step + 1]
+        next_action = agent.act(next_obs, None)
+        agent.observe(obs, action, 0.0, next_obs, False, False, False, sub)
+        action = next_action
+    return action
+
+
+@benchmark
+def bridge_learner_steps(ctx):
+    """The CPU a learner adds to each real-HFO step (act + one DQN update, as the bridge
+    calls them) vs a fixed policy's (a library entry played greedily), and what that makes of
+    a server's steps/s: issue 14 asks a learner's run within 20% of a fixed policy's."""
+    from hfo_bridge import agents
+    from otlpp_jax.experiments import config as config_lib
+
+    rng = np.random.default_rng(0)
+    observations = rng.uniform(-1, 1, (BRIDGE_STEPS + 1, task.NUM_FEATURES)).astype(np.float32)
+    figures = []
+    for preset in ("quick", "paper"):
+        config = dataclasses.replace(config_lib.resolve(preset).dqn, learning_starts=1)
+        learner = agents.LearnerAgent(jax.random.key(0), config)
+        learner.warmup()
+        fixed = agents.PolicyAgent(learner.train_state.params)
+        _bridge_steps(learner, observations)  # the buffer holds enough: every step updates
+        subject_s, baseline_s, ratio = ctx.paired(
+            lambda learner=learner: (_bridge_steps(learner, observations), learner.train_state),
+            lambda fixed=fixed: _bridge_steps(fixed, observations),
+        )
+        learner_s, fixed_s = subject_s / BRIDGE_STEPS, baseline_s / BRIDGE_STEPS
+        server_s = 1 / HFO_STEPS_PER_S
+        figures.append(
+            {
+                "name": f"bridge_learner_step_{preset}",
+                "hidden_sizes": list(config.hidden_sizes),
+                "batch_size": config.batch_size,
+                "learner_step_us": 1e6 * learner_s,
+                "fixed_policy_step_us": 1e6 * fixed_s,
+                "fraction_of_fixed_policy_rate": ratio,
+                "hfo_run_fraction_of_fixed_policy": (server_s + fixed_s) / (server_s + learner_s),
+                "target_hfo_run_fraction": 0.8,
+                "baseline": {
+                    "name": "the same calls to a fixed policy (agents.PolicyAgent, NumPy)",
+                    "step_us": 1e6 * fixed_s,
+                },
+                "method": f"{BRIDGE_STEPS} bridge steps a call (act, then observe with one DQN "
+                f"update), median of {ctx.repeats} repeats interleaved with the baseline; "
+                f"the HFO fraction adds a {HFO_STEPS_PER_S:.0f} steps/s server's step to both",
+            }
+        )
+    return figures
+
+
 def machine():
     return {
         "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
