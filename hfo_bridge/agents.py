@@ -1,15 +1,16 @@
 """The agent's methods driven step by step from Python against real HFO.
 
 Each agent has `act(obs, features) -> action`, `observe(obs, action, reward, next_obs,
-terminated, truncated, done, key)` and `warmup()`, which compiles everything before a server
-starts (HFO's client declares the server down after 5 s without a message, so no step may
-wait on a compilation). They use the core's own jitted pieces: `dqn.greedy`,
-`dqn.act`, `beliefs.update_beliefs`, the replay buffer and `dqn.update` (the gate and the
-update as in `otlpp_jax.loop`), and `transfer.transfer_knowledge` for OTLPP. HFO gives no true
-final state of a trial, so beliefs skip the pair that ends one, and the learner stores it
-with the next trial's first state (terminal transitions do not bootstrap). The learners'
-`state()` is every array they carry between steps, so that a run can checkpoint them and a
-resumed run `restore` them (validation's --resume).
+terminated, truncated, done, key)`, `summary()` (what a trial's record adds; called when a
+trial ends, and on a try a server death cut short, whose record is dropped) and `warmup()`,
+which compiles everything before a server starts (HFO's client declares the server down after 5
+s without a message, so no step may wait on a compilation). They use the core's own jitted
+pieces: `dqn.greedy`, `dqn.act`, `beliefs.update_beliefs`, the replay buffer and `dqn.update`
+(the gate and the update as in `otlpp_jax.loop`), and `transfer.transfer_knowledge` for OTLPP.
+HFO gives no true final state of a trial, so beliefs skip the pair that ends one, and the
+learner stores it with the next trial's first state (terminal transitions do not bootstrap).
+The learners' `state()` is every array they carry between steps, so that a run can checkpoint
+them and a resumed run `restore` them (validation's --resume).
 """
 
 import collections

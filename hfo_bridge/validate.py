@@ -222,6 +222,7 @@ def run_episodes(
                     env = None  # the client is unusable; the server is stopped below
                     raise
                 restarts += 1
+                agent.summary()  # the cut-short try's record (its per-trial sums) is dropped
                 tail = server.log_tail() if server is not None else ""
                 if restarts > MAX_RESTARTS:
                     raise launcher.HFOError(

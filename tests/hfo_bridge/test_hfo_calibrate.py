@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hfo_fakes import FakeHFO, FakeServer
+from hfo_fakes import FakeHFO, FakeServer, recorded_trial
 
 from hfo_bridge import agents, calibrate, validate
 from hfo_bridge.env import HFOEnv
@@ -60,6 +60,36 @@ def test_recorded_episode_holds_actions_end_and_team_view(trace):
             task.unnormalize(selected[end, 4], *task.Y_RANGE),
         ]
         np.testing.assert_allclose(record["end_ball"], ball, atol=1e-3)
+
+
+def test_a_try_cut_short_by_a_server_death_leaves_no_trace_in_the_record():
+    """A recording agent's episode replayed after its server died mid-trial is recorded as
+    if the death had not happened (nothing of the dead try's steps stays in it)."""
+    features, statuses = recorded_trial()
+
+    def play(down_at):
+        servers = []
+
+        def connect(spec, port, seed, in_process):
+            dies = down_at if not servers else None
+            servers.append(FakeServer(9000))
+            return servers[-1], HFOEnv(LocalLink(FakeHFO(features, statuses, dies)))
+
+        records = []
+        agent = agents.RecordingAgent(agents.FunctionAgent(_go_to_goal), transitions=True)
+        restarts = validate.run_episodes(
+            {"out": ".", "seed": 0},
+            range(1),
+            agent=agent,
+            on_record=records.append,
+            connect=connect,
+        )
+        return restarts, {k: v for k, v in records[0].items() if k not in ("seconds", "port")}
+
+    assert play(None)[0] == 0
+    restarts, record = play(5)
+    assert restarts == 1
+    assert record == play(None)[1]
 
 
 def test_transitions_arrays_stack_each_cells_pairs_in_play_order():
