@@ -93,7 +93,6 @@ def add_commands(commands):
     study.add_argument("--out", required=True, help="the study directory")
     study.add_argument("--resume", action="store_true", help="continue the study in --out")
     study.add_argument("--force", action="store_true", help="discard the study in --out")
-    study.add_argument("--page", default=None, help="also write the report as this docs page")
     study.set_defaults(run=_in_real_hfo("reproduce-hfo", "study", "reproduce_hfo"))
 
     check = commands.add_parser(
