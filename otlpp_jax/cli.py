@@ -134,6 +134,17 @@ def _render(args):
     print(f"{status.name} after {states.pos.shape[0]} steps -> {path}")
 
 
+def _report(args):
+    """Write a finished run's report as a docs page."""
+    from otlpp_jax.experiments import report
+
+    try:
+        report.write_page(args.run_dir, args.page, args.command_line)
+    except ValueError as error:
+        raise SystemExit(f"otlpp report: {error}") from error
+    print(f"wrote {args.page}")
+
+
 def _reproduce(args):
     """The paper's protocol on the surrogate into a run directory (see experiments.reproduce)."""
     from otlpp_jax.experiments import config as config_lib
@@ -279,6 +290,13 @@ def main(argv=None):
         help="end after this stage: library, cross_play, identification or methods (all)",
     )
     study.set_defaults(run=_reproduce)
+
+    page = commands.add_parser(
+        "report", help="a finished run's report.md (reproduce or reproduce-hfo) as a docs page"
+    )
+    page.add_argument("run_dir", metavar="RUN_DIR", help="the run directory")
+    page.add_argument("--page", required=True, help="the .md to write; figures go beside it")
+    page.set_defaults(run=_report)
 
     argv = sys.argv[1:] if argv is None else list(argv)
     args = parser.parse_args(argv)

@@ -187,7 +187,7 @@ def test_metrics_are_the_records_counted_by_hand(study_library, tmp_path):
         study.cell_rows(spec, shuffled)
 
 
-def test_report_and_figure_from_the_study(whole):
+def test_report_and_figure_from_the_study(whole, tmp_path):
     text = study.write_outputs({**whole, "command": "otlpp reproduce-hfo (test)"})
     config = study.study_config(whole)
     rows = json.loads((Path(whole["out"]) / "metrics.json").read_text())
@@ -197,6 +197,11 @@ def test_report_and_figure_from_the_study(whole):
     assert re.search(r"\| base \| kept \| OTLPP \| (agent2d|helios|aut) 1 \|", text)
     assert (Path(whole["out"]) / "figures" / study.FIGURE).is_file()
     assert (Path(whole["out"]) / "metrics.csv").read_text().count("\n") == len(rows) + 1
+    cli.main(["report", whole["out"], "--page", str(tmp_path / "hfo_study.md")])
+    body = (tmp_path / "hfo_study.md").read_text().split("\n\n", 2)[2]
+    assert "](hfo_study_learning_curves.png)" in body
+    assert (tmp_path / "hfo_study_learning_curves.png").is_file()
+    assert body.replace("](hfo_study_", "](figures/") == text.split("\n\n", 1)[1]
 
 
 def test_snapshot_games_play_the_greedy_policy_and_learn_nothing(study_library):
