@@ -352,14 +352,20 @@ def prepare(args):
     for teammate in config.teammates:
         launcher.check_teammate(teammate, root)
     launcher.load_hfo_module(root)
+    return study_spec(config, root, args.library, library.names, args.out)
+
+
+def study_spec(config, hfo_root, library, library_entries, out):
+    """The study as `study.json` holds it (its JSON form, so that a resumed study compares
+    like with like: tuples are lists there)."""
     study = {
-        "hfo_root": str(root),
-        "library": str(Path(args.library).resolve()),
-        "library_entries": list(library.names),
+        "hfo_root": str(hfo_root),
+        "library": str(Path(library).resolve()),
+        "library_entries": list(library_entries),
         "config": dataclasses.asdict(config),
-        "out": str(Path(args.out).resolve()),
+        "out": str(Path(out).resolve()),
     }
-    return study
+    return json.loads(json.dumps(study))
 
 
 def recorded(study, cell):

@@ -27,14 +27,8 @@ def study_library(tmp_path_factory):
 
 
 def _study(out, library_path, **overrides):
-    config = study.resolve("hfo-tiny", {"teammates": ["base"], **overrides})
-    spec = {
-        "hfo_root": "/nowhere",
-        "library": str(library_path),
-        "library_entries": list(ENTRIES),
-        "config": {**vars(config), "teammates": list(config.teammates)},
-        "out": str(out),
-    }
+    config = study.resolve("hfo-tiny", {"teammates": ("base",), **overrides})
+    spec = study.study_spec(config, "/nowhere", library_path, ENTRIES, out)
     study.open_study(out, spec, resume=False, force=False)
     return spec
 
