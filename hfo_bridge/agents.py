@@ -35,9 +35,10 @@ def numpy_greedy(params):
     """`dqn.greedy` over `params` as a NumPy function of one observation: at batch 1 a JAX
     dispatch costs more than the matmuls, and every microsecond here delays the server. Each
     layer writes (matmul, bias, ReLU) in place into its own preallocated float32 buffer, so a
-    decision allocates nothing (one function per process: the buffers are shared)."""
+    decision allocates nothing. The weights are copied: a learner's are donated to its next
+    update, which may write over them."""
     layers = [
-        (np.asarray(layer["kernel"], np.float32), np.asarray(layer["bias"], np.float32))
+        (np.array(layer["kernel"], np.float32), np.array(layer["bias"], np.float32))
         for layer in params
     ]
     outputs = [np.empty(bias.shape, np.float32) for _, bias in layers]
@@ -63,11 +64,21 @@ def _update_beliefs(beliefs, team_models, obs, next_obs, eta, sigma):
     return beliefs_lib.update_beliefs(beliefs, team_models, obs, next_obs, eta=eta, sigma=sigma)
 
 
+EXPLORATION_BLOCK = 256  # decisions whose exploration draws one dispatch makes
+
+
 @functools.partial(jax.jit, static_argnames="config")
-def _explore(key, params, obs, step, config):
-    """Epsilon-greedy `dqn.act` and the key for the next call (one dispatch, not two)."""
-    key, act_key = jax.random.split(key)
-    return dqn.act(act_key, params, obs, dqn.epsilon(step, config)), key
+def _exploration_block(key, block, config):
+    """Decisions block * B .. block * B + B - 1's epsilon-greedy draws (B =
+    EXPLORATION_BLOCK): `dqn.exploration` on `key` folded with each decision's index, at
+    that index's `dqn.epsilon`. One dispatch for B decisions; the greedy part is NumPy's."""
+    steps = block * EXPLORATION_BLOCK + jnp.arange(EXPLORATION_BLOCK)
+
+    def draw(step):
+        eps = dqn.epsilon(step, config)
+        return dqn.exploration(jax.random.fold_in(key, step), eps, (), config.num_actions)
+
+    return jax.vmap(draw)(steps)
 
 
 @functools.partial(jax.jit, static_argnames="config", donate_argnums=(0, 1))
@@ -277,21 +288,35 @@ class LearnerAgent:
             replay.example_transition(config.num_features)
         )
         self.step = 0
+        self.decisions = 0  # actions chosen (one ahead of `step` inside a trial)
+        self._draws = self._greedy = None
 
     def act(self, obs, features):
-        action, self.key = _explore(self.key, self.train_state.params, obs, self.step, self.config)
-        return int(action)
+        """Epsilon-greedy as `dqn.act`, in NumPy between updates: a jitted call a decision
+        cost more than the update (its draws come a block at a time, its network is copied
+        once per update)."""
+        block, index = divmod(self.decisions, EXPLORATION_BLOCK)
+        if self._draws is None or self._draws[0] != block:
+            explore, random_action = _exploration_block(self.key, block, self.config)
+            self._draws = (block, np.asarray(explore), np.asarray(random_action))
+        self.decisions += 1
+        if self._draws[1][index]:
+            return int(self._draws[2][index])
+        if self._greedy is None:
+            self._greedy = numpy_greedy(self.train_state.params)
+        return self._greedy(obs)
 
     def warmup(self):
         """Compile acting and learning on copies (learning donates its inputs)."""
         obs = _dummy(self.config.num_features)
-        _explore(self.key, self.train_state.params, obs, 0, self.config)
+        _exploration_block(self.key, 0, self.config)
         copies = jax.tree.map(jnp.copy, (self.train_state, self.buffer_state))
         transition = _transition(obs, 0, 0.0, obs, False)
         jax.block_until_ready(_learn(*copies, transition, self.key, 0, self.config))
 
     def observe(self, obs, action, reward, next_obs, terminated, truncated, done, key):
         transition = _transition(obs, action, reward, next_obs, terminated)
+        self._greedy = None  # the network is about to change
         self.train_state, self.buffer_state, _ = _learn(
             self.train_state, self.buffer_state, transition, key, self.step, self.config
         )
@@ -322,7 +347,8 @@ class LearnerAgent:
         """Continue from a `state()` saved earlier."""
         self.train_state, self.buffer_state = state["train_state"], state["buffer_state"]
         self.key = jax.random.wrap_key_data(state["key"])
-        self.step = int(state["step"])
+        self.step = self.decisions = int(state["step"])  # saved between trials: equal
+        self._draws = self._greedy = None
         return self
 
 

@@ -148,12 +148,18 @@ def greedy(params, obs):
     return jnp.argmax(q_values(params, obs), axis=-1).astype(jnp.int32)
 
 
+def exploration(key, eps, shape, num_actions):
+    """Epsilon-greedy's draws from `key`: whether to explore (uniform < eps) and the random
+    action, each of `shape`."""
+    explore_key, action_key = jax.random.split(key)
+    random_action = jax.random.randint(action_key, shape, 0, num_actions, jnp.int32)
+    return jax.random.uniform(explore_key, shape) < eps, random_action
+
+
 def act(key, params, obs, eps):
     """Epsilon-greedy action(s) for obs of shape (..., num_features) (Fig. 1 line 6)."""
     q = q_values(params, obs)
-    explore_key, action_key = jax.random.split(key)
-    random_action = jax.random.randint(action_key, q.shape[:-1], 0, q.shape[-1], jnp.int32)
-    explore = jax.random.uniform(explore_key, q.shape[:-1]) < eps
+    explore, random_action = exploration(key, eps, q.shape[:-1], q.shape[-1])
     return jnp.where(explore, random_action, jnp.argmax(q, axis=-1).astype(jnp.int32))
 
 

@@ -262,3 +262,27 @@ def test_learner_agent_is_the_cores_replay_and_update_step_by_step(trace):
         jax.tree.leaves(agent.train_state.params), jax.tree.leaves(train_state.params), strict=True
     ):
         np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6)
+
+
+def test_learner_acts_as_dqn_act_with_a_key_per_decision(trace):
+    """LearnerAgent's NumPy epsilon-greedy is `dqn.act` on its key folded with the decision's
+    index, at that index's epsilon, with the network as the last update left it (across an
+    exploration block's end, updates in between)."""
+    from otlpp_jax import dqn
+
+    config = dqn.DQNConfig(
+        hidden_sizes=(8,), batch_size=4, buffer_size=32, learning_starts=4, exploration_steps=250
+    )
+    observations = trace["features"][:, list(task.SELECTED_FEATURES)].astype(np.float32)
+    decisions = agents.EXPLORATION_BLOCK + 50
+    assert len(observations) > decisions
+    agent = agents.LearnerAgent(jax.random.key(7), config)
+    explored = 0
+    for i in range(decisions):
+        key = jax.random.fold_in(agent.key, i)
+        want = dqn.act(key, agent.train_state.params, observations[i], dqn.epsilon(i, config))
+        assert agent.act(observations[i], None) == int(want), i
+        explored += bool(dqn.exploration(key, dqn.epsilon(i, config), (), 11)[0])
+        if i % 3 == 2:  # an update between decisions
+            agent.observe(observations[i - 1], 0, 0.0, observations[i], False, False, False, key)
+    assert 0.2 * decisions < explored < 0.8 * decisions  # both branches were compared
