@@ -569,7 +569,9 @@ def report(study, rows, reference=None):
         "",
         "Each cell: mean ± sd over seeds [95% t-interval] of the goal fraction over a run's "
         "learning episodes (the paper's table averages its runs' episodes), then of the last "
-        "and the first snapshot. The paper's numbers and the four-line scripted rule (real "
+        f"snapshot and of the first after learning began (episode {config['snapshot_every']}: "
+        "the jump-start; at episode 0 PLASTIC-Policy and OTLPP have seen nothing and play the "
+        "library's first entry). The paper's numbers and the four-line scripted rule (real "
         "HFO, `surrogate/data/hfo_reference.json`) beside them.",
     ]
     for condition in CONDITIONS:
@@ -577,7 +579,7 @@ def report(study, rows, reference=None):
             "",
             f"## {CONDITION_TITLES[condition]}",
             "",
-            "| teammate | method | online (all episodes) | last snapshot | first snapshot | "
+            "| teammate | method | online (all episodes) | last snapshot | first after learning | "
             "paper | scripted rule |",
             "|---|---|---|---|---|---|---|",
         ]
@@ -585,7 +587,7 @@ def report(study, rows, reference=None):
             for method in METHODS:
                 picked = method_rows(rows, teammate, method, condition)
                 final = [r for r in picked if r["snapshot"] == last]
-                first = [r for r in picked if r["snapshot"] == 0]
+                first = [r for r in picked if r["snapshot"] == min(1, last)]
                 lines.append(
                     f"| {teammate} | {LABELS[method]} | "
                     f"{_cell_text([r['online_goal_fraction_all'] for r in final])} | "

@@ -196,6 +196,11 @@ def test_report_and_figure_from_the_study(whole, tmp_path):
     assert "](hfo_study_learning_curves.png)" in body
     assert (tmp_path / "hfo_study_learning_curves.png").is_file()
     assert body.replace("](hfo_study_", "](figures/") == text.split("\n\n", 1)[1]
+    # The jump-start column is the first snapshot after learning began, not snapshot 0.
+    marked = [{**r, "goal_fraction": {0: 0.0, 1: 0.5}.get(r["snapshot"], 1.0)} for r in rows]
+    marked_text = study.report({**whole, "command": "otlpp reproduce-hfo (test)"}, marked)
+    assert "| base | OTLPP | 1.00 | 1.00 | 0.50 | 0.40 | 0.47 |" in marked_text
+    assert f"first after learning began (episode {config.snapshot_every}" in marked_text
 
 
 def test_snapshot_games_play_the_greedy_policy_and_learn_nothing(study_library):
