@@ -418,7 +418,8 @@ def play(study, workers=1, ray_address=None, connect=launch, progress=True):
     MAX_WORKER_FAILURES times in a row without recording a trial, or with a RunError."""
     config = study_config(study)
     write_libraries(study["out"], study["library"], config)
-    todo = cells(config)
+    trials = len(schedule(config))
+    todo = [cell for cell in cells(config) if recorded(study, cell) < trials]
     if ray_address:
         return play_ray(study, todo, ray_address)
     context = multiprocessing.get_context("spawn")
@@ -430,7 +431,8 @@ def play(study, workers=1, ray_address=None, connect=launch, progress=True):
         proc.start()
         running[cell] = (proc, started, recorded(study, cell))
 
-    with tqdm(total=len(todo), desc="cells", disable=not progress) as bar:
+    total = len(cells(config))
+    with tqdm(total=total, initial=total - len(todo), desc="cells", disable=not progress) as bar:
         try:
             while todo or running:
                 while todo and len(running) < workers:

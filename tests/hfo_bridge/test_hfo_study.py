@@ -181,6 +181,17 @@ def test_metrics_are_the_records_counted_by_hand(study_library, tmp_path):
         study.cell_rows(spec, shuffled)
 
 
+def test_a_complete_study_starts_no_worker(whole, monkeypatch):
+    """Resuming a finished study plays nothing and starts no process (it used to start a
+    worker per cell to find each complete)."""
+
+    def no_process(*args, **kwargs):
+        pytest.fail("a worker was started for a complete cell")
+
+    monkeypatch.setattr(study.multiprocessing.context.SpawnProcess, "start", no_process)
+    study.play(whole, workers=2, connect=replay_connect, progress=False)
+
+
 def test_report_and_figure_from_the_study(whole, tmp_path):
     text = study.write_outputs({**whole, "command": "otlpp reproduce-hfo (test)"})
     config = study.study_config(whole)
