@@ -136,9 +136,8 @@ PRESETS = {
         "window": 2,
         "checkpoint_every": 4,
     },
-    # About an hour on 2 cores (2 servers), 3 seeds: sized from the rates of a 1-seed study
-    # of 500 learning episodes a cell (2026-12-21: learning ~100 steps/s a server, snapshot
-    # games ~250, about 80-100 steps a trial), whose exploration is set to its ~16k steps.
+    # 3 seeds in 75 minutes on 2 cores (2 servers; 2026-12-22, the learner before its NumPy
+    # acting), sized from a 1-seed study's rates; exploration set to its ~16k learning steps.
     "hfo-quick": {
         "episodes": 200,
         "snapshot_every": 50,
