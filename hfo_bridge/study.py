@@ -31,6 +31,7 @@ from tqdm import tqdm
 from hfo_bridge import launcher, validate
 from hfo_bridge.link import redirect_output, start_failure
 from hfo_bridge.validate import RunError
+from otlpp_jax import dqn as dqn_lib
 from otlpp_jax import library as library_lib
 from otlpp_jax.experiments import config as config_lib
 from surrogate import fidelity
@@ -50,19 +51,11 @@ RAY_NEEDS = ", and --out on a filesystem every node shares"
 # The paper's Table 2 (goal fraction averaged over its runs) and the calibration's four-line
 # `scripted` rule (1,000 real episodes a teammate, surrogate/data/hfo_reference.json).
 PAPER = {"otlpp": {"base": 0.40, "helios": 0.62}, "plastic": {"base": 0.37, "helios": 0.61}}
-# The DQN fields a study may set for its learners (`--set dqn.exploration_steps=...`); the
-# rest are the library's.
-LEARNER_FIELDS = (
-    "learning_rate",
-    "gamma",
-    "batch_size",
-    "buffer_size",
-    "learning_starts",
-    "start_e",
-    "end_e",
-    "exploration_steps",
-    "target_network_frequency",
-    "train_frequency",
+# The DQN fields a study may set for its learners (`--set dqn.exploration_steps=...`): all
+# but the network's shape and freezing, which are the library's.
+LIBRARY_FIELDS = ("hidden_sizes", "num_features", "num_actions", "frozen_layers")
+LEARNER_FIELDS = tuple(
+    f.name for f in dataclasses.fields(dqn_lib.DQNConfig) if f.name not in LIBRARY_FIELDS
 )
 LABELS = {"plastic": "PLASTIC-Policy", "otlpp": "OTLPP", "scratch": "from scratch"}
 COLOURS = {"plastic": "tab:blue", "otlpp": "tab:red", "scratch": "tab:green"}
