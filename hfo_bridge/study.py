@@ -68,6 +68,8 @@ class StudyConfig:
 
     preset: str
     teammates: tuple[str, ...] = TEAMMATES
+    methods: tuple[str, ...] = METHODS  # a subset plays only those cells (an experiment's)
+    conditions: tuple[str, ...] = CONDITIONS  # library conditions of PLASTIC-Policy and OTLPP
     seeds: int = 3
     episodes: int = 200  # learning episodes a cell (OTLPP's identification games included)
     snapshot_every: int = 50  # learning episodes between snapshots
@@ -85,6 +87,10 @@ class StudyConfig:
                 f"teammates={list(self.teammates)}: need distinct teammates HFO has offline; "
                 f"unknown: {unknown}; valid: {list(TEAMMATES)}"
             )
+        for name, valid in (("methods", METHODS), ("conditions", CONDITIONS)):
+            chosen = getattr(self, name)
+            if not chosen or len(set(chosen)) != len(chosen) or set(chosen) - set(valid):
+                raise RunError(f"{name}={list(chosen)}: need distinct ones of {list(valid)}")
         for name in (
             "seeds",
             "episodes",
@@ -174,7 +180,13 @@ def resolve(preset, overrides=None):
 
 def study_config(study):
     """The StudyConfig a study spec (`study.json`) holds."""
-    return StudyConfig(**{**study["config"], "teammates": tuple(study["config"]["teammates"])})
+    config = study["config"]
+    lists = {
+        name: tuple(config[name])
+        for name in ("teammates", "methods", "conditions")
+        if name in config
+    }
+    return StudyConfig(**{**config, **lists})
 
 
 def schedule(config):
@@ -206,8 +218,8 @@ def cells(config):
         Cell(teammate, condition, method, seed)
         for seed in range(config.seeds)
         for teammate in config.teammates
-        for method in METHODS
-        for condition in (CONDITIONS if method != "scratch" else (NO_LIBRARY,))
+        for method in config.methods
+        for condition in (config.conditions if method != "scratch" else (NO_LIBRARY,))
     ]
 
 
@@ -547,7 +559,7 @@ def method_rows(rows, teammate, method, condition):
 def report(study, rows, reference=None):
     """`report.md`: the paper's table shape for each library condition, the learning curves'
     figure, the identification picks and steps per second."""
-    config = study["config"]
+    config, played = study["config"], study_config(study)
     reference = reference or fidelity.load_reference()
     scripted = {t: reference["cells"].get(t, {}).get("scripted", {}).get("goal") for t in TEAMMATES}
     last = max(r["snapshot"] for r in rows)
@@ -568,7 +580,7 @@ def report(study, rows, reference=None):
         "library's first entry). The paper's numbers and the four-line scripted rule (real "
         "HFO, `surrogate/data/hfo_reference.json`) beside them.",
     ]
-    for condition in CONDITIONS:
+    for condition in played.conditions:
         lines += [
             "",
             f"## {CONDITION_TITLES[condition]}",
@@ -578,7 +590,7 @@ def report(study, rows, reference=None):
             "|---|---|---|---|---|---|---|",
         ]
         for teammate in config["teammates"]:
-            for method in METHODS:
+            for method in played.methods:
                 picked = method_rows(rows, teammate, method, condition)
                 final = [r for r in picked if r["snapshot"] == last]
                 first = [r for r in picked if r["snapshot"] == min(1, last)]
@@ -600,8 +612,8 @@ def report(study, rows, reference=None):
         "|---|---|---|---|",
     ]
     for teammate in config["teammates"]:
-        for condition in CONDITIONS:
-            for method in ("plastic", "otlpp"):
+        for condition in played.conditions:
+            for method in sorted({"plastic", "otlpp"} & set(played.methods)):
                 picks = [
                     r["identified"]
                     for r in method_rows(rows, teammate, method, condition)
@@ -616,7 +628,7 @@ def report(study, rows, reference=None):
         "| method | learning | snapshots |",
         "|---|---|---|",
     ]
-    for method in METHODS:
+    for method in played.methods:
         mine = [r for r in rows if r["method"] == method]
         rates = [
             [r[name] for r in mine if r[name]]
@@ -630,13 +642,13 @@ def report(study, rows, reference=None):
 def figure(study, rows, path):
     """Snapshot goal fraction over learning episodes, mean and a one-sd band over seeds
     (ddof 1, as the table), one panel per teammate and condition."""
-    config = study["config"]
-    fig = Figure(figsize=(4.5 * len(CONDITIONS), 3.5 * len(config["teammates"])))
-    axes = fig.subplots(len(config["teammates"]), len(CONDITIONS), squeeze=False)
+    config, played = study["config"], study_config(study)
+    fig = Figure(figsize=(4.5 * len(played.conditions), 3.5 * len(config["teammates"])))
+    axes = fig.subplots(len(config["teammates"]), len(played.conditions), squeeze=False)
     for i, teammate in enumerate(config["teammates"]):
-        for j, condition in enumerate(CONDITIONS):
+        for j, condition in enumerate(played.conditions):
             ax = axes[i][j]
-            for method in METHODS:
+            for method in played.methods:
                 picked = method_rows(rows, teammate, method, condition)
                 episodes = sorted({r["episode"] for r in picked})
                 table = np.array(

@@ -214,6 +214,31 @@ def test_report_and_figure_from_the_study(whole, tmp_path):
     assert f"first after learning began (episode {config.snapshot_every}" in marked_text
 
 
+def test_a_study_of_some_methods_and_conditions_plays_and_reports_only_those(
+    study_library, tmp_path
+):
+    """`--set methods=[...]` and `conditions=[...]` (an experiment on one method) play only
+    their cells, and the report and figure show only them."""
+    spec = _study(
+        tmp_path / "study", study_library, methods=["otlpp", "scratch"], conditions=["left_out"]
+    )
+    config = study.study_config(spec)
+    assert [(c.method, c.condition) for c in study.cells(config)] == [
+        ("otlpp", "left_out"),
+        ("scratch", study.NO_LIBRARY),
+    ]
+    study.write_libraries(spec["out"], spec["library"], config)
+    study.play(spec, workers=1, connect=replay_connect, progress=False)
+    text = study.write_outputs({**spec, "command": "otlpp reproduce-hfo (test)"})
+    assert sorted(p.name for p in (Path(spec["out"]) / "runs" / "base").iterdir()) == [
+        "left_out",
+        "none",
+    ]
+    assert "| base | OTLPP |" in text and "| base | from scratch |" in text
+    assert "| base | PLASTIC-Policy |" not in text and "kept in the library" not in text
+    assert "| base | left_out | OTLPP |" in text
+
+
 def test_snapshot_games_play_the_greedy_policy_and_learn_nothing(study_library):
     """A snapshot trial acts greedily (no exploration key drawn) and leaves the learner's
     state and PLASTIC's beliefs as they were; a learning trial is the agent's own."""
@@ -248,6 +273,8 @@ def test_snapshot_games_play_the_greedy_policy_and_learn_nothing(study_library):
         (["--set", "episodes=5"], "episodes=5 must be a multiple of snapshot_every=2"),
         (["--set", "colour=red"], "unknown study keys ['colour']"),
         (["--set", "window=wide"], "window='wide' has the wrong type"),
+        (["--set", 'methods=["otlpp", "dqn"]'], "methods=['otlpp', 'dqn']: need distinct ones"),
+        (["--set", "conditions=[]"], "conditions=[]: need distinct ones of"),
     ],
 )
 def test_bad_input_is_refused_before_any_server_starts(
