@@ -82,19 +82,14 @@ def _exploration_block(key, block, config):
 
 
 @functools.partial(jax.jit, static_argnames="config", donate_argnums=(0, 1))
-def _learn(train_state, buffer_state, transition, key, step, config):
-    """Store one transition; one `dqn.update` when `loop`'s learning gate is open."""
+def _learn(train_state, buffer_state, transitions, key, step, config):
+    """Store the `train_frequency` transitions of env steps up to `step`, then `loop.learn`
+    (the surrogate's gate and updates): one dispatch for the block."""
     buffer = loop.make_buffer(config)
-    buffer_state = buffer.add(buffer_state, transition)
-    learn = buffer.can_sample(buffer_state) & ((step + 1) % config.train_frequency == 0)
-
-    def update(train_state):
-        return dqn.update(train_state, buffer.sample(buffer_state, key), config)
-
-    def skip(train_state):
-        return train_state, jnp.zeros((), jnp.float32)
-
-    train_state, loss = jax.lax.cond(learn, update, skip, train_state)
+    buffer_state, _ = jax.lax.scan(
+        lambda state, transition: (buffer.add(state, transition), None), buffer_state, transitions
+    )
+    train_state, loss = loop.learn(train_state, buffer_state, key, step, config)
     return train_state, buffer_state, loss
 
 
@@ -113,6 +108,12 @@ def _transition(obs, action, reward, next_obs, terminated):
         next_obs=np.asarray(next_obs, np.float32),
         terminated=np.bool_(terminated),
     )
+
+
+def _empty_block(config):
+    """Room for the transitions of one `train_frequency` block (NumPy, filled step by step)."""
+    example = replay.example_transition(config.num_features)
+    return jax.tree.map(lambda x: np.zeros((config.train_frequency, *x.shape), x.dtype), example)
 
 
 def _dummy(num_features):
@@ -276,7 +277,10 @@ class PlasticAgent:
 
 
 class LearnerAgent:
-    """Online DQN (epsilon-greedy, replay, `dqn.update`) from `params` or a fresh init."""
+    """Online DQN (epsilon-greedy, replay, `loop.learn`) from `params` or a fresh init.
+
+    Transitions wait in `pending` until a `train_frequency` block is full, then go to
+    replay and `gradient_steps` updates in one call: the surrogate loop's schedule."""
 
     phase = "learn"
 
@@ -287,6 +291,7 @@ class LearnerAgent:
         self.buffer_state = loop.make_buffer(config).init(
             replay.example_transition(config.num_features)
         )
+        self.pending = _empty_block(config)  # this block's transitions so far
         self.step = 0
         self.decisions = 0  # actions chosen (one ahead of `step` inside a trial)
         self._draws = self._greedy = None
@@ -308,18 +313,24 @@ class LearnerAgent:
 
     def warmup(self):
         """Compile acting and learning on copies (learning donates its inputs)."""
-        obs = _dummy(self.config.num_features)
         _exploration_block(self.key, 0, self.config)
         copies = jax.tree.map(jnp.copy, (self.train_state, self.buffer_state))
-        transition = _transition(obs, 0, 0.0, obs, False)
-        jax.block_until_ready(_learn(*copies, transition, self.key, 0, self.config))
+        block = _empty_block(self.config)
+        jax.block_until_ready(_learn(*copies, block, self.key, 0, self.config))
 
     def observe(self, obs, action, reward, next_obs, terminated, truncated, done, key):
+        index = self.step % self.config.train_frequency
         transition = _transition(obs, action, reward, next_obs, terminated)
-        self._greedy = None  # the network is about to change
-        self.train_state, self.buffer_state, _ = _learn(
-            self.train_state, self.buffer_state, transition, key, self.step, self.config
-        )
+        for stored, value in zip(
+            jax.tree.leaves(self.pending), jax.tree.leaves(transition), strict=True
+        ):
+            stored[index] = value
+        if index == self.config.train_frequency - 1:
+            self._greedy = None  # the network is about to change
+            self.train_state, self.buffer_state, _ = _learn(
+                self.train_state, self.buffer_state, self.pending, key, self.step, self.config
+            )
+            self.pending = _empty_block(self.config)  # the call may still read the last one
         self.step += 1
 
     def summary(self):
@@ -331,10 +342,12 @@ class LearnerAgent:
 
     def state(self):
         """What the learner carries between steps: train state (params, target params, Adam
-        state), replay buffer, exploration key and step counter."""
+        state), replay buffer, the block's pending transitions, exploration key and step
+        counter."""
         return {
             "train_state": self.train_state,
             "buffer_state": self.buffer_state,
+            "pending": self.pending,
             "key": jax.random.key_data(self.key),
             "step": jnp.int32(self.step),
         }
@@ -346,6 +359,7 @@ class LearnerAgent:
     def restore(self, state):
         """Continue from a `state()` saved earlier."""
         self.train_state, self.buffer_state = state["train_state"], state["buffer_state"]
+        self.pending = jax.tree.map(np.array, state["pending"])  # writable NumPy
         self.key = jax.random.wrap_key_data(state["key"])
         self.step = self.decisions = int(state["step"])  # saved between trials: equal
         self._draws = self._greedy = None

@@ -23,8 +23,11 @@ class DQNConfig:
     """The paper's DQN hyperparameters under CleanRL's names (a static pytree: jit/vmap-safe).
 
     `exploration_steps` is the length of the linear epsilon decay in env steps;
-    `target_network_frequency` counts updates; `frozen_layers` freezes the first k layers
-    (the paper's optional weight freezing after parameter sharing).
+    `target_network_frequency` counts updates; every `train_frequency` env steps the learner
+    takes `gradient_steps` updates (SB3's `train_freq`/`gradient_steps`; the paper's one update
+    a step is 1/1, and K/K keeps its update count while one call in real HFO does K of them);
+    `frozen_layers` freezes the first k layers (the paper's optional weight freezing after
+    parameter sharing).
     """
 
     learning_rate: float = 2.5e-4
@@ -37,6 +40,7 @@ class DQNConfig:
     exploration_steps: int = 100_000
     target_network_frequency: int = 500
     train_frequency: int = 1
+    gradient_steps: int = 1
     hidden_sizes: tuple[int, ...] = (512, 512, 512)
     num_features: int = task.NUM_FEATURES
     num_actions: int = task.NUM_ACTIONS
@@ -54,6 +58,7 @@ class DQNConfig:
             "exploration_steps": self.exploration_steps >= 1,
             "target_network_frequency": self.target_network_frequency >= 1,
             "train_frequency": self.train_frequency >= 1,
+            "gradient_steps": self.gradient_steps >= 1,
             "hidden_sizes": all(h >= 1 for h in self.hidden_sizes),
             "num_features": self.num_features >= 1,
             "num_actions": self.num_actions >= 1,

@@ -3,9 +3,9 @@
 One step function, two actors (static, chosen at trace time):
 
 - `"dqn"`: epsilon-greedy on the learner's online params (Fig. 1 line 6, Fig. 3 line 21),
-  the transition (s, a, r, s', terminated) added to replay with the true s', and a gradient
-  update every `train_frequency` steps once `learning_starts` transitions are stored (a
-  `lax.cond` gate);
+  the transition (s, a, r, s', terminated) added to replay with the true s', and
+  `gradient_steps` updates every `train_frequency` steps once `learning_starts` transitions
+  are stored (`learn`: a `lax.cond` gate);
 - `"plastic"`: the greedy action of the library policy with the highest belief (Fig. 1
   `SelectAction`), then `UpdateBeliefs` on (s, s') for the whole stacked library.
 
@@ -80,6 +80,29 @@ class StepMetrics:
 def make_buffer(config: dqn.DQNConfig):
     """The learner's replay buffer for `config` (capacity, batch, learning_starts)."""
     return replay.make_buffer(config.buffer_size, config.batch_size, config.learning_starts)
+
+
+def learn(train_state, buffer_state, key, step, config: dqn.DQNConfig):
+    """After env step `step`'s transition is stored: `config.gradient_steps` `dqn.update`s on
+    batches drawn from `key` if `learning_starts` transitions are stored and `step + 1` is a
+    multiple of `train_frequency`; returns (train state, mean loss, 0 without updates)."""
+    buffer = make_buffer(config)
+    gate = buffer.can_sample(buffer_state) & ((step + 1) % config.train_frequency == 0)
+
+    def one_update(train_state, key):
+        return dqn.update(train_state, buffer.sample(buffer_state, key), config)
+
+    def updates(train_state):
+        if config.gradient_steps == 1:  # the paper's: the update as it is, on `key`
+            return one_update(train_state, key)
+        keys = jax.random.split(key, config.gradient_steps)
+        train_state, losses = jax.lax.scan(one_update, train_state, keys)
+        return train_state, jnp.mean(losses)
+
+    def skip(train_state):
+        return train_state, jnp.zeros((), jnp.float32)
+
+    return jax.lax.cond(gate, updates, skip, train_state)
 
 
 def init(key, env, env_params, *, train_state=None, buffer_state=None, beliefs=None):
@@ -160,18 +183,7 @@ def make_step(
                 terminated=terminated,
             )
             buffer_state = buffer.add(state.buffer_state, transition)
-            learn = buffer.can_sample(buffer_state) & (
-                (state.step + 1) % config.train_frequency == 0
-            )
-
-            def do_update(train_state):
-                batch = buffer.sample(buffer_state, sample_key)
-                return dqn.update(train_state, batch, config)
-
-            def skip(train_state):
-                return train_state, jnp.zeros((), jnp.float32)
-
-            train_state, loss = jax.lax.cond(learn, do_update, skip, train_state)
+            train_state, loss = learn(train_state, buffer_state, sample_key, state.step, config)
 
         episode_return = state.episode_return + reward
         episode_length = state.episode_length + 1

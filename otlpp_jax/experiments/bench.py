@@ -9,6 +9,7 @@ carries the baseline it is a ratio to, measured in the same run, interleaved wit
 import argparse
 import dataclasses
 import datetime
+import itertools
 import json
 import os
 import platform
@@ -392,17 +393,23 @@ def _bridge_steps(agent, observations):
 
 @benchmark
 def bridge_learner_steps(ctx):
-    """The CPU a learner adds to each real-HFO step (act + one DQN update, as the bridge
+    """The CPU a learner adds to each real-HFO step (act + its DQN updates, as the bridge
     calls them) vs a fixed policy's (a library entry played greedily), and what that makes of
-    a server's steps/s: issue 14 asks a learner's run within 20% of a fixed policy's."""
+    a server's steps/s: issue 14 asks a learner's run within 20% of a fixed policy's. With
+    one update a step (the paper's) and with 8 updates every 8 steps (one call for 8)."""
     from hfo_bridge import agents
     from otlpp_jax.experiments import config as config_lib
 
     rng = np.random.default_rng(0)
     observations = rng.uniform(-1, 1, (BRIDGE_STEPS + 1, task.NUM_FEATURES)).astype(np.float32)
     figures = []
-    for preset in ("quick", "paper"):
-        config = dataclasses.replace(config_lib.resolve(preset).dqn, learning_starts=1)
+    for preset, block in itertools.product(("quick", "paper"), (1, 8)):
+        config = dataclasses.replace(
+            config_lib.resolve(preset).dqn,
+            learning_starts=1,
+            train_frequency=block,
+            gradient_steps=block,
+        )
         learner = agents.LearnerAgent(jax.random.key(0), config)
         learner.warmup()
         fixed = agents.PolicyAgent(learner.train_state.params)
@@ -415,7 +422,10 @@ def bridge_learner_steps(ctx):
         server_s = 1 / HFO_STEPS_PER_S
         figures.append(
             {
-                "name": f"bridge_learner_step_{preset}",
+                "name": f"bridge_learner_step_{preset}"
+                + (f"_{block}_every_{block}" if block > 1 else ""),
+                "train_frequency": block,
+                "gradient_steps": block,
                 "hidden_sizes": list(config.hidden_sizes),
                 "batch_size": config.batch_size,
                 "learner_step_us": 1e6 * learner_s,
@@ -427,8 +437,9 @@ def bridge_learner_steps(ctx):
                     "name": "the same calls to a fixed policy (agents.PolicyAgent, NumPy)",
                     "step_us": 1e6 * fixed_s,
                 },
-                "method": f"{BRIDGE_STEPS} bridge steps a call (act, then observe with one DQN "
-                f"update), median of {ctx.repeats} repeats interleaved with the baseline; "
+                "method": f"{BRIDGE_STEPS} bridge steps a call (act, then observe; {block} DQN "
+                f"update(s) every {block} step(s)), median of {ctx.repeats} repeats "
+                "interleaved with the baseline; "
                 f"the HFO fraction adds a {HFO_STEPS_PER_S:.0f} steps/s server's step to both",
             }
         )

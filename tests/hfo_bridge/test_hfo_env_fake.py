@@ -224,15 +224,24 @@ def test_next_action_is_chosen_before_the_step_is_observed(trace):
     assert agent.calls == ["act"] + ["act", "observe"] * (steps - 1) + ["observe"]
 
 
-def test_learner_agent_is_the_cores_replay_and_update_step_by_step(trace):
+@pytest.mark.parametrize("block", [1, 4])
+def test_learner_agent_is_the_cores_replay_and_update_step_by_step(trace, block):
     """LearnerAgent's jitted step (NumPy transitions in) against a plain loop over the core's
-    replay buffer and `dqn.update` (jnp transitions in), from the same keys."""
+    replay buffer and `dqn.update` (jnp transitions in), from the same keys: one update a
+    step (the paper's), and 4 updates every 4 steps (one call a block), restored from its
+    `state()` in the middle of a block."""
     from otlpp_jax import dqn, loop, replay
 
     config = dqn.DQNConfig(
-        hidden_sizes=(8,), batch_size=4, buffer_size=32, learning_starts=6, exploration_steps=20
+        hidden_sizes=(8,),
+        batch_size=4,
+        buffer_size=32,
+        learning_starts=6,
+        exploration_steps=20,
+        train_frequency=block,
+        gradient_steps=block,
     )
-    observations = trace["features"][:, list(task.SELECTED_FEATURES)][:21].astype(np.float32)
+    observations = trace["features"][:, list(task.SELECTED_FEATURES)][:22].astype(np.float32)
     agent = agents.LearnerAgent(jax.random.key(5), config)
     init_key, _ = jax.random.split(jax.random.key(5))
     train_state = dqn.init(init_key, config)
@@ -244,6 +253,9 @@ def test_learner_agent_is_the_cores_replay_and_update_step_by_step(trace):
     ):
         action, reward, terminated = step % task.NUM_ACTIONS, 0.1 * step, step % 7 == 6
         agent.observe(obs, action, reward, next_obs, terminated, False, terminated, key)
+        if step == 9:  # a checkpoint between trials, in the middle of a block of 4
+            saved = jax.tree.map(np.asarray, agent.state())
+            agent = agents.LearnerAgent(jax.random.key(99), config).restore(saved)
         buffer_state = buffer.add(
             buffer_state,
             replay.Transition(
@@ -254,10 +266,12 @@ def test_learner_agent_is_the_cores_replay_and_update_step_by_step(trace):
                 terminated=jnp.bool_(terminated),
             ),
         )
-        if buffer.can_sample(buffer_state):
-            train_state, _ = dqn.update(train_state, buffer.sample(buffer_state, key), config)
+        if buffer.can_sample(buffer_state) and (step + 1) % block == 0:
+            for update_key in [key] if block == 1 else jax.random.split(key, block):
+                batch = buffer.sample(buffer_state, update_key)
+                train_state, _ = dqn.update(train_state, batch, config)
     assert int(agent.train_state.update_step) == int(train_state.update_step)
-    assert int(train_state.update_step) == len(keys) - config.learning_starts + 1
+    assert int(train_state.update_step) == {1: 21 - 6 + 1, 4: 4 * 4}[block]
     for got, want in zip(
         jax.tree.leaves(agent.train_state.params), jax.tree.leaves(train_state.params), strict=True
     ):

@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from otlpp_jax import dqn, replay, task
+from otlpp_jax import dqn, loop, replay, task
 
 
 def random_batch(seed, config, terminated=False, lead=()):
@@ -30,6 +30,7 @@ def test_paper_defaults():
     assert (config.buffer_size, config.learning_starts) == (250_000, 12_500)
     assert (config.start_e, config.end_e, config.exploration_steps) == (0.8, 0.05, 100_000)
     assert (config.target_network_frequency, config.train_frequency) == (500, 1)
+    assert config.gradient_steps == 1
     with pytest.raises(dataclasses.FrozenInstanceError):
         config.gamma = 0.9
 
@@ -199,8 +200,43 @@ def test_vmapped_forward_lowers_to_batched_dots(small_config, key):
 
 @pytest.mark.parametrize(
     ("field", "value"),
-    [("gamma", 1.5), ("learning_rate", 0.0), ("learning_starts", 0), ("start_e", -0.1)],
+    [
+        ("gamma", 1.5),
+        ("learning_rate", 0.0),
+        ("learning_starts", 0),
+        ("start_e", -0.1),
+        ("gradient_steps", 0),
+    ],
 )
 def test_bad_config_raises(field, value):
     with pytest.raises(ValueError, match=f"{field}={value}"):
         dqn.DQNConfig(**{field: value})
+
+
+def test_learn_takes_gradient_steps_updates_when_its_gate_opens(small_config, key):
+    """`loop.learn` (the surrogate's and the bridge's learning step) against a plain loop of
+    `dqn.update` on the same batches: `gradient_steps` updates at a step that ends a
+    `train_frequency` block with `learning_starts` stored, none (loss 0) otherwise."""
+    config = dataclasses.replace(small_config, train_frequency=3, gradient_steps=3)
+    buffer = loop.make_buffer(config)
+    buffer_state = buffer.init(replay.example_transition(config.num_features))
+    data = random_batch(0, config)
+    for i in range(config.batch_size):
+        buffer_state = buffer.add(buffer_state, jax.tree.map(lambda x, i=i: x[i], data))
+    start = dqn.init(key, config)
+    learn = jax.jit(loop.learn, static_argnames="config")
+    for step in (5, 7):  # ends a block; does not
+        state, loss = learn(start, buffer_state, jax.random.key(1), step, config)
+        if (step + 1) % config.train_frequency:
+            assert int(state.update_step) == 0 and float(loss) == 0.0
+            continue
+        want, losses = start, []
+        for update_key in jax.random.split(jax.random.key(1), config.gradient_steps):
+            want, one = dqn.update(want, buffer.sample(buffer_state, update_key), config)
+            losses.append(float(one))
+        assert int(state.update_step) == config.gradient_steps
+        np.testing.assert_allclose(float(loss), np.mean(losses), rtol=1e-5)
+        chex.assert_trees_all_close(state.params, want.params, rtol=1e-5, atol=1e-6)
+    empty = buffer.init(replay.example_transition(config.num_features))
+    state, loss = learn(start, empty, jax.random.key(1), 5, config)  # below learning_starts
+    assert int(state.update_step) == 0 and float(loss) == 0.0
