@@ -1,4 +1,4 @@
-"""Sessions: `nox -s test`, `nox -s lint`, `nox -s bench`, `nox -s demo`."""
+"""Sessions: `nox -s test`, `nox -s lint`, `nox -s bench`, `nox -s demo`, `nox -s docs`."""
 
 import nox
 
@@ -43,4 +43,26 @@ def demo(session: nox.Session) -> None:
     session.install("-e", ".")
     session.run(
         "otlpp", "reproduce", "--preset", "demo", "--out", "runs/demo", "--force", *session.posargs
+    )
+
+
+@nox.session
+def docs(session: nox.Session) -> None:
+    """The API reference of the three packages, from their docstrings (pdoc), into
+    build/api/; any warning fails the build."""
+    session.install("-e", ".", "pdoc>=14")
+    session.run(
+        "python",
+        "-W",
+        "error",
+        "-m",
+        "pdoc",
+        "otlpp_jax",
+        "surrogate",
+        "hfo_bridge",
+        "--docformat",
+        "markdown",
+        "-o",
+        "build/api",
+        *session.posargs,
     )

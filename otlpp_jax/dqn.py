@@ -7,6 +7,7 @@ dot_general (the layout that keeps many seeds near the matmul roofline).
 
 import dataclasses
 import math
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -88,7 +89,7 @@ class TrainState:
 
     params: tuple
     target_params: tuple
-    opt_state: optax.OptState
+    opt_state: Any  # optax's Adam state (optax.OptState, whose forward refs pdoc cannot read)
     update_step: jax.Array
 
 
