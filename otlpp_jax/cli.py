@@ -292,9 +292,11 @@ def main(argv=None):
     study.set_defaults(run=_reproduce)
 
     page = commands.add_parser(
-        "report", help="a finished run's report.md (reproduce or reproduce-hfo) as a docs page"
+        "report",
+        help="a finished run's report.md (reproduce or reproduce-hfo), or a bench JSON, as a "
+        "docs page",
     )
-    page.add_argument("run_dir", metavar="RUN_DIR", help="the run directory")
+    page.add_argument("run_dir", metavar="RUN_DIR", help="the run directory, or a bench.json")
     page.add_argument("--page", required=True, help="the .md to write; figures go beside it")
     page.set_defaults(run=_report)
 
