@@ -32,7 +32,8 @@ def _fidelity(args):
         policies = json.loads(path.read_text()) if path.exists() else None
         meta, cells = identification.load()
         identified = identification.measure(cells, jax.random.key(args.seed))
-        section = identification.section(meta, identified)
+        ceilings = identification.ceiling(cells, jax.random.key(args.seed))
+        section = identification.section(meta, identified, ceilings)
         Path(args.page).write_text(fidelity.page(reference, fit, policies, rows, section))
         print(f"wrote {args.page}")
         return

@@ -269,6 +269,74 @@ def measure(
     return result
 
 
+def ceiling(
+    cells,
+    key,
+    size=ENVS_PER_STYLE * MODEL_STEPS,
+    games=GAMES,
+    envs_per_style=ENVS_PER_STYLE,
+    steps=MODEL_STEPS,
+):
+    """What team models of the real teammates themselves would do (the check's ceiling, and
+    how far the styles are from it): per policy, each real teammate's model is fitted on
+    `size` of its pairs from every other run of `games` episodes and identifies the runs it
+    never saw (then the halves swap). {(teammate, policy): {"identified": picks among the
+    real teammates, "factors": {model: mean log factor a held-out pair, nats}}}, the models
+    being the real teammates' own and the five styles' (`team_models` on `key`, of
+    `envs_per_style` x `steps`)."""
+    rng = np.random.default_rng(np.asarray(jax.random.key_data(key)).tolist())
+    result = {}
+    for policy in dict.fromkeys(p for _, p in cells):
+        mates = [t for t, p in cells if p == policy]
+        names, style_models = team_models(key, policy, None, envs_per_style, steps)
+        picks = {mate: [] for mate in mates}
+        factors = {mate: [] for mate in mates}  # (pairs, real models + styles) a half
+        for half in (0, 1):
+            real = []
+            for mate in mates:
+                states, next_states, episodes = cells[(mate, policy)]
+                run = runs(episodes, games)
+                train = np.flatnonzero((run >= 0) & (run % 2 == half))
+                rows = np.sort(rng.choice(train, min(size, len(train)), replace=False))
+                real.append(team_model.fit(states[rows], next_states[rows]))
+            models = team_model.stack(real)
+            for mate in mates:
+                states, next_states, episodes = cells[(mate, policy)]
+                run = runs(episodes, games)
+                test = (run >= 0) & (run % 2 != half)
+                own = np.asarray(_log_factors(models, states[test], next_states[test]))
+                styled = np.asarray(_log_factors(style_models, states[test], next_states[test]))
+                for r in np.unique(run[test]):
+                    picks[mate].append(mates[int(np.argmax(own[run[test] == r].sum(axis=0)))])
+                factors[mate].append(np.concatenate([own, styled], axis=1).astype(np.float64))
+        labels = ["real " + m for m in mates] + names
+        for mate in mates:
+            means = np.concatenate(factors[mate]).mean(axis=0)
+            result[(mate, policy)] = {
+                "identified": picks[mate],
+                "factors": dict(zip(labels, means.tolist(), strict=True)),
+            }
+    return result
+
+
+def ceiling_report(result):
+    """Markdown: per real cell, how often the real teammates' own models pick it, and each
+    model's mean log factor a held-out pair (millinats: nearer 0 is likelier)."""
+    models = list(next(iter(result.values()))["factors"])
+    lines = [
+        "| real teammate | policy | runs | own real models pick it | " + " | ".join(models) + " |",
+        "|---" * (len(models) + 4) + "|",
+    ]
+    for (teammate, policy), row in result.items():
+        picks = row["identified"]
+        share = f"{picks.count(teammate)} of {len(picks)}"
+        factors = [f"{1000 * row['factors'][m]:.1f}" for m in models]
+        lines.append(
+            f"| {teammate} | {policy} | {len(picks)} | {share} | " + " | ".join(factors) + " |"
+        )
+    return "\n".join(lines)
+
+
 def counterpart_shares(result):
     """{teammate: share of its runs, over every policy, that pick its counterpart style}."""
     picks = {}
@@ -301,9 +369,9 @@ def report(result):
     return "\n".join(lines)
 
 
-def section(meta, result):
-    """The docs page's lines on identification from the transitions file's `meta` and
-    `measure`'s result."""
+def section(meta, result, ceilings=None):
+    """The docs page's lines on identification from the transitions file's `meta`,
+    `measure`'s result and `ceiling`'s."""
     return [
         "## Identification of the real teammates (offline)",
         "",
@@ -322,4 +390,19 @@ def section(meta, result):
         "",
         report(result),
         "",
-    ]
+    ] + (
+        [
+            "The ceiling: team models of the real teammates themselves, fitted on "
+            f"{ENVS_PER_STYLE * MODEL_STEPS:,} pairs from every other run and scored on the "
+            "runs they never saw (then the halves swap), beside the five styles' models on "
+            "the same pairs. A style whose mean log factor a pair (millinats) is far below "
+            "the teammate's own model's visits other states than the real teammate does: the "
+            "nearest-neighbour model is decided by where the recorded states lie in all 12 "
+            "features, and the styles lie about as far from both real teammates.",
+            "",
+            ceiling_report(ceilings),
+            "",
+        ]
+        if ceilings
+        else []
+    )

@@ -137,8 +137,16 @@ def test_page_is_generated_from_the_data_files(measured, identified):
     policies_path = fidelity.POLICIES_PATH
     policies = json.loads(policies_path.read_text()) if policies_path.exists() else None
     meta, _ = identification.load()
-    section = identification.section(meta, identified)
+    ceilings = {  # `identification.ceiling`'s shape (it is checked on made-up teammates)
+        (teammate, "scripted"): {
+            "identified": [teammate] * 3,
+            "factors": {"real base": -0.0614, "real helios": -0.0726, "agent2d": -0.0734},
+        }
+        for teammate in fidelity.COUNTERPARTS
+    }
+    section = identification.section(meta, identified, ceilings)
     text = fidelity.page(REFERENCE, fit, policies, current, section)
+    assert "| base | scripted | 3 | 3 of 3 | -61.4 | -72.6 | -73.4 |" in text
     assert REFERENCE["meta"]["command"] in text and fit["meta"]["command"] in text
     assert meta["command"] in text
     for (teammate, policy), row in identified.items():

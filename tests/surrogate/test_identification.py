@@ -5,6 +5,7 @@ surrogate itself played picked out of the five styles."""
 import jax
 import numpy as np
 import pytest
+import scipy.special
 
 from hfo_bridge import calibrate
 from otlpp_jax import beliefs, task, team_model
@@ -200,3 +201,49 @@ def test_measure_pools_its_draws_of_the_team_models(surrogate_pairs):
     np.testing.assert_allclose(both["beliefs"], alone[0]["beliefs"] + alone[1]["beliefs"])
     assert both["draws"] == 2 and len(both["identified"]) == 12
     assert both["counterpart_share"] == np.mean(np.array(both["identified"]) == "agent2d")
+
+
+def test_ceiling_identifies_each_run_with_models_that_never_saw_it():
+    """`ceiling` on two made-up teammates that see the same states every run and whose
+    teammate drifts +x and -x: every run is picked by the models of the other half's runs,
+    and each model's mean log factor equals a brute-force nearest neighbour over that half's
+    pairs (every pair kept: size >= a half's)."""
+    rng = np.random.default_rng(5)
+    episodes = np.repeat(np.arange(12), 6)  # 4 runs of 3 games, 18 pairs a run
+    seen = rng.uniform(-0.8, 0.8, (18, task.NUM_FEATURES)).astype(np.float32)
+    cells = {}
+    for mate, drift in (("base", 0.02), ("helios", -0.02)):
+        states = np.tile(seen, (4, 1))
+        next_states = states.copy()
+        next_states[:, task.TEAMMATE_XY_IN_STATE[0]] += drift
+        cells[(mate, "scripted")] = (states, next_states, episodes)
+    result = identification.ceiling(cells, jax.random.key(0), 10_000, 3, ENVS, STEPS)
+    names, styled = identification.team_models(jax.random.key(0), "scripted", None, ENVS, STEPS)
+    run = identification.runs(episodes, 3)
+    for mate in ("base", "helios"):
+        row = result[(mate, "scripted")]
+        assert row["identified"] == [mate] * 4
+        states, next_states, _ = cells[(mate, "scripted")]
+        want = {}
+        for model in ("base", "helios"):
+            total = 0.0
+            for half in (0, 1):
+                train_s, train_next = (a[run % 2 == half] for a in cells[(model, "scripted")][:2])
+                for s, s_next in zip(
+                    states[run % 2 != half], next_states[run % 2 != half], strict=True
+                ):
+                    nearest = np.argmin(np.sum((train_s - s) ** 2, axis=1))
+                    d = np.asarray(
+                        task.teammate_position(s_next) - task.teammate_position(train_next[nearest])
+                    )
+                    prob = np.prod(scipy.special.erfc(np.abs(d) / (beliefs.SIGMA * np.sqrt(2))))
+                    total += np.log((1 - beliefs.ETA) + beliefs.ETA * prob)
+            want["real " + model] = total / len(states)
+        for model, value in want.items():
+            assert row["factors"][model] == pytest.approx(value, abs=1e-5), (mate, model)
+        assert row["factors"]["real " + mate] > max(
+            v for k, v in want.items() if k != "real " + mate
+        )
+        factors = np.asarray(identification._log_factors(styled, states, next_states))
+        for i, name in enumerate(names):
+            assert row["factors"][name] == pytest.approx(factors[:, i].mean(), abs=1e-5)
