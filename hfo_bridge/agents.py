@@ -5,8 +5,8 @@ terminated, truncated, done, key)`, `summary()` (what a trial's record adds; cal
 trial ends, and on a try a server death cut short, whose record is dropped) and `warmup()`,
 which compiles everything before a server starts (HFO's client declares the server down after 5
 s without a message, so no step may wait on a compilation). They use the core's own jitted
-pieces: `dqn.greedy`, `dqn.act`, `beliefs.update_beliefs`, the replay buffer and `dqn.update`
-(the gate and the update as in `otlpp_jax.loop`), and `transfer.transfer_knowledge` for OTLPP.
+pieces: `dqn.greedy`, `dqn.act`, `beliefs.update_beliefs`, the replay buffer and `loop.learn`
+(the surrogate loop's gate and updates), and `transfer.transfer_knowledge` for OTLPP.
 HFO gives no true final state of a trial, so beliefs skip the pair that ends one, and the
 learner stores it with the next trial's first state (terminal transitions do not bootstrap).
 The learners' `state()` is every array they carry between steps, so that a run can checkpoint
@@ -347,7 +347,7 @@ class LearnerAgent:
         return {
             "train_state": self.train_state,
             "buffer_state": self.buffer_state,
-            "pending": self.pending,
+            "pending": jax.tree.map(np.copy, self.pending),  # a snapshot, not the live block
             "key": jax.random.key_data(self.key),
             "step": jnp.int32(self.step),
         }

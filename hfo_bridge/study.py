@@ -88,9 +88,14 @@ class StudyConfig:
                 f"unknown: {unknown}; valid: {list(TEAMMATES)}"
             )
         for name, valid in (("methods", METHODS), ("conditions", CONDITIONS)):
-            chosen = getattr(self, name)
-            if not chosen or len(set(chosen)) != len(chosen) or set(chosen) - set(valid):
-                raise RunError(f"{name}={list(chosen)}: need distinct ones of {list(valid)}")
+            chosen = list(getattr(self, name))
+            unknown = [c for c in chosen if c not in valid]
+            repeated = sorted({c for c in chosen if chosen.count(c) > 1})
+            if not chosen or unknown or repeated:
+                raise RunError(
+                    f"{name}={chosen}: need distinct ones of {list(valid)}; unknown: {unknown}, "
+                    f"repeated: {repeated}"
+                )
         for name in (
             "seeds",
             "episodes",
@@ -320,12 +325,14 @@ def open_study(out, study, resume, force):
             for key, value in study.items()
             if key not in ("config", "command") and saved.get(key) != value
         }
+        defaults = dataclasses.asdict(StudyConfig(preset=saved["config"]["preset"]))
+        before = json.loads(json.dumps({**defaults, **saved["config"]}))  # keys added since:
+        # what a study saved before them played (every method and condition)
         changed.update(
             {
-                f"config.{key}": (saved["config"].get(key), value)
+                f"config.{key}": (before.get(key), value)
                 for key, value in study["config"].items()
-                if saved["config"].get(key) != value
-                and not (key == "seeds" and value > saved["config"]["seeds"])
+                if before.get(key) != value and not (key == "seeds" and value > before["seeds"])
             }
         )
         if changed:
@@ -589,7 +596,7 @@ def report(study, rows, reference=None):
             "paper | scripted rule |",
             "|---|---|---|---|---|---|---|",
         ]
-        for teammate in config["teammates"]:
+        for teammate in played.teammates:
             for method in played.methods:
                 picked = method_rows(rows, teammate, method, condition)
                 final = [r for r in picked if r["snapshot"] == last]
@@ -611,9 +618,9 @@ def report(study, rows, reference=None):
         "| teammate | condition | method | picks |",
         "|---|---|---|---|",
     ]
-    for teammate in config["teammates"]:
+    for teammate in played.teammates:
         for condition in played.conditions:
-            for method in sorted({"plastic", "otlpp"} & set(played.methods)):
+            for method in [m for m in ("plastic", "otlpp") if m in played.methods]:
                 picks = [
                     r["identified"]
                     for r in method_rows(rows, teammate, method, condition)
@@ -642,10 +649,10 @@ def report(study, rows, reference=None):
 def figure(study, rows, path):
     """Snapshot goal fraction over learning episodes, mean and a one-sd band over seeds
     (ddof 1, as the table), one panel per teammate and condition."""
-    config, played = study["config"], study_config(study)
-    fig = Figure(figsize=(4.5 * len(played.conditions), 3.5 * len(config["teammates"])))
-    axes = fig.subplots(len(config["teammates"]), len(played.conditions), squeeze=False)
-    for i, teammate in enumerate(config["teammates"]):
+    played = study_config(study)
+    fig = Figure(figsize=(4.5 * len(played.conditions), 3.5 * len(played.teammates)))
+    axes = fig.subplots(len(played.teammates), len(played.conditions), squeeze=False)
+    for i, teammate in enumerate(played.teammates):
         for j, condition in enumerate(played.conditions):
             ax = axes[i][j]
             for method in played.methods:

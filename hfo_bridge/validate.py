@@ -39,7 +39,7 @@ REPORT = "report.md"
 LEARNER = "learner"  # the learner's checkpoints
 REPLACED = "results-replaced.jsonl"  # records set aside on resume: their episodes ran again
 CHECKPOINT_EVERY = 10  # episodes between learner checkpoints
-LEARNER_VERSION = 1
+LEARNER_VERSION = 2  # 2: the learner's state holds its block's pending transitions
 LEARNERS = ("otlpp", "scratch")
 FIXED = "fixed"  # a `surrogate.calibration` policy, played by `otlpp calibrate`
 OUTCOMES = tuple(s.name for s in task.TERMINAL_STATUSES)
@@ -277,7 +277,7 @@ def restore_learner(out, agent, config):
             where,
             what="learner",
             version=LEARNER_VERSION,
-            fields=checkpoint.TRAIN_STATE_FIELDS,
+            fields=(*checkpoint.TRAIN_STATE_FIELDS, "train_frequency"),  # the pending block's
         )
         key_shape = jax.eval_shape(jax.random.key_data, jax.random.key(0))
         return {"agent": agent.state_shape(meta["phase"]), "key": key_shape}

@@ -85,7 +85,7 @@ def make_buffer(config: dqn.DQNConfig):
 def learn(train_state, buffer_state, key, step, config: dqn.DQNConfig):
     """After env step `step`'s transition is stored: `config.gradient_steps` `dqn.update`s on
     batches drawn from `key` if `learning_starts` transitions are stored and `step + 1` is a
-    multiple of `train_frequency`; returns (train state, mean loss, 0 without updates)."""
+    multiple of `train_frequency`; returns (train state, mean loss or 0 without updates)."""
     buffer = make_buffer(config)
     gate = buffer.can_sample(buffer_state) & ((step + 1) % config.train_frequency == 0)
 

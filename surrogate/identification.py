@@ -291,23 +291,23 @@ def ceiling(
         names, style_models = team_models(key, policy, None, envs_per_style, steps)
         picks = {mate: [] for mate in mates}
         factors = {mate: [] for mate in mates}  # (pairs, real models + styles) a half
+        run = {mate: runs(cells[(mate, policy)][2], games) for mate in mates}
         for half in (0, 1):
             real = []
             for mate in mates:
-                states, next_states, episodes = cells[(mate, policy)]
-                run = runs(episodes, games)
-                train = np.flatnonzero((run >= 0) & (run % 2 == half))
+                states, next_states, _ = cells[(mate, policy)]
+                train = np.flatnonzero((run[mate] >= 0) & (run[mate] % 2 == half))
                 rows = np.sort(rng.choice(train, min(size, len(train)), replace=False))
                 real.append(team_model.fit(states[rows], next_states[rows]))
             models = team_model.stack(real)
             for mate in mates:
-                states, next_states, episodes = cells[(mate, policy)]
-                run = runs(episodes, games)
-                test = (run >= 0) & (run % 2 != half)
+                states, next_states, _ = cells[(mate, policy)]
+                test = (run[mate] >= 0) & (run[mate] % 2 != half)
                 own = np.asarray(_log_factors(models, states[test], next_states[test]))
                 styled = np.asarray(_log_factors(style_models, states[test], next_states[test]))
-                for r in np.unique(run[test]):
-                    picks[mate].append(mates[int(np.argmax(own[run[test] == r].sum(axis=0)))])
+                for r in np.unique(run[mate][test]):
+                    in_run = run[mate][test] == r
+                    picks[mate].append(mates[int(np.argmax(own[in_run].sum(axis=0)))])
                 factors[mate].append(np.concatenate([own, styled], axis=1).astype(np.float64))
         labels = ["real " + m for m in mates] + names
         for mate in mates:
@@ -315,6 +315,7 @@ def ceiling(
             result[(mate, policy)] = {
                 "identified": picks[mate],
                 "factors": dict(zip(labels, means.tolist(), strict=True)),
+                "model_pairs": int(real[mates.index(mate)].size),
             }
     return result
 
@@ -393,12 +394,12 @@ def section(meta, result, ceilings=None):
     ] + (
         [
             "The ceiling: team models of the real teammates themselves, fitted on "
-            f"{ENVS_PER_STYLE * MODEL_STEPS:,} pairs from every other run and scored on the "
-            "runs they never saw (then the halves swap), beside the five styles' models on "
-            "the same pairs. A style whose mean log factor a pair (millinats) is far below "
-            "the teammate's own model's visits other states than the real teammate does: the "
-            "nearest-neighbour model is decided by where the recorded states lie in all 12 "
-            "features, and the styles lie about as far from both real teammates.",
+            f"{next(iter(ceilings.values()))['model_pairs']:,} pairs from every other run and "
+            "scored on the runs they never saw (then the halves swap), beside the five styles' "
+            "models on the same pairs (`identification.ceiling`). A style whose mean log "
+            "factor a pair (millinats) is far below the teammate's own model's visits other "
+            "states than the real teammate does: the nearest-neighbour model is decided by "
+            "where the recorded states lie, in all 12 features.",
             "",
             ceiling_report(ceilings),
             "",

@@ -413,7 +413,7 @@ def bridge_learner_steps(ctx):
         learner = agents.LearnerAgent(jax.random.key(0), config)
         learner.warmup()
         fixed = agents.PolicyAgent(learner.train_state.params)
-        _bridge_steps(learner, observations)  # the buffer holds enough: every step updates
+        _bridge_steps(learner, observations)  # the buffer holds enough: every block updates
         subject_s, baseline_s, ratio = ctx.paired(
             lambda learner=learner: (_bridge_steps(learner, observations), learner.train_state),
             lambda fixed=fixed: _bridge_steps(fixed, observations),

@@ -278,6 +278,30 @@ def test_learner_agent_is_the_cores_replay_and_update_step_by_step(trace, block)
         np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6)
 
 
+def test_a_learners_state_is_a_snapshot_of_its_pending_block(trace):
+    """`state()` mid-block holds the transitions so far; the steps after it do not change it
+    (a checkpoint is what the learner was, whenever it is written)."""
+    from otlpp_jax import dqn
+
+    config = dqn.DQNConfig(
+        hidden_sizes=(8,),
+        batch_size=4,
+        buffer_size=32,
+        learning_starts=8,
+        train_frequency=4,
+        gradient_steps=4,
+    )
+    observations = trace["features"][:, list(task.SELECTED_FEATURES)][:4].astype(np.float32)
+    agent = agents.LearnerAgent(jax.random.key(0), config)
+    agent.observe(observations[0], 1, 0.5, observations[1], False, False, False, None)
+    saved = agent.state()["pending"]
+    kept = jax.tree.map(np.array, saved)
+    agent.observe(observations[1], 2, 0.5, observations[2], False, False, False, None)
+    jax.tree.map(np.testing.assert_array_equal, saved, kept)
+    np.testing.assert_array_equal(kept.obs[0], observations[0])
+    assert int(kept.action[0]) == 1 and int(agent.state()["pending"].action[1]) == 2
+
+
 def test_learner_acts_as_dqn_act_with_a_key_per_decision(trace):
     """LearnerAgent's NumPy epsilon-greedy is `dqn.act` on its key folded with the decision's
     index, at that index's epsilon, with the network as the last update left it (across an

@@ -2,6 +2,7 @@
 where an uninterrupted run with the same seed does (learner state and every record), and a
 missing or damaged checkpoint is a clear error that changes nothing in the run directory."""
 
+import dataclasses
 import json
 import shutil
 
@@ -69,16 +70,21 @@ def _played(out):
 def _saved_state(spec):
     """The learner state of the run's latest checkpoint, and its episodes."""
     library, config = validate.load_library(spec["library"])
+    config = dataclasses.replace(config, **spec.get("dqn", {}))
     agent = validate.make_agent(spec, library, config, None)
     _, episodes = validate.restore_learner(spec["out"], agent, config)
     return agent.state(), episodes
 
 
-@pytest.mark.parametrize("method", ["scratch", "otlpp"])
-def test_interrupted_learner_resumes_where_it_stopped(trial, small_library, tmp_path, method):
-    whole = _spec(tmp_path / "whole", small_library, method)
+BLOCK = {"train_frequency": 4, "gradient_steps": 4}  # 4 updates every 4 steps
+
+
+@pytest.mark.parametrize(("method", "dqn"), [("scratch", {}), ("otlpp", {}), ("scratch", BLOCK)])
+def test_interrupted_learner_resumes_where_it_stopped(trial, small_library, tmp_path, method, dqn):
+    """Also with 4 updates a call, checkpointed with a block's transitions pending."""
+    whole = {**_spec(tmp_path / "whole", small_library, method), "dqn": dqn}
     validate.run_learner(whole, connect=_connect(trial), checkpoint_every=3)
-    cut = _spec(tmp_path / "cut", small_library, method)
+    cut = {**_spec(tmp_path / "cut", small_library, method), "dqn": dqn}
     crash_at = 5 * len(trial[1]) + 2  # in episode 5: 0-4 recorded, checkpoint after 3
     with pytest.raises(Crash):
         validate.run_learner(cut, connect=_connect(trial, crash_at), checkpoint_every=3)
@@ -96,6 +102,20 @@ def test_interrupted_learner_resumes_where_it_stopped(trial, small_library, tmp_
     (state, episodes), (expected, expected_episodes) = _saved_state(cut), _saved_state(whole)
     assert episodes == expected_episodes == 8
     jax.tree.map(np.testing.assert_array_equal, state, expected)
+    if dqn:
+        checkpointed = sum(r["steps"] for r in played[:3])  # scratch learns every step
+        assert checkpointed % dqn["train_frequency"], "the checkpoint is mid-block"
+
+
+def test_a_checkpoint_of_another_block_size_is_refused(trial, small_library, tmp_path):
+    """Its pending transitions have another shape: a clear error naming the setting."""
+    spec = {**_spec(tmp_path / "run", small_library, "scratch", episodes=2), "dqn": BLOCK}
+    validate.run_learner(spec, connect=_connect(trial))
+    library, config = validate.load_library(spec["library"])
+    other = dataclasses.replace(config, train_frequency=8, gradient_steps=8)
+    agent = validate.make_agent(spec, library, other, None)
+    with pytest.raises(validate.RunError, match="train_frequency=4 but the config has"):
+        validate.restore_learner(spec["out"], agent, other)
 
 
 def _files(out):

@@ -200,6 +200,7 @@ def test_report_and_figure_from_the_study(whole, tmp_path):
     assert "| base | OTLPP | 1.00 | 1.00 | 1.00 | 0.40 | 0.47 |" in text  # one seed: no ±
     assert "| base | from scratch |" in text
     assert re.search(r"\| base \| kept \| OTLPP \| (agent2d|helios|aut) 1 \|", text)
+    assert text.index("| base | kept | PLASTIC-Policy |") < text.index("| base | kept | OTLPP |")
     assert (Path(whole["out"]) / "figures" / study.FIGURE).is_file()
     assert (Path(whole["out"]) / "metrics.csv").read_text().count("\n") == len(rows) + 1
     cli.main(["report", whole["out"], "--page", str(tmp_path / "hfo_study.md")])
@@ -249,7 +250,7 @@ def test_snapshot_games_play_the_greedy_policy_and_learn_nothing(study_library):
     for agent in (learner, plastic):
         wrapped = agents.SnapshotAgent(agent, ["snapshot", "learn"])
         wrapped.begin(0)
-        before = jax.tree.map(np.asarray, agent.state())
+        before = jax.tree.map(np.array, agent.state())
         greedy = agent.greedy()
         for s, s_next in zip(obs[:-1], obs[1:], strict=True):
             assert wrapped.act(s, None) == greedy(s)
@@ -365,3 +366,19 @@ def test_resume_lets_seeds_grow_and_force_starts_afresh(study_library, tmp_path)
     assert (tmp_path / "study" / "runs").is_dir()
     study.open_study(tmp_path / "study", spec, resume=False, force=True)
     assert [p.name for p in (tmp_path / "study").iterdir()] == [study.STUDY]
+
+
+def test_a_study_saved_before_methods_and_conditions_existed_resumes(study_library, tmp_path):
+    """A study.json without the keys added since (methods, conditions) played their
+    defaults: resuming it with those defaults is the same study; with others it is not."""
+    spec = _study(tmp_path / "study", study_library)
+    path = tmp_path / "study" / study.STUDY
+    old = json.loads(path.read_text())
+    for key in ("methods", "conditions"):
+        del old["config"][key]
+    path.write_text(json.dumps(old))
+    study.open_study(tmp_path / "study", spec, resume=True, force=False)
+    path.write_text(json.dumps(old))
+    fewer = {**spec, "config": {**spec["config"], "methods": ["otlpp"]}}
+    with pytest.raises(validate.RunError, match="config.methods"):
+        study.open_study(tmp_path / "study", fewer, resume=True, force=False)

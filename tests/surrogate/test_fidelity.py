@@ -141,12 +141,14 @@ def test_page_is_generated_from_the_data_files(measured, identified):
         (teammate, "scripted"): {
             "identified": [teammate] * 3,
             "factors": {"real base": -0.0614, "real helios": -0.0726, "agent2d": -0.0734},
+            "model_pairs": 6400,
         }
         for teammate in fidelity.COUNTERPARTS
     }
     section = identification.section(meta, identified, ceilings)
     text = fidelity.page(REFERENCE, fit, policies, current, section)
     assert "| base | scripted | 3 | 3 of 3 | -61.4 | -72.6 | -73.4 |" in text
+    assert "fitted on 6,400 pairs from every other run" in text
     assert REFERENCE["meta"]["command"] in text and fit["meta"]["command"] in text
     assert meta["command"] in text
     for (teammate, policy), row in identified.items():

@@ -223,6 +223,7 @@ def test_ceiling_identifies_each_run_with_models_that_never_saw_it():
     for mate in ("base", "helios"):
         row = result[(mate, "scripted")]
         assert row["identified"] == [mate] * 4
+        assert row["model_pairs"] == 36  # every pair of a half's two runs
         states, next_states, _ = cells[(mate, "scripted")]
         want = {}
         for model in ("base", "helios"):
