@@ -136,6 +136,9 @@ def _copy(src, dst):
     return dst
 
 
+# A restore of truncated files fails while tensorstore's other reads are in flight; they then
+# notify the event loop orbax has closed (its fault, not ours: the ValueError is raised first).
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
 def test_damaged_checkpoints_raise_value_error(saved, tmp_path, config):
     truncated = _copy(saved, tmp_path / "truncated")
     data_files = [f for f in (truncated / "5" / "state").rglob("d/*") if f.is_file()]

@@ -48,6 +48,9 @@ def _copy(src, dst):
     return dst
 
 
+# A restore of truncated files fails while tensorstore's other reads are in flight; they then
+# notify the event loop orbax has closed (its fault, not ours: the ValueError is raised first).
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
 def test_damaged_or_foreign_checkpoints_raise(saved, tmp_path):
     directory, _ = saved
     damaged = _copy(directory, tmp_path / "damaged")
