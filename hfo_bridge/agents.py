@@ -86,9 +86,8 @@ def _learn(train_state, buffer_state, transitions, key, step, config):
     """Store the `train_frequency` transitions of env steps up to `step`, then `loop.learn`
     (the surrogate's gate and updates): one dispatch for the block."""
     buffer = loop.make_buffer(config)
-    buffer_state, _ = jax.lax.scan(
-        lambda state, transition: (buffer.add(state, transition), None), buffer_state, transitions
-    )
+    for i in range(config.train_frequency):  # a static block: one add each, unrolled
+        buffer_state = buffer.add(buffer_state, jax.tree.map(lambda x, i=i: x[i], transitions))
     train_state, loss = loop.learn(train_state, buffer_state, key, step, config)
     return train_state, buffer_state, loss
 
@@ -110,10 +109,17 @@ def _transition(obs, action, reward, next_obs, terminated):
     )
 
 
+@functools.lru_cache(maxsize=8)
+def _block_template(num_features, train_frequency):
+    example = replay.example_transition(num_features)
+    return jax.tree.map(lambda x: np.zeros((train_frequency, *x.shape), x.dtype), example)
+
+
 def _empty_block(config):
-    """Room for the transitions of one `train_frequency` block (NumPy, filled step by step)."""
-    example = replay.example_transition(config.num_features)
-    return jax.tree.map(lambda x: np.zeros((config.train_frequency, *x.shape), x.dtype), example)
+    """Room for the transitions of one `train_frequency` block (NumPy, filled step by step),
+    from a cached template: `replay.example_transition`'s jnp zeros cost a dispatch each."""
+    template = _block_template(config.num_features, config.train_frequency)
+    return jax.tree.map(np.zeros_like, template)
 
 
 def _dummy(num_features):
