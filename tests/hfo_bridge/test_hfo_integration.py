@@ -123,7 +123,9 @@ def test_killed_server_is_replaced_and_every_episode_counted_once(
 
 def test_resume_and_workers(hfo_root, small_library, tmp_path):
     out = tmp_path / "run"
-    assert _validate(hfo_root, small_library, out, 3).wait(timeout=300) == 0
+    first = _validate(hfo_root, small_library, out, 3)
+    output = first.communicate(timeout=300)[0].decode()  # reads and closes its pipe
+    assert first.returncode == 0, output
     again = _validate(hfo_root, small_library, out, 3)
     assert b"already holds a run" in again.communicate(timeout=60)[0]
     run = _validate(hfo_root, small_library, out, 9, "--resume", "--workers", "2")
