@@ -357,6 +357,8 @@ def plot_beliefs(trajectories, teammates, path):
 
 
 def _figure_value(value):
+    if value is None:  # a figure without a target
+        return ""
     if isinstance(value, float):
         return f"{value:.3g}" if abs(value) < 1000 else f"{value:,.0f}"
     return ", ".join(map(str, value)) if isinstance(value, list) else str(value)

@@ -236,7 +236,9 @@ def test_performance_page_is_every_figure_of_a_bench_json(tmp_path):
         }
         for block in (1, 8)
     ]
-    figures.append({"benchmark": "dqn_updates", "name": "dqn_update_8_seeds", "rate": 12345.6})
+    figures.append(
+        {"benchmark": "dqn_updates", "name": "dqn_update_8_seeds", "rate": 12345.6, "target": None}
+    )
     bench = tmp_path / "bench.json"
     bench.write_text(json.dumps({"machine": machine, "figures": figures}))
     page = tmp_path / "performance.md"
@@ -252,7 +254,7 @@ def test_performance_page_is_every_figure_of_a_bench_json(tmp_path):
         "| step_8 | 64, 64 | 49.9 | a fixed policy |",
     ]
     assert "- step_8: 8 updates a call" in section
-    assert "| dqn_update_8_seeds | 12,346 |  |" in text.split("## dqn_updates")[1]
+    assert "| dqn_update_8_seeds | 12,346 |  |  |" in text.split("## dqn_updates")[1]
     not_bench = tmp_path / "metrics.json"
     not_bench.write_text("[]")
     with pytest.raises(SystemExit, match="is not a `nox -s bench` JSON"):
