@@ -325,9 +325,9 @@ def open_study(out, study, resume, force):
             for key, value in study.items()
             if key not in ("config", "command") and saved.get(key) != value
         }
+        # A key added since the study was saved: what it played then, the field's default.
         defaults = dataclasses.asdict(StudyConfig(preset=saved["config"]["preset"]))
-        before = json.loads(json.dumps({**defaults, **saved["config"]}))  # keys added since:
-        # what a study saved before them played (every method and condition)
+        before = json.loads(json.dumps({**defaults, **saved["config"]}))
         changed.update(
             {
                 f"config.{key}": (before.get(key), value)
@@ -566,28 +566,28 @@ def method_rows(rows, teammate, method, condition):
 def report(study, rows, reference=None):
     """`report.md`: the paper's table shape for each library condition, the learning curves'
     figure, the identification picks and steps per second."""
-    config, played = study["config"], study_config(study)
+    config = study_config(study)
     reference = reference or fidelity.load_reference()
     scripted = {t: reference["cells"].get(t, {}).get("scripted", {}).get("goal") for t in TEAMMATES}
     last = max(r["snapshot"] for r in rows)
     lines = [
-        f"# The paper's study in real HFO ({config['preset']})",
+        f"# The paper's study in real HFO ({config.preset})",
         "",
         f"`{study['command']}`; library `{study['library']}` "
-        f"(entries {', '.join(study['library_entries'])}); seeds: {config['seeds']}, "
-        f"{config['episodes']} learning episodes a run, a snapshot of "
-        f"{config['snapshot_games']} greedy games every {config['snapshot_every']}; OTLPP "
-        f"identifies over {config['identify_games']} games; the learners' DQN is the "
-        f"library's{' with ' + str(config['dqn']) if config['dqn'] else ''}.",
+        f"(entries {', '.join(study['library_entries'])}); seeds: {config.seeds}, "
+        f"{config.episodes} learning episodes a run, a snapshot of "
+        f"{config.snapshot_games} greedy games every {config.snapshot_every}; OTLPP "
+        f"identifies over {config.identify_games} games; the learners' DQN is the "
+        f"library's{' with ' + str(config.dqn) if config.dqn else ''}.",
         "",
         "Each cell: mean ± sd over seeds [95% t-interval] of the goal fraction over a run's "
         "learning episodes (the paper's table averages its runs' episodes), then of the last "
-        f"snapshot and of the first after learning began (episode {config['snapshot_every']}: "
+        f"snapshot and of the first after learning began (episode {config.snapshot_every}: "
         "the jump-start; at episode 0 PLASTIC-Policy and OTLPP have seen nothing and play the "
         "library's first entry). The paper's numbers and the four-line scripted rule (real "
         "HFO, `surrogate/data/hfo_reference.json`) beside them.",
     ]
-    for condition in played.conditions:
+    for condition in config.conditions:
         lines += [
             "",
             f"## {CONDITION_TITLES[condition]}",
@@ -596,8 +596,8 @@ def report(study, rows, reference=None):
             "paper | scripted rule |",
             "|---|---|---|---|---|---|---|",
         ]
-        for teammate in played.teammates:
-            for method in played.methods:
+        for teammate in config.teammates:
+            for method in config.methods:
                 picked = method_rows(rows, teammate, method, condition)
                 final = [r for r in picked if r["snapshot"] == last]
                 first = [r for r in picked if r["snapshot"] == min(1, last)]
@@ -618,9 +618,9 @@ def report(study, rows, reference=None):
         "| teammate | condition | method | picks |",
         "|---|---|---|---|",
     ]
-    for teammate in played.teammates:
-        for condition in played.conditions:
-            for method in [m for m in ("plastic", "otlpp") if m in played.methods]:
+    for teammate in config.teammates:
+        for condition in config.conditions:
+            for method in [m for m in ("plastic", "otlpp") if m in config.methods]:
                 picks = [
                     r["identified"]
                     for r in method_rows(rows, teammate, method, condition)
@@ -635,7 +635,7 @@ def report(study, rows, reference=None):
         "| method | learning | snapshots |",
         "|---|---|---|",
     ]
-    for method in played.methods:
+    for method in config.methods:
         mine = [r for r in rows if r["method"] == method]
         rates = [
             [r[name] for r in mine if r[name]]
@@ -649,13 +649,13 @@ def report(study, rows, reference=None):
 def figure(study, rows, path):
     """Snapshot goal fraction over learning episodes, mean and a one-sd band over seeds
     (ddof 1, as the table), one panel per teammate and condition."""
-    played = study_config(study)
-    fig = Figure(figsize=(4.5 * len(played.conditions), 3.5 * len(played.teammates)))
-    axes = fig.subplots(len(played.teammates), len(played.conditions), squeeze=False)
-    for i, teammate in enumerate(played.teammates):
-        for j, condition in enumerate(played.conditions):
+    config = study_config(study)
+    fig = Figure(figsize=(4.5 * len(config.conditions), 3.5 * len(config.teammates)))
+    axes = fig.subplots(len(config.teammates), len(config.conditions), squeeze=False)
+    for i, teammate in enumerate(config.teammates):
+        for j, condition in enumerate(config.conditions):
             ax = axes[i][j]
-            for method in played.methods:
+            for method in config.methods:
                 picked = method_rows(rows, teammate, method, condition)
                 episodes = sorted({r["episode"] for r in picked})
                 table = np.array(
