@@ -162,6 +162,17 @@ def play_episode(env, agent, key):
     }, key
 
 
+SEED_STRIDE = 100_003  # server seeds of consecutive run seeds stay apart (a prime)
+
+
+def server_seed(spec, first_episode):
+    """bin/HFO's --seed for a server whose first episode is `first_episode`: HFO places the
+    players from its own generator seeded once, so servers of one run (its workers, its
+    restarts) must not share a seed, or they replay the same trial starts (two workers
+    seeded alike recorded 202 distinct starts in 400 episodes, 2026-12-22)."""
+    return (spec["seed"] * SEED_STRIDE + first_episode) % 2**31
+
+
 def launch(spec, port, seed, in_process=False, note=None):
     """A started server and an agent connected to it: (server, HFOEnv). With `note` (default:
     `in_process`) the server is noted in the logs, so that whoever outlives this process (HFO's
@@ -211,7 +222,7 @@ def run_episodes(
         while pending:
             try:
                 if server is None:
-                    server, env = connect(spec, port, spec["seed"] + restarts, in_process)
+                    server, env = connect(spec, port, server_seed(spec, pending[0]), in_process)
                 if before_episode is not None:
                     before_episode(pending[0])
                 record, key = play_episode(env, agent, key)

@@ -109,11 +109,14 @@ def test_server_death_mid_run_counts_every_episode_once(trace, tmp_path):
     features, statuses = _base_rows(trace)
     servers = []
 
+    seeds = []
+
     def connect(spec, port, seed, in_process):
         # The first server dies 30 cycles into the run (mid-episode); later ones live.
         server = FakeServer(9000 + len(servers))
         down_at = 30 if not servers else None
         servers.append(server)
+        seeds.append(seed)
         return server, HFOEnv(LocalLink(FakeHFO(features, statuses, down_at)))
 
     spec = {"out": str(tmp_path), "seed": 0}
@@ -125,6 +128,19 @@ def test_server_death_mid_run_counts_every_episode_once(trace, tmp_path):
     assert [r["episode"] for r in records] == list(range(6))
     assert {r["port"] for r in records} <= {9000, 9001}
     assert all(r["status"] in validate.OUTCOMES for r in records)
+    # Each server is seeded from the episode it starts at (`validate.server_seed`).
+    resumed_at = min(r["episode"] for r in records if r["port"] == 9001)
+    assert seeds == [validate.server_seed(spec, 0), validate.server_seed(spec, resumed_at)]
+
+
+def test_servers_of_a_run_and_of_other_runs_get_distinct_seeds():
+    """Each worker's server (its share starts at another episode) and each run seed gets its
+    own bin/HFO --seed, so no two servers replay the same trial starts."""
+    seeds = {
+        validate.server_seed({"seed": seed}, first) for seed in range(10) for first in range(1000)
+    }
+    assert len(seeds) == 10 * 1000
+    assert all(0 <= seed < 2**31 for seed in seeds)
 
 
 def test_results_file_survives_torn_lines_and_resumes(tmp_path):
