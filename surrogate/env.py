@@ -182,17 +182,22 @@ class HalfField2v2:
         return hash(type(self))
 
     def reset(self, key, params):
-        """A new trial: (obs, state)."""
+        """A new trial, its players facing random ways: (obs, state)."""
         _check_key(key)
         return self._reset(key, params)
 
-    def _reset(self, key, params):
+    def _reset(self, key, params, body=None):
+        """A trial's start; every player faces a random way, or as `body` (radians) says:
+        rcssserver's trial reset (`Player::place`) moves the players and keeps their bodies
+        turned as the last trial left them."""
         place_key, body_key, draw_key = jax.random.split(key, 3)
         ball, pos = rules.initial_positions(place_key)
+        if body is None:
+            body = jax.random.uniform(body_key, (NUM_PLAYERS,), minval=-jnp.pi, maxval=jnp.pi)
         state = EnvState(
             pos=pos,
             vel=jnp.zeros((NUM_PLAYERS, 2)),
-            body=jax.random.uniform(body_key, (NUM_PLAYERS,), minval=-jnp.pi, maxval=jnp.pi),
+            body=body,
             stamina=jnp.full((NUM_PLAYERS,), physics.STAMINA_MAX, jnp.float32),
             ball_pos=ball,
             ball_vel=jnp.zeros(2),
@@ -210,7 +215,8 @@ class HalfField2v2:
         return observe(state)[0], state
 
     def step(self, key, state, action, params):
-        """One agent decision; resets automatically when the trial ends.
+        """One agent decision; resets automatically when the trial ends, the players
+        turned as the trial left them (as rcssserver's trial reset does).
 
         An action outside 0..10 raises a ValueError when called eagerly; under jit it is
         clamped into range.
@@ -246,7 +252,7 @@ class HalfField2v2:
         done = status != task.Status.IN_GAME
         truncated = (status == task.Status.OUT_OF_TIME) & (state.cycle >= params.max_cycles)
         terminated = done & ~truncated
-        reset_obs, reset_state = self._reset(reset_key, params)
+        reset_obs, reset_state = self._reset(reset_key, params, body=state.body)
         next_state = jax.tree.map(lambda r, s: jnp.where(done, r, s), reset_state, state)
         next_state = next_state.replace(shot_memory=state.shot_memory)
         next_obs = jnp.where(done, reset_obs, obs)

@@ -131,6 +131,11 @@ def test_auto_reset_during_play(sim):
     np.testing.assert_array_equal(run["final_obs"][~done], run["obs"][~done])
     assert not np.allclose(run["final_obs"][done], run["obs"][done])
     np.testing.assert_array_equal(run["final_obs"], task.select_features(run["hfo"]))
+    # rcssserver's trial reset moves the players and keeps their bodies: the agent faces the
+    # way the last trial left it, on another spot.
+    facing = task.SELECTED_FEATURE_NAMES.index("self_orientation")
+    np.testing.assert_array_equal(run["obs"][done][:, facing], run["final_obs"][done][:, facing])
+    assert not np.allclose(run["obs"][done][:, :2], run["final_obs"][done][:, :2])
 
 
 def test_noop_runs_four_cycles_other_actions_one(sim):

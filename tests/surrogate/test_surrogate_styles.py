@@ -4,7 +4,6 @@ import itertools
 
 import jax
 import numpy as np
-import pytest
 
 import surrogate
 from otlpp_jax import task
@@ -15,13 +14,6 @@ MIN_DISTANCE_M = 2.0
 # agent2d and helios are fitted to real base and real helios (both agent2d's code), which play
 # alike: how far apart those two are is real HFO's to say (test_fidelity), not this check's.
 FITTED_PAIR = frozenset(fidelity.COUNTERPARTS.values())
-# The committed fit (fit21) plays agent2d and helios within three times gliders' seed-to-seed
-# noise of gliders (the noisiest descriptor, 3.4 m between seeds); fit14 had them by aut
-# instead (issue 13: gliders' design has to move away from them).
-KNOWN_CLOSE = {
-    ("agent2d", "gliders"): "7.4 m apart, threshold 10.2",
-    ("helios", "gliders"): "8.9 m, 10.2",
-}
 
 
 def _descriptor(run, style_of_env, num_styles):
@@ -77,19 +69,11 @@ def _close_pairs(sim):
 
 
 def test_named_styles_play_measurably_differently(sim):
-    """Every pair of styles but FITTED_PAIR and KNOWN_CLOSE differs, so two styles collapsing
-    into one fails."""
+    """Every pair of styles but FITTED_PAIR differs, so two styles collapsing into one fails
+    (gliders played within its noise of agent2d and helios until the trial reset kept the
+    players' bodies, issue 13)."""
     close, noise_by_style = _close_pairs(sim)
-    unexpected = {pair: d for pair, d in close.items() if pair not in KNOWN_CLOSE}
-    assert not unexpected, (unexpected, "(distance, threshold) in m", noise_by_style)
-
-
-@pytest.mark.xfail(
-    strict=True, reason="issue 13: gliders plays within its noise of the fitted styles"
-)
-def test_gliders_is_distinct_from_the_fitted_styles(sim):
-    close, noise_by_style = _close_pairs(sim)
-    assert not set(close) & set(KNOWN_CLOSE), (close, noise_by_style)
+    assert not close, (close, "(distance, threshold) in m", noise_by_style)
 
 
 def test_a_collapsed_style_would_fail_the_check(sim):
