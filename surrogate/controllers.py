@@ -254,15 +254,12 @@ def turn_steps(offset, body, dist_thr, speed, back_dash=True, min_margin=TURN_MA
     moments = physics.MAX_MOMENT / (1.0 + physics.INERTIA_MOMENT * speeds)
     covered = jnp.cumsum(moments, axis=-1) - moments
     cos_covered, sin_covered = jnp.cos(covered), jnp.sin(covered)
-    turns = jnp.zeros_like(cos_angle)
-    for k in range(MAX_TURNS):
-        # angle > margin + covered_k, where margin + covered_k < pi (angles are in [0, pi]).
-        below_pi = (covered[..., k] <= jnp.pi / 2) | (
-            (covered[..., k] < jnp.pi) & (sin_margin < sin_covered[..., k])
-        )
-        threshold = cos_margin * cos_covered[..., k] - sin_margin * sin_covered[..., k]
-        turns = turns + (needed & below_pi & (cos_angle < threshold))
-    return turns
+    # Turn k: angle > margin + covered_k, where margin + covered_k < pi (angles in [0, pi]).
+    sin_margin, cos_margin = sin_margin[..., None], cos_margin[..., None]
+    below_pi = (covered <= jnp.pi / 2) | ((covered < jnp.pi) & (sin_margin < sin_covered))
+    threshold = cos_margin * cos_covered - sin_margin * sin_covered
+    turn = needed[..., None] & below_pi & (cos_angle[..., None] < threshold)
+    return jnp.sum(turn, axis=-1, dtype=cos_angle.dtype)
 
 
 def reach_steps(pos, vel, body, point, cycle, control, dist_thr):
