@@ -31,8 +31,10 @@ def _fidelity(args):
         path = fidelity.POLICIES_PATH
         policies = json.loads(path.read_text()) if path.exists() else None
         meta, cells = identification.load()
-        identified = identification.measure(cells, jax.random.key(args.seed))
-        ceilings = identification.ceiling(cells, jax.random.key(args.seed))
+        key = jax.random.key(args.seed)
+        models = identification.style_models(key, [policy for _, policy in cells])
+        identified = identification.measure(cells, key, models=models)
+        ceilings = identification.ceiling(cells, key, models=models)
         section = identification.section(meta, identified, ceilings)
         Path(args.page).write_text(fidelity.page(reference, fit, policies, rows, section))
         print(f"wrote {args.page}")

@@ -229,6 +229,20 @@ def draw_keys(key, draws=DRAWS):
     return [key] + [jax.random.fold_in(key, d) for d in range(1, draws)]
 
 
+def style_models(
+    key, policies, draws=DRAWS, envs_per_style=ENVS_PER_STYLE, steps=MODEL_STEPS, worlds=None
+):
+    """{policy: [(names, stacked team models) of each draw]}: the five styles' `team_models`
+    of each policy on `draw_keys(key, draws)`, fitted once for `measure` and `ceiling`."""
+    return {
+        policy: [
+            team_models(k, policy, None, envs_per_style, steps, worlds)
+            for k in draw_keys(key, draws)
+        ]
+        for policy in dict.fromkeys(policies)
+    }
+
+
 def measure(
     cells,
     key,
@@ -237,19 +251,18 @@ def measure(
     steps=MODEL_STEPS,
     worlds=None,
     draws=DRAWS,
+    models=None,
 ):
     """For each real cell ({(teammate, policy): pairs}, `load`): the styles' names, each run's
     final beliefs and identified style under each of `draws` draws of the team models (per
-    policy, on `draw_keys(key, draws)`, `surrogate_pairs`' `worlds`), draw-major, and the
-    share of those picks that are the counterpart (`fidelity.COUNTERPARTS`)."""
-    models = {}
+    policy, on `draw_keys(key, draws)`, `surrogate_pairs`' `worlds`; or `models`, as
+    `style_models` gives them), draw-major, and the share of those picks that are the
+    counterpart (`fidelity.COUNTERPARTS`)."""
+    if models is None:
+        policies = [p for _, p in cells]
+        models = style_models(key, policies, draws, envs_per_style, steps, worlds)
     result = {}
     for (teammate, policy), (states, next_states, episodes) in cells.items():
-        if policy not in models:
-            models[policy] = [
-                team_models(k, policy, None, envs_per_style, steps, worlds)
-                for k in draw_keys(key, draws)
-            ]
         names = models[policy][0][0]
         final = np.concatenate(
             [
@@ -261,7 +274,7 @@ def measure(
         counterpart = fidelity.COUNTERPARTS[teammate]
         result[(teammate, policy)] = {
             "styles": names,
-            "draws": draws,
+            "draws": len(models[policy]),
             "beliefs": np.round(final, 4).tolist(),
             "identified": picked,
             "counterpart_share": float(np.mean([p == counterpart for p in picked])),
@@ -276,19 +289,24 @@ def ceiling(
     games=GAMES,
     envs_per_style=ENVS_PER_STYLE,
     steps=MODEL_STEPS,
+    models=None,
 ):
     """What team models of the real teammates themselves would do (the check's ceiling, and
     how far the styles are from it): per policy, each real teammate's model is fitted on
     `size` of its pairs from every other run of `games` episodes and identifies the runs it
     never saw (then the halves swap). {(teammate, policy): {"identified": picks among the
     real teammates, "factors": {model: mean log factor a held-out pair, nats}}}, the models
-    being the real teammates' own and the five styles' (`team_models` on `key`, of
-    `envs_per_style` x `steps`)."""
+    being the real teammates' own and the five styles' (the first draw of `models`, as
+    `style_models` gives them; by default `team_models` on `key`, of `envs_per_style` x
+    `steps`)."""
+    policies = list(dict.fromkeys(p for _, p in cells))
+    if models is None:
+        models = style_models(key, policies, 1, envs_per_style, steps)
     rng = np.random.default_rng(np.asarray(jax.random.key_data(key)).tolist())
     result = {}
-    for policy in dict.fromkeys(p for _, p in cells):
+    for policy in policies:
         mates = [t for t, p in cells if p == policy]
-        names, style_models = team_models(key, policy, None, envs_per_style, steps)
+        names, styled_models = models[policy][0]
         picks = {mate: [] for mate in mates}
         factors = {mate: [] for mate in mates}  # (pairs, real models + styles) a half
         run = {mate: runs(cells[(mate, policy)][2], games) for mate in mates}
@@ -304,7 +322,7 @@ def ceiling(
                 states, next_states, _ = cells[(mate, policy)]
                 test = (run[mate] >= 0) & (run[mate] % 2 != half)
                 own = np.asarray(_log_factors(models, states[test], next_states[test]))
-                styled = np.asarray(_log_factors(style_models, states[test], next_states[test]))
+                styled = np.asarray(_log_factors(styled_models, states[test], next_states[test]))
                 for r in np.unique(run[mate][test]):
                     in_run = run[mate][test] == r
                     picks[mate].append(mates[int(np.argmax(own[in_run].sum(axis=0)))])

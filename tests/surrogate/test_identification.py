@@ -217,8 +217,9 @@ def test_ceiling_identifies_each_run_with_models_that_never_saw_it():
         next_states = states.copy()
         next_states[:, task.TEAMMATE_XY_IN_STATE[0]] += drift
         cells[(mate, "scripted")] = (states, next_states, episodes)
-    result = identification.ceiling(cells, jax.random.key(0), 10_000, 3, ENVS, STEPS)
-    names, styled = identification.team_models(jax.random.key(0), "scripted", None, ENVS, STEPS)
+    models = identification.style_models(jax.random.key(0), ["scripted"], 1, ENVS, STEPS)
+    result = identification.ceiling(cells, jax.random.key(0), 10_000, 3, models=models)
+    names, styled = models["scripted"][0]
     run = identification.runs(episodes, 3)
     for mate in ("base", "helios"):
         row = result[(mate, "scripted")]
