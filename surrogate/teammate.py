@@ -4,6 +4,7 @@ With the ball it shoots, passes or dribbles; without it, it intercepts a loose b
 reach first, or takes up its support position relative to the ball.
 """
 
+import jax
 import jax.numpy as jnp
 
 from otlpp_jax import task
@@ -77,13 +78,13 @@ def teammate_command(state, style, intercept_points, reach_cycles, shot):
     defenders = jnp.array(OPPONENTS)
     defence = (opponents, state.vel[defenders], state.body[defenders])
     dribbler = (me, state.vel[TEAMMATE], state.body[TEAMMATE])
-    short_target, short_safe = controllers.dribble_target(
-        dribbler, ball, defence, style.dribble_distance, style.dribble_angle, style.dribble_safety
-    )
-    # agent2d's SelfPass: the ball kicked far ahead into space no defender reaches first.
-    long_target, long_safe = controllers.dribble_target(
-        dribbler, ball, defence, style.self_pass_distance, style.dribble_angle, style.dribble_safety
-    )
+    # A dribble, and agent2d's SelfPass: the ball kicked far ahead into space no defender
+    # reaches first (one search over both distances).
+    (short_target, long_target), (short_safe, long_safe) = jax.vmap(
+        lambda distance: controllers.dribble_target(
+            dribbler, ball, defence, distance, style.dribble_angle, style.dribble_safety
+        )
+    )(jnp.stack([style.dribble_distance, style.self_pass_distance]))
     runs = long_safe & (
         ~short_safe | (controllers.field_value(long_target) > controllers.field_value(short_target))
     )
