@@ -79,7 +79,11 @@ def agent_command(action, state, intercept_points, shot_target, params):
     dribbler = (me, state.vel[AGENT], state.body[AGENT])
     defence = (opponents, state.vel[defenders], state.body[defenders])
     goal = jnp.array(task.GOAL_CENTRE)
-    to_goal = physics.heading(goal - me)
+    # DRIBBLE_TO the goal dodges an opponent in its way (Body_Dribble2008's dodge).
+    dribble_to, avoid_kicks, avoid_angle = controllers.dodge_target(
+        me, state.body[AGENT], goal, opponents
+    )
+    to_target = physics.heading(dribble_to - me)
     short_target, short_safe = controllers.dribble_target(
         dribbler, ball, defence, params.short_dribble_distance, 0.0, params.dribble_safety
     )
@@ -96,19 +100,27 @@ def agent_command(action, state, intercept_points, shot_target, params):
                 ),
                 controllers.dribble_kick(ball, short_target),
             ),
-            controllers.close_dribble_kick(
-                me, state.vel[AGENT], ball, to_goal, params.long_dribble_ahead
+            jnp.where(
+                avoid_kicks,
+                controllers.avoid_kick(me, state.vel[AGENT], state.body[AGENT], ball, avoid_angle),
+                controllers.close_dribble_kick(
+                    me, state.vel[AGENT], ball, to_target, params.long_dribble_ahead
+                ),
             ),
             controllers.kick_velocity(ball, mate, PASS_END_SPEED),
         ]
     )
     # A dribbler runs after its dribble kick (agent2d's dribble intention) instead of kicking;
-    # DRIBBLE_TO (Body_Dribble2008) walks the ball to the goal at its feet, kicking only when
-    # its turn or dash toward the goal would leave the ball out of reach.
+    # DRIBBLE_TO (Body_Dribble2008) walks the ball to its target at its feet, kicking only
+    # when its turn or dash that way would leave the ball out of reach, or to avoid.
     running = (state.dribbling[0] > 0) & (action == A.SHORT_DRIBBLE)
-    goal_turn, goal_dash = controllers.go_to(me, state.vel[AGENT], state.body[AGENT], goal)
-    walks = (action == A.LONG_DRIBBLE) & controllers.keeps_ball(
-        me, state.vel[AGENT], state.body[AGENT], goal_dash, ball, state.ball_vel
+    dribble_turn, dribble_dash = controllers.go_to(me, state.vel[AGENT], state.body[AGENT], dribble_to)
+    walks = (
+        (action == A.LONG_DRIBBLE)
+        & ~avoid_kicks
+        & controllers.keeps_ball(
+            me, state.vel[AGENT], state.body[AGENT], dribble_dash, ball, state.ball_vel
+        )
     )
     is_kick = (action <= A.PASS) & ~running & ~walks
     kind = jnp.minimum(action, A.PASS)
@@ -140,6 +152,6 @@ def agent_command(action, state, intercept_points, shot_target, params):
     moves = (action >= A.GO_TO_BALL) | running | walks
     target = jnp.where(running, intercept_points[AGENT], targets[action])
     turn, dash = controllers.go_to(me, state.vel[AGENT], state.body[AGENT], target)
-    turn, dash = jnp.where(walks, goal_turn, turn), jnp.where(walks, goal_dash, dash)
+    turn, dash = jnp.where(walks, dribble_turn, turn), jnp.where(walks, dribble_dash, dash)
     dribbles = is_kick & (kind == A.SHORT_DRIBBLE) & ~holds
     return jnp.where(moves, turn, 0.0), jnp.where(moves, dash, 0.0), kick, is_kick, dribbles

@@ -6,6 +6,7 @@ built from rcssserver's three basic commands, the way agent2d's behaviours are.
 
 import functools
 
+import jax
 import jax.numpy as jnp
 
 from otlpp_jax import task
@@ -130,6 +131,154 @@ def close_dribble_kick(pos, vel, ball_pos, direction, ahead):
         position, velocity = position + velocity, velocity * physics.PLAYER_DECAY
     trap = position + physics.unit(direction) * ahead
     return (trap - ball_pos) / physics.travel(DRIBBLE_TO_DASHES + 1)
+
+
+# Body_Dribble2008's dodge (librcsc body_dribble2008.cpp, HFO's DRIBBLE_TO with 2 dashes).
+DODGE_CONSIDER_DISTANCE = min(physics.PLAYER_SPEED_MAX * DRIBBLE_TO_DASHES * 1.5, 10.0)
+DODGE_TARGET_DISTANCE = 6.0
+AVOID_RADIUS = 4.4
+AVOID_OPPONENT_DISTANCE = 5.0
+AVOID_WATCH_DISTANCE = 20.0
+AVOID_KICK_DISTANCE = 2.0
+# getAvoidAngle's search: the target direction, then +-36, +-72, ... degrees, alternating
+# from the side of the dribbler's y (10 divisions).
+AVOID_TURNS = jnp.deg2rad(36.0 * ((jnp.arange(1, 10) + 1) // 2))
+AVOID_SIGNS = jnp.where(jnp.arange(1, 10) % 2 == 1, 1.0, -1.0)
+# The least crowded point's grid: offsets of up to 8 m (x from the first that is not behind
+# x = 30 by more than 8 m), every metre.
+CONGESTION_OFFSETS = jnp.arange(17.0)
+
+
+def _angle_off(angle, reference):
+    """|angle - reference| in [0, pi]."""
+    return jnp.abs(physics.wrap_angle(angle - reference))
+
+
+def _clear_of(sub_target, pos, angle, opponents, angle_margin, space):
+    """No opponent within AVOID_WATCH_DISTANCE is both nearer than AVOID_OPPONENT_DISTANCE
+    and within `angle_margin` (radians, or one per opponent) of `angle`, or within `space`
+    metres of `sub_target`."""
+    offset = opponents - pos
+    distance = physics.norm(offset)
+    watched = distance <= AVOID_WATCH_DISTANCE
+    toward = (distance < AVOID_OPPONENT_DISTANCE) & (
+        _angle_off(physics.heading(offset), angle) < angle_margin
+    )
+    crowded = physics.norm(opponents - sub_target) < space
+    return ~jnp.any(watched & (toward | crowded))
+
+
+def dodges(pos, target, opponents):
+    """Body_Dribble2008::isDodgeSituation: an opponent 0.6 m to two dashes away within 20
+    degrees of `target`'s direction, nearer than 1 m, nearer than 1.5 m within 120 degrees,
+    or within DODGE_CONSIDER_DISTANCE and 60 degrees (more when it is over 3 m away)."""
+    target_angle = physics.heading(target - pos)
+    offset = opponents - pos
+    distance = physics.norm(offset)
+    off = jnp.rad2deg(_angle_off(physics.heading(offset), target_angle))
+    in_sector = (distance >= 0.6) & (distance <= 2 * REAL_SPEED_MAX) & (off <= 20.0)
+    buffer = jnp.where(
+        (distance < DODGE_CONSIDER_DISTANCE) & (distance > 3.0), 30.0 / distance, 0.0
+    )
+    obstacle = (
+        (distance < 1.0)
+        | ((distance < 1.5) & (off < 120.0))
+        | ((distance < DODGE_CONSIDER_DISTANCE) & (off < 60.0 + buffer))
+    )
+    return jnp.any(in_sector | obstacle)
+
+
+def avoid_angle(pos, body, target_angle, opponents):
+    """Body_Dribble2008::getAvoidAngle: with an opponent within 3 m, the body's line (ahead,
+    then behind) if it is clear; else the first clear direction of AVOID_TURNS around
+    `target_angle` that neither leaves the pitch nor goes back (before x = 30); else toward
+    the least crowded point of an 8 m grid around the dribbler."""
+    distance = physics.norm(opponents - pos)
+    body_lines = body + jnp.array([0.0, jnp.pi])
+    body_subs = pos + AVOID_RADIUS * physics.unit(body_lines)
+    body_in = (jnp.abs(body_subs[:, 0]) <= task.PITCH_HALF_LENGTH - 1.8) & (
+        jnp.abs(body_subs[:, 1]) <= task.PITCH_HALF_WIDTH - 1.8
+    )
+    body_clear = jax.vmap(
+        lambda sub, angle: _clear_of(sub, pos, angle, opponents, jnp.deg2rad(30.0), 3.0)
+    )(body_subs, body_lines)
+    body_ok = (jnp.min(distance) < 3.0) & body_in & body_clear
+
+    side = jnp.where(pos[1] < 0.0, -1.0, 1.0)
+    angles = target_angle + side * AVOID_SIGNS * AVOID_TURNS
+    subs = pos + AVOID_RADIUS * physics.unit(angles)
+    edge = task.KICKABLE_AREA + 0.2
+    in_pitch = (jnp.abs(subs[:, 0]) <= task.PITCH_HALF_LENGTH - edge) & (
+        jnp.abs(subs[:, 1]) <= task.PITCH_HALF_WIDTH - edge
+    )
+    back = (subs[:, 0] < 30.0) & (subs[:, 0] < pos[0] - 2.0)
+    margin = jnp.deg2rad(60.0 + jnp.minimum(120.0, 5.8 / jnp.maximum(distance, 1e-3)))
+    clear = jax.vmap(
+        lambda sub, angle: _clear_of(sub, pos, angle, opponents, margin, AVOID_RADIUS)
+    )(subs, angles)
+    ok = in_pitch & ~back & clear
+
+    x_start = jnp.clip(30.0 - pos[0], -8.0, 0.0)
+    xs = x_start + CONGESTION_OFFSETS
+    ys = CONGESTION_OFFSETS - 8.0
+    grid = pos + jnp.stack(jnp.meshgrid(xs, ys, indexing="ij"), axis=-1).reshape(-1, 2)
+    valid = (
+        (jnp.repeat(xs, len(ys)) < 8.5)
+        & (jnp.abs(grid[:, 0]) <= task.PITCH_HALF_LENGTH - 2.0)
+        & (jnp.abs(grid[:, 1]) <= task.PITCH_HALF_WIDTH - 2.0)
+    )
+    squared = jnp.sum((grid[:, None] - opponents[None]) ** 2, axis=-1)
+    crowding = jnp.sum(jnp.where(squared <= 15.0**2, 1.0 / squared, 0.0), axis=1)
+    least = grid[jnp.argmin(jnp.where(valid, crowding, jnp.inf))]
+    fallback = physics.heading(least - pos)
+    return jnp.select(
+        [body_ok[0], body_ok[1], jnp.any(ok)],
+        [body_lines[0], body_lines[1], angles[jnp.argmax(ok)]],
+        fallback,
+    )
+
+
+def dodge_target(pos, body, target, opponents):
+    """(where DRIBBLE_TO dribbles this cycle, whether it kicks the ball away at once, the
+    avoid direction), Body_Dribble2008::doDodge: with an opponent in the way (`dodges`), a
+    point DODGE_TARGET_DISTANCE along `avoid_angle`, shortened to stay 1 m inside the pitch,
+    and an avoid kick (`avoid_kick`) when an opponent within the kickable area + 0.3 m is
+    less than 90 degrees off that direction; else `target` itself."""
+    angle = avoid_angle(pos, body, physics.heading(target - pos), opponents)
+    offset = DODGE_TARGET_DISTANCE * physics.unit(angle)
+    # Shortened for x, then (as agent2d does, from the first shortening) for y.
+    over_x = jnp.abs(pos[0] + offset[0]) - (task.PITCH_HALF_LENGTH - 1.0)
+    rate = jnp.where(over_x > 0.0, 1.0 - over_x / jnp.maximum(jnp.abs(offset[0]), 1e-6), 1.0)
+    over_y = jnp.abs(pos[1] + rate * offset[1]) - (task.PITCH_HALF_WIDTH - 1.0)
+    rate = jnp.where(over_y > 0.0, 1.0 - over_y / jnp.maximum(jnp.abs(offset[1]), 1e-6), rate)
+    dodge = dodges(pos, target, opponents)
+    relative = opponents - pos
+    emergency = jnp.any(
+        (physics.norm(relative) < task.KICKABLE_AREA + 0.3)
+        & (_angle_off(physics.heading(relative), angle) <= jnp.pi / 2)
+    )
+    return jnp.where(dodge, pos + offset * rate, target), dodge & emergency, angle
+
+
+def avoid_kick(pos, vel, body, ball_pos, angle):
+    """Body_Dribble2008::doAvoidKick: the ball toward the point AVOID_KICK_DISTANCE along
+    `angle` at 0.7 m/cycle when the dribbler dashes that way next, 0.5 after one turn, 0.3
+    after more."""
+    spot = pos + AVOID_KICK_DISTANCE * physics.unit(angle)
+    coast = vel / (1.0 - physics.PLAYER_DECAY)
+    off = _angle_off(physics.heading(spot - (pos + coast)), body)
+    margin = jnp.maximum(
+        jnp.deg2rad(12.0), jnp.arctan2(task.KICKABLE_AREA * 0.8, AVOID_KICK_DISTANCE)
+    )
+    turnable = physics.MAX_MOMENT / (
+        1.0 + physics.INERTIA_MOMENT * physics.norm(vel) * physics.PLAYER_DECAY
+    )
+    speed = jnp.select(
+        [(off < margin) | (off > jnp.pi - margin), (off < turnable) | (off > jnp.pi - turnable)],
+        [0.7, 0.5],
+        0.3,
+    )
+    return physics.unit(physics.heading(spot - ball_pos)) * speed
 
 
 def keeps_ball(pos, vel, body, dash, ball_pos, ball_vel):

@@ -179,3 +179,121 @@ def dribble_is_safe(ball, trap, dribbler, opponents):
         if n_turn + n_dash + (1 if n_turn else 0) - bonus <= dribble_step:
             return False
     return True
+
+
+def _degrees_to(vector):
+    return math.degrees(math.atan2(vector[1], vector[0]))
+
+
+def _angle_diff(a, b):
+    """|AngleDeg(a) - AngleDeg(b)| in degrees, [0, 180]."""
+    return abs((a - b + 180.0) % 360.0 - 180.0)
+
+
+def _polar(radius, degrees):
+    return np.array(
+        [radius * math.cos(math.radians(degrees)), radius * math.sin(math.radians(degrees))]
+    )
+
+
+def is_dodge_situation(pos, target, opponents, dash_count=2):
+    """Body_Dribble2008::isDodgeSituation, opponents seen this cycle."""
+    target_angle = _degrees_to(np.subtract(target, pos))
+    consider = min(1.05 * dash_count * 1.5, 10.0)
+    for opp in sorted(opponents, key=lambda o: math.dist(o, pos)):
+        rel = np.subtract(opp, pos)
+        dist = math.hypot(*rel)
+        diff = _angle_diff(_degrees_to(rel), target_angle)
+        # Sector2D(pos, 0.6, min(4, dash_count) * realSpeedMax, target -+ 20)
+        if 0.6 <= dist <= min(4, dash_count) * REAL_SPEED_MAX and diff <= 20.0:
+            return True
+        buf = 30.0 / dist if 3.0 < dist < consider else 0.0
+        if dist < 1.0 or (dist < 1.5 and diff < 120.0) or (dist < consider and diff < 60.0 + buf):
+            return True
+    return False
+
+
+def avoid_angle(pos, body, target_angle, opponents):
+    """Body_Dribble2008::getAvoidAngle, opponents seen this cycle: (degrees, which rule gave
+    it: "body", "search" or "congestion")."""
+    opps = sorted(opponents, key=lambda o: math.dist(o, pos))
+    dists = [math.dist(o, pos) for o in opps]
+    angles = [_degrees_to(np.subtract(o, pos)) for o in opps]
+    if dists[0] < 3.0:
+        angle = body
+        for _ in range(2):
+            sub = np.asarray(pos) + _polar(4.4, angle)
+            if abs(sub[0]) <= 52.5 - 1.8 and abs(sub[1]) <= 34.0 - 1.8:
+                success = True
+                for opp, dist, opp_angle in zip(opps, dists, angles, strict=True):
+                    if dist > 20.0:
+                        break
+                    if (dist < 5.0 and _angle_diff(opp_angle, angle) < 30.0) or math.dist(
+                        sub, opp
+                    ) ** 2 < 9.0:
+                        success = False
+                        break
+                if success:
+                    return angle, "body"
+            angle -= 180.0
+    sign = -1.0 if pos[1] < 0.0 else 1.0
+    for i in range(1, 10):
+        angle = target_angle + sign * 36.0 * ((i + 1) // 2)
+        sign *= -1.0
+        sub = np.asarray(pos) + _polar(4.4, angle)
+        if abs(sub[0]) > 52.5 - KICKABLE_AREA - 0.2 or abs(sub[1]) > 34.0 - KICKABLE_AREA - 0.2:
+            continue
+        if sub[0] < 30.0 and sub[0] < pos[0] - 2.0:
+            continue
+        success = True
+        for opp, dist, opp_angle in zip(opps, dists, angles, strict=True):
+            if dist > 20.0:
+                break
+            add = min(180.0 - 60.0, 5.8 / dist)
+            if (dist < 5.0 and _angle_diff(opp_angle, angle) < 60.0 + add) or math.dist(
+                sub, opp
+            ) ** 2 < 4.4**2:
+                success = False
+                break
+        if success:
+            return angle, "search"
+    best_score, best = 10000.0, np.asarray(pos, float)
+    x_i = min(max(30.0 - pos[0], -8.0), 0.0)
+    while x_i < 8.5:
+        y_i = -8.0
+        while y_i < 8.5:
+            cand = np.asarray(pos) + [x_i, y_i]
+            if abs(cand[0]) <= 52.5 - 2.0 and abs(cand[1]) <= 34.0 - 2.0:
+                score = sum(
+                    1.0 / math.dist(o, cand) ** 2 for o in opps if math.dist(o, cand) ** 2 <= 225.0
+                )
+                if score < best_score:
+                    best_score, best = score, cand
+            y_i += 1.0
+        x_i += 1.0
+    return _degrees_to(best - np.asarray(pos)), "congestion"
+
+
+def dodge_target(pos, body, target, opponents):
+    """Body_Dribble2008::doDodge's new target (or `target` when it does not dodge) and
+    whether it kicks the ball away at once (doAvoidKick)."""
+    if not is_dodge_situation(pos, target, opponents):
+        return np.asarray(target, float), False
+    angle, _ = avoid_angle(pos, body, _degrees_to(np.subtract(target, pos)), opponents)
+    rel = _polar(6.0, angle)
+    new = np.asarray(pos) + rel
+    if abs(new[0]) > 52.5 - 1.0:
+        new = np.asarray(pos) + _polar(6.0 * (1.0 - (abs(new[0]) - 51.5) / abs(rel[0])), angle)
+    if abs(new[1]) > 34.0 - 1.0:
+        new = np.asarray(pos) + _polar(6.0 * (1.0 - (abs(new[1]) - 33.0) / abs(rel[1])), angle)
+    emergency = False
+    for opp in sorted(opponents, key=lambda o: math.dist(o, pos)):
+        dist = math.dist(opp, pos)
+        if dist > 3.0:
+            break
+        if _angle_diff(_degrees_to(np.subtract(opp, pos)), angle) > 90.0:
+            continue
+        if dist < KICKABLE_AREA + 0.3:
+            emergency = True
+            break
+    return new, emergency
