@@ -10,7 +10,7 @@ from flax import struct
 
 from otlpp_jax import task
 from surrogate import controllers, fitted, physics
-from surrogate.features import AGENT, OPPONENTS, TEAMMATE
+from surrogate.features import AGENT, GOALIE, OPPONENTS, TEAMMATE
 
 A = task.Action
 PASS_END_SPEED = 1.5  # HFO's PASS: agent2d's forced pass arrives at 1.5 m/cycle
@@ -62,9 +62,10 @@ def shoot_target(action, state, courses):
     return jnp.where(any_safe, best, memory), memory
 
 
-def agent_command(action, state, intercept_points, shot_target, params):
+def agent_command(action, state, intercept_points, intercept_cycles, shot_target, params):
     """(turn, dash, kick velocity, kicks, dribble kick) of the agent for a resolved `action`
-    (traced int); `shot_target` is where SHOOT kicks (`shoot_target`), `params`
+    (traced int); `intercept_points` and `intercept_cycles` every player's
+    (`controllers.intercepts`), `shot_target` where SHOOT kicks (`shoot_target`), `params`
     ActionParams."""
     pos, ball = state.pos, state.ball_pos
     me, mate = pos[AGENT], pos[TEAMMATE]
@@ -78,6 +79,19 @@ def agent_command(action, state, intercept_points, shot_target, params):
     defenders = jnp.array(OPPONENTS)
     dribbler = (me, state.vel[AGENT], state.body[AGENT])
     defence = (opponents, state.vel[defenders], state.body[defenders])
+    # With a defender at the ball next cycle, DRIBBLE_TO neither dashes nor kicks the ball
+    # ahead: its kick keeps the ball away from the defenders (reduced to Body_HoldBall's).
+    threatened = controllers.defence_threatens(
+        me,
+        ball + state.ball_vel,
+        *defence,
+        defenders == GOALIE,
+        intercept_cycles[defenders],
+        state.frozen > 0,  # a tackler stands frozen
+    )
+    hold = controllers.hold_kick(
+        me, state.vel[AGENT], state.body[AGENT], ball, state.ball_vel, opponents
+    )
     goal = jnp.array(task.GOAL_CENTRE)
     # DRIBBLE_TO the goal dodges an opponent in its way (Body_Dribble2008's dodge).
     dribble_to, avoid_kicks, avoid_angle = controllers.dodge_target(
@@ -95,14 +109,17 @@ def agent_command(action, state, intercept_points, shot_target, params):
             shot,
             jnp.where(
                 holds,
-                controllers.hold_kick(
-                    me, state.vel[AGENT], state.body[AGENT], ball, state.ball_vel, opponents
-                ),
+                hold,
                 controllers.dribble_kick(ball, short_target),
             ),
-            jnp.where(
-                avoid_kicks,
-                controllers.avoid_kick(me, state.vel[AGENT], state.body[AGENT], ball, avoid_angle),
+            jnp.select(
+                [avoid_kicks, threatened],
+                [
+                    controllers.avoid_kick(
+                        me, state.vel[AGENT], state.body[AGENT], ball, avoid_angle
+                    ),
+                    hold,
+                ],
                 controllers.close_dribble_kick(
                     me, state.vel[AGENT], ball, to_target, params.long_dribble_ahead
                 ),
@@ -114,10 +131,13 @@ def agent_command(action, state, intercept_points, shot_target, params):
     # DRIBBLE_TO (Body_Dribble2008) walks the ball to its target at its feet, kicking only
     # when its turn or dash that way would leave the ball out of reach, or to avoid.
     running = (state.dribbling[0] > 0) & (action == A.SHORT_DRIBBLE)
-    dribble_turn, dribble_dash = controllers.go_to(me, state.vel[AGENT], state.body[AGENT], dribble_to)
+    dribble_turn, dribble_dash = controllers.go_to(
+        me, state.vel[AGENT], state.body[AGENT], dribble_to
+    )
     walks = (
         (action == A.LONG_DRIBBLE)
         & ~avoid_kicks
+        & ~((dribble_dash > 0.0) & threatened)
         & controllers.keeps_ball(
             me, state.vel[AGENT], state.body[AGENT], dribble_dash, ball, state.ball_vel
         )

@@ -8,6 +8,7 @@ import functools
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from otlpp_jax import task
 from surrogate import physics, rules
@@ -109,10 +110,11 @@ def dribble_kick(ball_pos, target):
 
 
 DRIBBLE_TO_DASHES = 2  # HFO's DRIBBLE_TO is Body_Dribble(target, 1.0, max power, 2 dashes)
-# The dribbler dashes on while the ball stays this far inside its reach next cycle.
-# Body_Dribble2008's canKickAfterDash keeps 0.2 m plus a noise buffer; 0.15 is this
-# reduction's own (the fit did not search it).
-DRIBBLE_KEEP_MARGIN = 0.15
+# The dribbler dashes on while the ball stays this far inside its reach next cycle, and
+# half the noise more (Body_Dribble2008's canKickAfterDash).
+DRIBBLE_KEEP_MARGIN = 0.2
+# rcssserver's catchable area (ServerParam::catchableArea).
+CATCHABLE_AREA = float(np.hypot(0.5, 1.2))
 
 
 def _dashed_velocity(vel, heading, power):
@@ -282,11 +284,57 @@ def avoid_kick(pos, vel, body, ball_pos, angle):
 
 
 def keeps_ball(pos, vel, body, dash, ball_pos, ball_vel):
-    """Body_Dribble2008's doTurn and canKickAfterDash, reduced: this cycle's `dash` (0 for a
-    turn) leaves the ball within reach next cycle, so the dribbler moves instead of kicking."""
+    """Body_Dribble2008's doTurn and canKickAfterDash, without the defenders
+    (`defence_threatens`): this cycle's `dash` (0 for a turn) leaves the ball within reach
+    next cycle, by 0.2 m and the noise's half, clear of the body and the lines by 0.2 m,
+    and for a dash less than 150 degrees off it, so the dribbler moves instead of kicking."""
     velocity = _dashed_velocity(vel, body, dash)
-    gap = physics.norm(ball_pos + ball_vel - (pos + velocity))
-    return gap < task.KICKABLE_AREA - DRIBBLE_KEEP_MARGIN
+    mine, ball_next = pos + velocity, ball_pos + ball_vel
+    gap = physics.norm(ball_next - mine)
+    noise = 0.5 * (
+        physics.norm(velocity) * physics.PLAYER_RAND + physics.norm(ball_vel) * physics.BALL_RAND
+    )
+    accel_angle = jnp.where(dash < 0.0, body + jnp.pi, body)
+    ahead = _angle_off(physics.heading(ball_next - mine), accel_angle) < jnp.deg2rad(150.0)
+    on_pitch = (jnp.abs(ball_next[0]) <= task.PITCH_HALF_LENGTH - 0.2) & (
+        jnp.abs(ball_next[1]) <= task.PITCH_HALF_WIDTH - 0.2
+    )
+    return (
+        (gap < task.KICKABLE_AREA - noise - DRIBBLE_KEEP_MARGIN)
+        & (gap - noise > task.PLAYER_SIZE + task.BALL_SIZE)
+        & ((dash == 0.0) | ahead)
+        & on_pitch
+    )
+
+
+def defence_threatens(pos, ball_next, opp_pos, opp_vel, opp_body, goalie, cycles, tackling):
+    """canKickAfterDash's defender checks, for the ball's next position `ball_next`: one
+    reaches the ball within a cycle, or one
+    within 8 m, not mid-tackle, could tackle `ball_next` with a chance over 0.6, or reach
+    it within one dash (its control area: the catchable area for the goalie with both in
+    the penalty area)."""
+    opp_next = opp_pos + opp_vel
+    offset = ball_next - opp_next
+    cos, sin = jnp.cos(opp_body), jnp.sin(opp_body)
+    ahead = offset[..., 0] * cos + offset[..., 1] * sin  # the ball in each defender's axes
+    side = -offset[..., 0] * sin + offset[..., 1] * cos
+    tackles = physics.tackle_probability(opp_next, opp_body, ball_next, physics.TACKLE_EXPONENT)
+    tackles = tackles > 0.6
+    in_box = rules.in_penalty_area(opp_pos) & rules.in_penalty_area(ball_next)
+    control = jnp.where(goalie & in_box, CATCHABLE_AREA, task.KICKABLE_AREA) + 0.1
+    accel = physics.MAX_POWER * physics.DASH_POWER_RATE
+    reaches = (jnp.abs(side) < control) & (
+        (jnp.abs(ahead) < accel)
+        | (jnp.hypot(ahead + accel, side) < control)
+        | (jnp.hypot(ahead - accel, side) < control)
+    )
+    closes = (
+        (jnp.abs(side) < physics.TACKLE_WIDTH)
+        & (ahead > 0.0)
+        & (ahead - accel < physics.TACKLE_DIST + 0.1)
+    )
+    near = (physics.norm(opp_pos - pos) <= 8.0) & ~tackling
+    return jnp.any(cycles <= 1) | jnp.any(near & (tackles | reaches | closes))
 
 
 def _fastest_along(direction, ball_vel, max_accel):

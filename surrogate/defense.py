@@ -33,11 +33,6 @@ SHOT_MIN_SPEED = 1.0  # m/cycle toward the goal line, and crossing it within the
 SHOT_POST_MARGIN = 1.0
 # How far each defender (goalie, defender) reaches for the ball: catch area, kickable area.
 REACH_RADII = jnp.array([rules.GOALIE_CATCH_AREA, task.KICKABLE_AREA])
-# rcssserver's tackle (Player::tackle, protocol >= 12): the ball must lie in front of the body
-# (tackle_back_dist 0), and fails with probability (x / 2)^e + (|y| / 1.25)^e in body axes.
-TACKLE_DIST = 2.0
-TACKLE_WIDTH = 1.25
-TACKLE_EXPONENT = 6.0
 FOUL_EXPONENT = 10.0  # a foul tackle, on a ball an attacker can kick (HFO never calls fouls)
 TACKLE_POWER = 100.0 * 0.027  # max_tackle_power * tackle_power_rate, m/cycle
 TACKLE_CYCLES = 10  # a tackler stands frozen this long, unless its foul tackle succeeded
@@ -187,18 +182,6 @@ def defender_command(state, params, intercept_points, reach_cycles):
     return controllers.go_to(me, state.vel[DEFENDER], state.body[DEFENDER], target)
 
 
-def tackle_probability(pos, body, ball, exponent):
-    """rcssserver's tackle success probability for players at `pos` facing `body` (radians)."""
-    offset = ball - pos
-    cos, sin = jnp.cos(body), jnp.sin(body)
-    ahead = offset[..., 0] * cos + offset[..., 1] * sin
-    side = -offset[..., 0] * sin + offset[..., 1] * cos
-    fail = (jnp.maximum(ahead, 0.0) / TACKLE_DIST) ** exponent + (
-        jnp.abs(side) / TACKLE_WIDTH
-    ) ** exponent
-    return jnp.where(ahead > 0.0, jnp.clip(1.0 - fail, 0.0, 1.0), 0.0)
-
-
 def _clip_to_pitch(start, end):
     """The point where the segment start -> end leaves the whole pitch, or `end` inside it."""
     bounds = jnp.array([task.PITCH_HALF_LENGTH, task.PITCH_HALF_WIDTH])
@@ -275,7 +258,9 @@ def tackles(key, state, reach_cycles):
     attackers = state.pos[jnp.array([AGENT, TEAMMATE])]
     attacker_kicks = jnp.any(physics.norm(attackers - ball) <= task.KICKABLE_AREA)
     foul = attacker_kicks & ~rules.in_penalty_area(ball)
-    chance = tackle_probability(pos, body, ball, jnp.where(foul, FOUL_EXPONENT, TACKLE_EXPONENT))
+    chance = physics.tackle_probability(
+        pos, body, ball, jnp.where(foul, FOUL_EXPONENT, physics.TACKLE_EXPONENT)
+    )
     attackers_reach = jnp.minimum(reach_cycles[AGENT], reach_cycles[TEAMMATE])
     outrun = jnp.all(attackers_reach < reach_cycles[defenders] - 3)
     out_of_reach = physics.norm(pos - ball) > REACH_RADII

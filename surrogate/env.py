@@ -110,7 +110,7 @@ def _simulate_cycle(key, state, agent_action, params):
     )
     shot = controllers.best_course(*courses)
     shot_target, shot_memory = actions.shoot_target(agent_action, state, courses)
-    agent = actions.agent_command(agent_action, state, points, shot_target, params.agent)
+    agent = actions.agent_command(agent_action, state, points, cycles, shot_target, params.agent)
     mate = teammate.teammate_command(state, params.style, points, cycles, shot)
     goalie = defense.goalie_command(state, params.defense, points, cycles)
     defender = defense.defender_command(state, params.defense, points, cycles)

@@ -206,3 +206,22 @@ def move(key, command, pos, vel, body, stamina, ball_pos, ball_vel):
 def kick_speed_to_reach(distance, end_speed):
     """Initial ball speed that covers `distance` and still moves at `end_speed` on arrival."""
     return jnp.minimum(distance * (1.0 - BALL_DECAY) + end_speed, BALL_SPEED_MAX)
+
+
+# rcssserver's tackle (Player::tackle, protocol >= 12): the ball must lie in front of the body
+# (tackle_back_dist 0), and fails with probability (x / 2)^e + (|y| / 1.25)^e in body axes.
+TACKLE_DIST = 2.0
+TACKLE_WIDTH = 1.25
+TACKLE_EXPONENT = 6.0
+
+
+def tackle_probability(pos, body, ball, exponent):
+    """rcssserver's tackle success probability for players at `pos` facing `body` (radians)."""
+    offset = ball - pos
+    cos, sin = jnp.cos(body), jnp.sin(body)
+    ahead = offset[..., 0] * cos + offset[..., 1] * sin
+    side = -offset[..., 0] * sin + offset[..., 1] * cos
+    fail = (jnp.maximum(ahead, 0.0) / TACKLE_DIST) ** exponent + (
+        jnp.abs(side) / TACKLE_WIDTH
+    ) ** exponent
+    return jnp.where(ahead > 0.0, jnp.clip(1.0 - fail, 0.0, 1.0), 0.0)

@@ -168,7 +168,10 @@ def test_hfo_dribble_holds_the_ball_when_every_dribble_is_unsafe(sim):
     state = sim.make_state(ball, pos=positions)
     points = jnp.tile(jnp.asarray(ball), (4, 1))
     shot_target = jnp.array([52.5, 0.0])
-    out = actions.agent_command(A.SHORT_DRIBBLE, state, points, shot_target, actions.ActionParams())
+    reach = jnp.array([0, 20, 20, 20], jnp.int32)
+    out = actions.agent_command(
+        A.SHORT_DRIBBLE, state, points, reach, shot_target, actions.ActionParams()
+    )
     assert bool(out[3]) and not bool(out[4])  # a kick, but not a dribble kick (no run after)
     parked = jnp.asarray(ball) + out[2]  # where the kick wants the ball next cycle
     assert float(parked[0]) < positions[0][0]  # behind the agent, away from the defence

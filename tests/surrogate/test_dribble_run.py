@@ -17,6 +17,7 @@ BALL = (20.0, 0.0)
 POSITIONS = ((19.4, 0.0), (5.0, 30.0), (52.0, 0.0), (45.0, 30.0))
 MATE_POSITIONS = ((5.0, 30.0), (19.4, 0.0), (52.0, 0.0), (45.0, 30.0))
 SHOT = (jnp.array([52.5, 0.0]), jnp.float32(-5.0))  # no safe shot: the dribble does not shoot
+REACH = jnp.array([0, 20, 20, 20], jnp.int32)  # intercept cycles: the defenders far from the ball
 
 
 def _state(sim, positions, dribbling):
@@ -27,9 +28,13 @@ def _state(sim, positions, dribbling):
 def test_the_agent_kicks_then_runs_after_the_ball(sim):
     points = jnp.tile(jnp.asarray(BALL), (4, 1))
     params, action = actions.ActionParams(), A.SHORT_DRIBBLE
-    fresh = actions.agent_command(action, _state(sim, POSITIONS, (0, 0)), points, SHOT[0], params)
+    fresh = actions.agent_command(
+        action, _state(sim, POSITIONS, (0, 0)), points, REACH, SHOT[0], params
+    )
     assert bool(fresh[3]) and bool(fresh[4])  # kicks, and it is a dribble kick
-    running = actions.agent_command(action, _state(sim, POSITIONS, (2, 0)), points, SHOT[0], params)
+    running = actions.agent_command(
+        action, _state(sim, POSITIONS, (2, 0)), points, REACH, SHOT[0], params
+    )
     assert not bool(running[3]) and not bool(running[4])  # no kick while it runs
     assert float(running[1]) > 0.0  # it dashes after the ball instead
 
@@ -63,26 +68,64 @@ def test_hfo_dribble_dribbles_even_with_a_safe_shot(sim):
     points = jnp.tile(jnp.asarray(ball), (4, 1))
     safe_shot = jnp.array([52.5, 3.0])
     params = actions.ActionParams()
-    dribble = actions.agent_command(A.SHORT_DRIBBLE, state, points, safe_shot, params)
+    dribble = actions.agent_command(A.SHORT_DRIBBLE, state, points, REACH, safe_shot, params)
     assert bool(dribble[4]) and float(jnp.linalg.norm(dribble[2])) < 1.5
-    shoot = actions.agent_command(A.SHOOT, state, points, safe_shot, params)
+    shoot = actions.agent_command(A.SHOOT, state, points, REACH, safe_shot, params)
     assert bool(shoot[3]) and not bool(shoot[4])  # a kick (or its parking kick), no dribble
 
 
 def test_dribble_to_dashes_while_the_ball_stays_at_its_feet_and_kicks_when_it_would_not(sim):
-    """Body_Dribble2008's canKickAfterDash: the ball 0.6 m ahead stays within reach after a
-    dash, so DRIBBLE_TO dashes; 0.9 m to the side of a player running at it, it would not."""
+    """Body_Dribble2008's canKickAfterDash: the ball 1.05 m ahead stays within reach, and
+    clear of the body, after a dash, so DRIBBLE_TO dashes; 0.6 m ahead the dash would run
+    into it, and 0.9 m to the side of a player running at it, it would be out of reach."""
     points = jnp.tile(jnp.asarray(BALL), (4, 1))
     params = actions.ActionParams()
+    state = _state(sim, POSITIONS, (0, 0))
     ahead = actions.agent_command(
-        A.LONG_DRIBBLE, _state(sim, POSITIONS, (0, 0)), points, SHOT[0], params
+        A.LONG_DRIBBLE,
+        state.replace(ball_pos=jnp.array([20.45, 0.0])),
+        points,
+        REACH,
+        SHOT[0],
+        params,
     )
     assert not bool(ahead[3]) and float(ahead[1]) > 0.0
+    close = actions.agent_command(A.LONG_DRIBBLE, state, points, REACH, SHOT[0], params)
+    assert bool(close[3])
     aside = _state(sim, POSITIONS, (0, 0)).replace(
         ball_pos=jnp.array([19.4, 0.9]), vel=jnp.zeros((4, 2)).at[AGENT].set(jnp.array([0.5, 0.0]))
     )
-    kicked = actions.agent_command(A.LONG_DRIBBLE, aside, points, SHOT[0], params)
+    kicked = actions.agent_command(A.LONG_DRIBBLE, aside, points, REACH, SHOT[0], params)
     assert bool(kicked[3]) and not bool(kicked[4])  # a kick, and no run counted down after it
+
+
+def test_a_defender_threatens_the_ball_as_can_kick_after_dash_says():
+    """canKickAfterDash's defender checks (`controllers.defence_threatens`), which keep
+    DRIBBLE_TO from dashing: a defender that could tackle the ball next cycle, reach it in
+    one dash, or reaches it within a cycle; a defender mid-tackle or 8 m away does not."""
+    me, ball_next = jnp.array([19.4, 0.0]), jnp.array([20.45, 0.0])
+
+    def threatens(defender, body, cycles=9, tackling=False):
+        return bool(
+            controllers.defence_threatens(
+                me,
+                ball_next,
+                jnp.array([[45.0, 30.0], defender]),
+                jnp.zeros((2, 2)),
+                jnp.array([0.0, body]),
+                jnp.array([True, False]),
+                jnp.array([20, cycles]),
+                jnp.array([False, tackling]),
+            )
+        )
+
+    facing_ball = jnp.pi
+    assert not threatens(jnp.array([29.5, 0.0]), facing_ball)  # 10 m away
+    assert threatens(jnp.array([21.95, 0.0]), facing_ball)  # tackles with a chance of .82
+    assert not threatens(jnp.array([21.95, 0.0]), facing_ball, tackling=True)
+    assert threatens(jnp.array([21.95, 0.0]), 0.0)  # its back turned: one dash reaches
+    assert not threatens(jnp.array([22.95, 3.0]), facing_ball)
+    assert threatens(jnp.array([22.95, 3.0]), facing_ball, cycles=1)
 
 
 @pytest.mark.parametrize("ahead", [0.3, 0.525, 0.9])

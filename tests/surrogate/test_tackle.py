@@ -25,14 +25,14 @@ def _rcssserver_probability(pos, body, ball, exponent):
     return max(0.0, 1.0 - fail)
 
 
-@pytest.mark.parametrize("exponent", [defense.TACKLE_EXPONENT, defense.FOUL_EXPONENT])
+@pytest.mark.parametrize("exponent", [physics.TACKLE_EXPONENT, defense.FOUL_EXPONENT])
 def test_tackle_probability_is_rcssservers(exponent):
     rng = np.random.default_rng(0)
     pos = rng.uniform(-3.0, 3.0, (64, 2))
     body = rng.uniform(-math.pi, math.pi, 64)
     ball = np.zeros(2)
     got = np.asarray(
-        defense.tackle_probability(jnp.asarray(pos), jnp.asarray(body), ball, exponent)
+        physics.tackle_probability(jnp.asarray(pos), jnp.asarray(body), ball, exponent)
     )
     want = [_rcssserver_probability(p, b, ball, exponent) for p, b in zip(pos, body, strict=True)]
     np.testing.assert_allclose(got, want, atol=1e-5)
