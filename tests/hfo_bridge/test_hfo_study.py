@@ -15,6 +15,7 @@ from hfo_fakes import recorded_trial, replay_connect, untrained_library
 
 from hfo_bridge import agents, launcher, study, validate
 from otlpp_jax import beliefs, checkpoint, cli, dqn, library, task
+from surrogate import fidelity
 
 ENTRIES = ("agent2d", "helios", "aut")
 
@@ -197,7 +198,9 @@ def test_report_and_figure_from_the_study(whole, tmp_path):
     config = study.study_config(whole)
     rows = json.loads((Path(whole["out"]) / "metrics.json").read_text())
     assert len(rows) == 5 * config.num_snapshots
-    assert "| base | OTLPP | 1.00 | 1.00 | 1.00 | 0.40 | 0.47 |" in text  # one seed: no ±
+    # One seed: no ±. The scripted rule's column is the committed real reference's.
+    rule = fidelity.load_reference()["cells"]["base"]["scripted"]["goal"]
+    assert f"| base | OTLPP | 1.00 | 1.00 | 1.00 | 0.40 | {rule:.2f} |" in text
     assert "| base | from scratch |" in text
     assert re.search(r"\| base \| kept \| OTLPP \| (agent2d|helios|aut) 1 \|", text)
     assert text.index("| base | kept | PLASTIC-Policy |") < text.index("| base | kept | OTLPP |")
@@ -211,7 +214,7 @@ def test_report_and_figure_from_the_study(whole, tmp_path):
     # The jump-start column is the first snapshot after learning began, not snapshot 0.
     marked = [{**r, "goal_fraction": {0: 0.0, 1: 0.5}.get(r["snapshot"], 1.0)} for r in rows]
     marked_text = study.report({**whole, "command": "otlpp reproduce-hfo (test)"}, marked)
-    assert "| base | OTLPP | 1.00 | 1.00 | 0.50 | 0.40 | 0.47 |" in marked_text
+    assert f"| base | OTLPP | 1.00 | 1.00 | 0.50 | 0.40 | {rule:.2f} |" in marked_text
     assert f"first after learning began (episode {config.snapshot_every}" in marked_text
 
 

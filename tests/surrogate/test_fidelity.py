@@ -24,19 +24,20 @@ EPISODES = 400  # surrogate episodes a cell: a standard error of at most 0.025 a
 # Cells the surrogate misses today (issue 13 open; docs/fidelity.md has the figures). Strict:
 # a cell that starts meeting its targets fails here until it is taken off this list.
 KNOWN_MISSES = {  # surrogate vs real
-    ("base", "noop"): "captured .47/.56, oot .14/.07",
-    ("base", "scripted"): "goal .40/.47, oob .24/.11",
-    ("base", "passer"): "goal .33/.42, oob .18/.12",
-    ("base", "chaser"): "goal .31/.21",
-    ("base", "dribbler"): "goal .02/.10, captured .68/.51, oob .30/.36; 109 cycles/130",
-    ("base", "long_dribbler"): "captured .78/.50, oob .19/.47; 93 cycles/146",
-    ("helios", "noop"): "captured .21/.43, oob .14/.08, oot .23/.05; 99 cycles/78",
-    ("helios", "scripted"): "goal .56/.64, oob .21/.08",
-    ("helios", "random"): "goal .41/.47, oob .16/.07",
-    ("helios", "passer"): "goal .56/.67, oob .19/.08",
-    ("helios", "shooter"): "goal .02/.11, captured .93/.85",
-    ("helios", "dribbler"): "goal .02/.12, captured .64/.54",
-    ("helios", "long_dribbler"): "goal .01/.09, captured .74/.50, oob .25/.41; 98 cycles/142",
+    ("base", "noop"): "oot .14/.08",
+    ("base", "scripted"): "goal .43/.50, oob .22/.11",
+    ("base", "passer"): "goal .36/.48, captured .47/.40, oob .17/.12",
+    ("base", "chaser"): "goal .30/.23",
+    ("base", "shooter"): "captured .95/.89",
+    ("base", "dribbler"): "goal .02/.08, captured .67/.55",
+    ("base", "long_dribbler"): "captured .57/.49, oob .41/.48; 169 cycles/146",
+    ("helios", "noop"): "captured .18/.42, oob .14/.09, oot .21/.05; 101 cycles/80",
+    ("helios", "scripted"): "captured .20/.29, oob .20/.07",
+    ("helios", "random"): "captured .41/.51, oob .19/.07; 84 cycles/72",
+    ("helios", "passer"): "goal .54/.64, oob .21/.08",
+    ("helios", "shooter"): "goal .01/.09, captured .94/.87",
+    ("helios", "dribbler"): "goal .02/.07, captured .69/.54, oob .27/.36",
+    ("helios", "long_dribbler"): "captured .61/.51, oob .37/.43; 186 cycles/145",
 }
 
 
@@ -90,7 +91,8 @@ def test_surrogate_meets_the_targets(measured, teammate, policy):
 
 
 # The committed fit's formations: both teammates wait where the real ones do.
-FORMATION_MISSES = {}  # surrogate vs real
+# The committed fit's formations predate the 2026-12-22 reference and DRIBBLE_TO's dodge.
+FORMATION_MISSES = {"base": "support_drift -.20/-.15, support_spread .48/.54"}  # surrogate/real
 
 
 @pytest.mark.parametrize(
@@ -176,8 +178,8 @@ def test_the_defence_view_counts_every_in_trial_step(measured):
 # Real teammates the five styles' team models do not yet pick out (identification, seed 0,
 # 2 model draws of 32 runs each).
 IDENTIFICATION_MISSES = {  # picks of the counterpart
-    "base": "agent2d in 32 of 64 (helios 26, receptivity 4, aut 2; passer 14 of 32)",
-    "helios": "helios in 34 of 64 (agent2d 14, aut 13, receptivity 2, gliders 1; passer 3 of 32)",
+    "base": "agent2d in 35 of 64 (helios 29; passer 11 of 32)",
+    "helios": "helios in 49 of 64 (agent2d 12, aut 3; passer 20 of 32)",
 }
 
 

@@ -186,13 +186,12 @@ def test_kick_without_the_ball_goes_to_the_ball(sim):
         assert hfo[i][ok] == -1.0 and not state.last_action_ok[i]
     assert hfo[0][ok] == 1.0
     assert state.pos[0, 0, 0] > 27.0  # it moved toward the ball
-    # With the ball SHOOT, DRIBBLE and PASS kick it, differently from going to it; DRIBBLE_TO
-    # (Body_Dribble2008) dashes on with the ball still at its feet, within reach after the dash.
+    # With the ball SHOOT, DRIBBLE and PASS kick it, differently from going to it; so does
+    # DRIBBLE_TO (Body_Dribble2008): the ball 0.54 m ahead, a dash would run into it.
     assert (hfo[5:, ok] == 1.0).all()
     speeds = np.linalg.norm(state.ball_vel[5:], axis=-1)
-    assert speeds[0] < 1e-6 and (speeds[[1, 2, 4]] > 0.3).all() and speeds[3] < 1e-6
-    assert state.pos[8, 0, 0] > 29.5
-    assert np.linalg.norm(state.ball_pos[8] - state.pos[8, 0]) <= task.KICKABLE_AREA
+    assert speeds[0] < 1e-6 and (speeds[1:] > 0.3).all()
+    assert state.ball_pos[8, 0] > ball[0] and state.pos[8, 0, 0] == pytest.approx(29.5)
     assert np.unique(np.round(state.ball_vel[6:], 4), axis=0).shape[0] == 4
 
 
