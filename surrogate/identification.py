@@ -317,11 +317,11 @@ def ceiling(
                 train = np.flatnonzero((run[mate] >= 0) & (run[mate] % 2 == half))
                 rows = np.sort(rng.choice(train, min(size, len(train)), replace=False))
                 real.append(team_model.fit(states[rows], next_states[rows]))
-            models = team_model.stack(real)
+            real_models = team_model.stack(real)
             for mate in mates:
                 states, next_states, _ = cells[(mate, policy)]
                 test = (run[mate] >= 0) & (run[mate] % 2 != half)
-                own = np.asarray(_log_factors(models, states[test], next_states[test]))
+                own = np.asarray(_log_factors(real_models, states[test], next_states[test]))
                 styled = np.asarray(_log_factors(styled_models, states[test], next_states[test]))
                 for r in np.unique(run[mate][test]):
                     in_run = run[mate][test] == r

@@ -207,7 +207,8 @@ def test_ceiling_identifies_each_run_with_models_that_never_saw_it():
     """`ceiling` on two made-up teammates that see the same states every run and whose
     teammate drifts +x and -x: every run is picked by the models of the other half's runs,
     and each model's mean log factor equals a brute-force nearest neighbour over that half's
-    pairs (every pair kept: size >= a half's)."""
+    pairs (every pair kept: size >= a half's). The same pairs under a second policy give the
+    same answers for the real teammates' models."""
     rng = np.random.default_rng(5)
     episodes = np.repeat(np.arange(12), 6)  # 4 runs of 3 games, 18 pairs a run
     seen = rng.uniform(-0.8, 0.8, (18, task.NUM_FEATURES)).astype(np.float32)
@@ -216,14 +217,18 @@ def test_ceiling_identifies_each_run_with_models_that_never_saw_it():
         states = np.tile(seen, (4, 1))
         next_states = states.copy()
         next_states[:, task.TEAMMATE_XY_IN_STATE[0]] += drift
-        cells[(mate, "scripted")] = (states, next_states, episodes)
-    models = identification.style_models(jax.random.key(0), ["scripted"], 1, ENVS, STEPS)
+        cells[(mate, "scripted")] = cells[(mate, "passer")] = (states, next_states, episodes)
+    models = identification.style_models(jax.random.key(0), ["scripted", "passer"], 1, ENVS, STEPS)
     result = identification.ceiling(cells, jax.random.key(0), 10_000, 3, models=models)
     names, styled = models["scripted"][0]
     run = identification.runs(episodes, 3)
     for mate in ("base", "helios"):
         row = result[(mate, "scripted")]
         assert row["identified"] == [mate] * 4
+        other = result[(mate, "passer")]
+        assert other["identified"] == [mate] * 4
+        for model in ("real base", "real helios"):
+            assert other["factors"][model] == pytest.approx(row["factors"][model], abs=1e-6)
         assert row["model_pairs"] == 36  # every pair of a half's two runs
         states, next_states, _ = cells[(mate, "scripted")]
         want = {}
