@@ -52,10 +52,19 @@ def mean_std(values):
 
 def welch_p(a, b):
     """Two-sided p-value of Welch's t-test that `a` and `b` (values over seeds) share a mean;
-    nan for a single seed or when neither varies."""
-    if min(len(a), len(b)) < 2 or (np.ptp(a) == 0 and np.ptp(b) == 0):
+    nan for a single seed or when neither varies. Written out rather than scipy's ttest_ind,
+    which warns of precision loss (and may return noise) when one sample is constant: its
+    variance is exactly 0 here."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if min(len(a), len(b)) < 2:
         return float("nan")
-    return float(scipy.stats.ttest_ind(a, b, equal_var=False).pvalue)
+    shares = [0.0 if np.ptp(x) == 0 else np.var(x, ddof=1) / len(x) for x in (a, b)]
+    spread = sum(shares)
+    if spread == 0.0:
+        return float("nan")
+    t = (a.mean() - b.mean()) / np.sqrt(spread)
+    df = spread**2 / sum(share**2 / (len(x) - 1) for share, x in zip(shares, (a, b), strict=True))
+    return float(2.0 * scipy.stats.t.sf(abs(t), df))
 
 
 def p_text(p):

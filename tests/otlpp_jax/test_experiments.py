@@ -305,6 +305,12 @@ def test_jump_start_p_value_is_welchs_t_test():
     assert p == pytest.approx(2 * scipy.stats.t.sf(abs(t), df), rel=1e-9)
     assert np.isnan(report.welch_p([0.2, 0.2], [0.2, 0.2]))
     assert np.isnan(report.welch_p([0.3], [0.1, 0.2]))
+    # One sample constant (both from-scratch seeds at 1/6): its variance is 0, and the test
+    # is the other's one-sample t-test against that value, with no warning.
+    varying, constant = [0.3, 0.5, 0.4], [1 / 6, 1 / 6]
+    expected = scipy.stats.ttest_1samp(varying, 1 / 6).pvalue
+    assert report.welch_p(varying, constant) == pytest.approx(expected, rel=1e-9)
+    assert report.welch_p(constant, varying) == pytest.approx(expected, rel=1e-9)
 
 
 @pytest.mark.parametrize("games, clear", [(100, 1), (1000, 2)])
