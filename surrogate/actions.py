@@ -25,7 +25,6 @@ class ActionParams:
     """How HFO's high-level kick actions behave for the agent (agent2d's behaviours,
     simplified); metres and cycles."""
 
-    short_dribble_distance: float = 3.0  # DRIBBLE pushes the ball this far ahead
     # DRIBBLE_TO the goal keeps the ball this far in front after its kick and dashes
     # (Body_Dribble2008's trap point).
     long_dribble_ahead: float = controllers.DRIBBLE_TRAP_AHEAD
@@ -35,7 +34,6 @@ class ActionParams:
 
 # Valid range of every ActionParams field (the box the fit searches).
 ACTION_BOUNDS = {
-    "short_dribble_distance": (0.5, 6.0),
     "long_dribble_ahead": (0.2, 1.0),
     "dribble_safety": (-2.0, 6.0),
 }
@@ -79,8 +77,7 @@ def agent_command(action, state, intercept_points, intercept_cycles, shot_target
     defenders = jnp.array(OPPONENTS)
     dribbler = (me, state.vel[AGENT], state.body[AGENT])
     defence = (opponents, state.vel[defenders], state.body[defenders])
-    # With a defender at the ball next cycle, DRIBBLE_TO neither dashes nor kicks the ball
-    # ahead: its kick keeps the ball away from the defenders (reduced to Body_HoldBall's).
+    # With a defender at the ball next cycle, DRIBBLE_TO does not dash (canKickAfterDash).
     threatened = controllers.defence_threatens(
         me,
         ball + state.ball_vel,
@@ -92,33 +89,39 @@ def agent_command(action, state, intercept_points, intercept_cycles, shot_target
     hold = controllers.hold_kick(
         me, state.vel[AGENT], state.body[AGENT], ball, state.ball_vel, opponents
     )
+    # DRIBBLE_TO's kick: the one keeping the ball for the most dashes (doKickDashesWithBall).
+    keeps, keep_kick = controllers.keep_dribble_kick(
+        me,
+        state.vel[AGENT],
+        state.body[AGENT],
+        ball,
+        state.ball_vel,
+        opponents,
+        defenders == GOALIE,
+    )
     goal = jnp.array(task.GOAL_CENTRE)
     # DRIBBLE_TO the goal dodges an opponent in its way (Body_Dribble2008's dodge).
     dribble_to, avoid_kicks, avoid_angle = controllers.dodge_target(
         me, state.body[AGENT], goal, opponents
     )
     to_target = physics.heading(dribble_to - me)
-    short_target, short_safe = controllers.dribble_target(
-        dribbler, ball, defence, params.short_dribble_distance, 0.0, params.dribble_safety
-    )
     # HFO's DRIBBLE is agent2d's action chain with dribbles only: with no safe dribble worth
     # more than the ball where it is, the chain holds the ball (its default HoldBall).
-    holds = ~short_safe | (controllers.field_value(short_target) <= controllers.field_value(ball))
+    short_kick, short_dribbles = controllers.short_dribble(
+        dribbler, ball, state.ball_vel, defence, params.dribble_safety
+    )
+    holds = ~short_dribbles
     kicks = jnp.stack(
         [
             shot,
-            jnp.where(
-                holds,
-                hold,
-                controllers.dribble_kick(ball, short_target),
-            ),
+            jnp.where(holds, hold, short_kick),
             jnp.select(
-                [avoid_kicks, threatened],
+                [avoid_kicks, keeps],
                 [
                     controllers.avoid_kick(
                         me, state.vel[AGENT], state.body[AGENT], ball, avoid_angle
                     ),
-                    hold,
+                    keep_kick,
                 ],
                 controllers.close_dribble_kick(
                     me, state.vel[AGENT], ball, to_target, params.long_dribble_ahead

@@ -124,9 +124,9 @@ def _dashed_velocity(vel, heading, power):
 
 
 def close_dribble_kick(pos, vel, ball_pos, direction, ahead):
-    """Ball velocity of Body_Dribble2008's kick: the ball lies `ahead` metres in front of the
-    dribbler after the kick cycle and DRIBBLE_TO_DASHES full dashes along `direction` (a
-    heading), so it stays at its feet (real DRIBBLE_TO keeps it 0.5-0.85 m away)."""
+    """Ball velocity of Body_Dribble2008's doKickDashes, its kick when `keep_dribble_kick`
+    finds none: the ball lies `ahead` metres in front of the dribbler after the kick cycle and
+    DRIBBLE_TO_DASHES full dashes along `direction` (a heading)."""
     position, velocity = pos + vel, vel * physics.PLAYER_DECAY  # the kick cycle coasts
     for _ in range(DRIBBLE_TO_DASHES):
         velocity = _dashed_velocity(velocity, direction, physics.MAX_POWER)
@@ -335,6 +335,115 @@ def defence_threatens(pos, ball_next, opp_pos, opp_vel, opp_body, goalie, cycles
     )
     near = (physics.norm(opp_pos - pos) <= 8.0) & ~tackling
     return jnp.any(cycles <= 1) | jnp.any(near & (tackles | reaches | closes))
+
+
+# Body_Dribble2008::doKickDashesWithBall's search: where the kick puts the ball next cycle, on
+# rings around the dribbler (10 distances from touching to beyond reach, arcs 0.1 m apart,
+# 240 degrees around the dash inside reach, 160 beyond), each rolled on over KEEP_DASHES dashes.
+KEEP_DASHES = 12  # createSelfCache(max(12, dash_count))
+KEEP_DISTANCES = np.linspace(task.PLAYER_SIZE + task.BALL_SIZE + 0.15, task.KICKABLE_AREA + 0.2, 10)
+
+
+def _keep_offsets():
+    """(angle offsets from the dash, radians, (distances, most angles); which are searched)."""
+    steps = 0.1 / KEEP_DISTANCES
+    ranges = np.deg2rad(np.where(KEEP_DISTANCES < task.KICKABLE_AREA - 0.1, 240.0, 160.0))
+    counts = np.ceil(ranges / steps).astype(int) + 1
+    index = np.arange(counts.max())
+    offsets = (index[None] - counts[:, None] // 2) * steps[:, None]
+    return offsets, index[None] < counts[:, None]
+
+
+KEEP_OFFSETS, KEEP_SEARCHED = _keep_offsets()
+KEEP_PITCH = (task.PITCH_HALF_LENGTH - 0.2, task.PITCH_HALF_WIDTH - 0.2)
+OPPONENT_KICKABLE = task.KICKABLE_AREA + 0.2  # existKickableOpponent's reach
+
+
+def _on_keep_pitch(point):
+    return (jnp.abs(point[..., 0]) <= KEEP_PITCH[0]) & (jnp.abs(point[..., 1]) <= KEEP_PITCH[1])
+
+
+def _opponent_reach(ball, opp_pos, goalie):
+    """existKickableOpponent for ball positions `ball` (..., 2): (an opponent can kick it or
+    the goalie catch it, how far the nearest is beyond its reach or the goalie's)."""
+    distance = physics.norm(ball[..., None, :] - opp_pos)
+    catches = goalie & rules.in_penalty_area(ball)[..., None]
+    reaches = (distance < OPPONENT_KICKABLE) | (catches & (distance < CATCHABLE_AREA))
+    beyond = jnp.minimum(distance, jnp.where(catches, distance - CATCHABLE_AREA, jnp.inf))
+    return jnp.any(reaches, axis=-1), jnp.min(beyond, axis=-1)
+
+
+def keep_dribble_kick(pos, vel, body, ball_pos, ball_vel, opp_pos, goalie):
+    """(whether a kick was found, its ball velocity) of Body_Dribble2008::doKickDashesWithBall
+    (DRIBBLE_TO with the ball out of reach after a dash): of the kicks that keep the ball in
+    reach, clear of the body and of every opponent for the most dashes on (simulateKickDashes),
+    the one rolling it furthest forward when opponents are over 5 m away, else the one
+    keeping it furthest from them. Opponents over 30 m away are not minded."""
+    start = pos + vel  # the kick cycle coasts
+    velocity, path = vel * physics.PLAYER_DECAY, []
+    for _ in range(KEEP_DASHES):
+        velocity = _dashed_velocity(velocity, body, physics.MAX_POWER)
+        path.append(start + velocity if not path else path[-1] + velocity)
+        velocity = velocity * physics.PLAYER_DECAY
+    path = jnp.stack(path)  # the dribbler after each dash
+    minded = physics.norm(opp_pos - pos) <= 30.0
+    opp_pos = jnp.where(minded[:, None], opp_pos, jnp.inf)
+
+    angles = body + jnp.asarray(KEEP_OFFSETS)
+    first = start + KEEP_DISTANCES[:, None, None] * physics.unit(angles)
+    first_vel = first - ball_pos
+    accel = physics.norm(first_vel - ball_vel)
+    effectiveness = physics.kick_effectiveness(pos, body, ball_pos)[0]
+    kickable, first_gap = _opponent_reach(first, opp_pos, goalie)
+    feasible = (
+        jnp.asarray(KEEP_SEARCHED)
+        & _on_keep_pitch(first)
+        & (physics.norm(first_vel) <= physics.BALL_SPEED_MAX)
+        & (accel <= physics.max_kick_accel(effectiveness))
+        & ~kickable
+    )
+    # The ball after each dash: rolled on from `first` at the kick's speed, decayed.
+    rolled = physics.BALL_DECAY * physics.travel(jnp.arange(1, KEEP_DASHES + 1))
+    balls = first[..., None, :] + rolled[:, None] * first_vel[..., None, :]
+    offset = balls - path
+    cos, sin = jnp.cos(body), jnp.sin(body)
+    ahead = offset[..., 0] * cos + offset[..., 1] * sin  # the ball in the dash's axes
+    side = -offset[..., 0] * sin + offset[..., 1] * cos
+    gap = jnp.hypot(ahead, side)
+    ball_travel = physics.norm(balls - ball_pos)
+    my_travel = physics.norm(path - pos)
+    collide = task.PLAYER_SIZE + task.BALL_SIZE
+    second = jnp.arange(KEEP_DASHES) == DRIBBLE_TO_DASHES - 1
+    opponents_reach, gaps = _opponent_reach(balls, opp_pos, goalie)
+    kept = (
+        _on_keep_pitch(balls)
+        & (gap >= collide - jnp.minimum(0.02 * ball_travel + 0.03 * my_travel, 0.1) + 0.2)
+        & ~(second & (ahead > 0.0) & (gap > task.KICKABLE_AREA - 0.25))
+        & (gap <= task.KICKABLE_AREA - 0.2)
+        & (
+            ahead
+            <= task.KICKABLE_AREA - jnp.minimum(0.02 * ball_travel + 0.04 * my_travel, 0.2) - 0.2
+        )
+        # agent2d adds (not multiplies) the dribbler's travel here: after a dash, 0.35.
+        & (
+            jnp.abs(side)
+            <= task.KICKABLE_AREA - jnp.minimum(0.02 * ball_travel + 0.055 + my_travel, 0.35) - 0.15
+        )
+        & ~opponents_reach
+    )
+    dashes = jnp.sum(jnp.cumprod(kept, axis=-1), axis=-1)
+    held = jnp.arange(KEEP_DASHES) < dashes[..., None]
+    nearest = jnp.minimum(first_gap, jnp.min(jnp.where(held, gaps, jnp.inf), axis=-1))
+    last = jnp.take_along_axis(balls, jnp.maximum(dashes - 1, 0)[..., None, None], axis=-2)[
+        ..., 0, :
+    ]
+    forward = physics.dot(last - ball_pos, physics.unit(body))
+    valid = feasible & (dashes > 0)
+    # KeepDribbleCmp: most dashes; then over 5 m from opponents beats nearer, and among the
+    # far the furthest forward, among the near the furthest from them.
+    score = dashes * 1e4 + jnp.where(nearest > 5.0, 2e3 + forward, nearest)
+    best = jnp.argmax(jnp.where(valid, score, -jnp.inf))
+    return jnp.any(valid), first_vel.reshape(-1, 2)[best]
 
 
 def _fastest_along(direction, ball_vel, max_accel):
@@ -656,18 +765,47 @@ def field_value(point):
     return point[..., 0] + jnp.maximum(0.0, FIELD_VALUE_RADIUS - goal_distance)
 
 
+def trap_deficit(dribbler, ball_pos, targets, my_steps, opponents, safety):
+    """ShortDribbleGenerator::checkOpponent for trap points `targets` (..., 2) the dribbler
+    reaches in `my_steps`: the steps the nearest opponent is ahead of it there, the spot safe
+    when that is negative: no opponent within 20 m and not 4 m behind the ball reaches it,
+    counting `reach_steps` to half its control area + 0.2 m + `safety` metres (and a step
+    sooner short of x 30), before the dribbler. `dribbler` and `opponents` are (pos, vel,
+    body); the opponents (goalie, defender) in that order."""
+    pos = dribbler[0]
+    opponent_pos, opponent_vel, opponent_body = opponents
+    is_goalie = jnp.array([True, False])
+    area = jnp.where(
+        is_goalie & rules.in_penalty_area(targets)[..., None],
+        rules.GOALIE_CATCH_AREA,
+        task.KICKABLE_AREA,
+    )
+    steps, gap = reach_steps(
+        opponent_pos,
+        opponent_vel,
+        opponent_body,
+        targets[..., None, :],
+        my_steps[..., None],
+        0.5 * area + 0.2 + safety,
+        area,
+    )
+    bonus = (targets[..., 0] < 30.0).astype(jnp.float32) + (targets[..., 0] < 0.0)
+    directions = physics.unit(physics.heading(targets - ball_pos))
+    behind = physics.dot(opponent_pos - ball_pos, directions[..., None, :]) < -4.0
+    watched = ~behind & (physics.norm(opponent_pos - pos) <= 20.0)
+    deficit = jnp.where(
+        gap - area < 0.001, jnp.inf, my_steps[..., None] - (steps - bonus[..., None])
+    )
+    return jnp.max(jnp.where(watched, deficit, -jnp.inf), axis=-1)
+
+
 def dribble_courses(dribbler, ball_pos, opponents, distance, wing_angle, safety, toward_goal=False):
-    """Where a dribble may push the ball, seven directions (agent2d's dribble search,
-    reduced) at three distances (its 2-4 dashes; DRIBBLE_TO the goal: the longest only), and
-    for each the steps the nearest opponent is ahead of the dribbler there:
-    the spot is safe when that is negative, as agent2d's ShortDribbleGenerator checks it
-    (checkOpponent): no opponent within 20 m and not 4 m behind the ball reaches it, counting
-    `reach_steps` to half its control area + 0.2 m + `safety` metres (and a step sooner short
-    of x 30), before the dribbler's kick, turns and dashes get there. The directions are
-    straight ahead, turned `wing_angle` toward the player's wing; with `toward_goal` (HFO's
-    DRIBBLE_TO the goal, Body_Dribble) around the goal's direction. `dribbler` and
-    `opponents` are (pos, vel, body); the opponents (goalie, defender) in that order.
-    Returns (spots, steps ahead)."""
+    """Where the teammate's dribble may push the ball, seven directions (agent2d's dribble
+    search, reduced) at three distances (its 2-4 dashes; with `toward_goal` the longest
+    only), and for each the steps the nearest opponent is ahead of the dribbler there
+    (`trap_deficit`). The directions are straight ahead, turned `wing_angle` toward the
+    player's wing; with `toward_goal` around the goal's direction. Returns (spots, steps
+    ahead)."""
     pos, vel, body = dribbler
     wing = jnp.where(pos[1] >= 0.0, 1.0, -1.0)
     forward = physics.heading(jnp.array(task.GOAL_CENTRE) - pos) if toward_goal else 0.0
@@ -687,29 +825,125 @@ def dribble_courses(dribbler, ball_pos, opponents, distance, wing_angle, safety,
     # It dashes until the ball lies DRIBBLE_TRAP_AHEAD in front of it (createSelfCache).
     run = jnp.maximum(physics.norm(offsets) - DRIBBLE_TRAP_AHEAD, 0.0)
     my_steps = 1.0 + turns + dash_steps(run)  # (spots,)
-    opponent_pos, opponent_vel, opponent_body = opponents
-    is_goalie = jnp.array([True, False])
-    area = jnp.where(
-        is_goalie & rules.in_penalty_area(targets)[:, None],
-        rules.GOALIE_CATCH_AREA,
-        task.KICKABLE_AREA,
+    return targets, trap_deficit(dribbler, ball_pos, targets, my_steps, opponents, safety)
+
+
+# HFO's DRIBBLE: agent2d's ShortDribbleGenerator, 16 directions around the body, each after
+# the turns to within 10 degrees of it (at most 2), then 4, 3 or 2 full dashes.
+SHORT_DRIBBLE_DIRECTIONS = np.deg2rad(22.5 * np.arange(16))
+SHORT_DRIBBLE_DASHES = np.array([4, 3, 2])
+SHORT_DRIBBLE_MAX_TURNS = 2
+SHORT_DRIBBLE_TRAP_LIMIT = (task.PITCH_HALF_LENGTH - 1.0, task.PITCH_HALF_WIDTH - 1.0)
+
+
+def short_dribble_courses(pos, vel, body, ball_pos, ball_vel):
+    """ShortDribbleGenerator::createCourses and simulateKickTurnsDashes: (trap points (16, 3,
+    2), first ball velocities (16, 3, 2), the dribbler's steps to each: kick, turns, dashes,
+    which the dribbler can kick for): the trap DRIBBLE_TRAP_AHEAD in front of the dribbler
+    after its dashes, on the pitch by 1 m, within one kick, the ball clear of its body after
+    the kick; short of x 16 none more than 100 degrees off the x axis."""
+    relative = jnp.asarray(SHORT_DRIBBLE_DIRECTIONS)
+    speed = physics.norm(vel) * physics.PLAYER_DECAY  # the first cycle is the kick
+    remaining = jnp.abs(physics.wrap_angle(relative))
+    turns = jnp.zeros(relative.shape, jnp.int32)
+    for _ in range(SHORT_DRIBBLE_MAX_TURNS + 1):
+        turning = remaining > jnp.deg2rad(10.0)
+        moment = physics.MAX_MOMENT / (1.0 + physics.INERTIA_MOMENT * speed)
+        remaining = jnp.where(turning, jnp.maximum(remaining - moment, 0.0), remaining)
+        turns = turns + turning
+        speed = jnp.where(turning, speed * physics.PLAYER_DECAY, speed)
+    # The dash goes where the turns leave the body, short of the direction by what is left.
+    dash_angle = body + relative + jnp.where(relative < jnp.pi, -remaining, remaining)
+    forward_only = (pos[0] < 16.0) & (_angle_off(body + relative, 0.0) > jnp.deg2rad(100.0))
+    accel = physics.DASH_POWER_RATE * physics.MAX_POWER * physics.unit(dash_angle)
+    position, velocity, cache = pos + vel, vel * physics.PLAYER_DECAY, []
+    for step in range(1, SHORT_DRIBBLE_MAX_TURNS + SHORT_DRIBBLE_DASHES.max() + 1):
+        velocity = velocity + jnp.where((step > turns)[:, None], accel, 0.0)
+        position = position + velocity
+        cache.append(position)
+        velocity = velocity * physics.PLAYER_DECAY
+    cache = jnp.stack(cache, axis=1)  # (16, steps, 2): the dribbler after each cycle
+    arrival = turns[:, None] + jnp.asarray(SHORT_DRIBBLE_DASHES)[None]  # (16, 3)
+    last = jnp.minimum(arrival, cache.shape[1]) - 1  # three turns: no course, in range
+    mine = jnp.take_along_axis(cache, last[..., None], axis=1)
+    traps = mine + DRIBBLE_TRAP_AHEAD * physics.unit(dash_angle)[:, None]
+    steps = 1 + arrival
+    first_vel = (traps - ball_pos) / physics.travel(steps)[..., None]
+    effectiveness = physics.kick_effectiveness(pos, body, ball_pos)[0]
+    feasible = (
+        (turns <= SHORT_DRIBBLE_MAX_TURNS)[:, None]
+        & ~forward_only[:, None]
+        & (jnp.abs(traps[..., 0]) <= SHORT_DRIBBLE_TRAP_LIMIT[0])
+        & (jnp.abs(traps[..., 1]) <= SHORT_DRIBBLE_TRAP_LIMIT[1])
+        & (physics.norm(first_vel - ball_vel) <= physics.max_kick_accel(effectiveness))
+        & (physics.norm(first_vel) <= physics.BALL_SPEED_MAX)
+        & (
+            physics.norm(ball_pos + first_vel - (pos + vel))
+            >= task.PLAYER_SIZE + task.BALL_SIZE + 0.1
+        )
     )
-    steps, gap = reach_steps(
-        opponent_pos[None],
-        opponent_vel[None],
-        opponent_body[None],
-        targets[:, None],
-        my_steps[:, None],
-        0.5 * area + 0.2 + safety,
-        area,
-    )
-    bonus = (targets[:, 0] < 30.0).astype(jnp.float32) + (targets[:, 0] < 0.0)
-    directions = physics.unit(angles)
-    behind = physics.dot(opponent_pos[None] - ball_pos, directions[:, None]) < -4.0
-    watched = ~behind & (physics.norm(opponent_pos - pos) <= 20.0)[None]
-    # Steps an opponent is ahead of the dribbler (safe while negative for every opponent).
-    deficit = jnp.where(gap - area < 0.001, jnp.inf, my_steps[:, None] - (steps - bonus[:, None]))
-    return targets, jnp.max(jnp.where(watched, deficit, -jnp.inf), axis=1)
+    return traps, first_vel, steps.astype(jnp.float32), feasible
+
+
+# FieldAnalyzer::can_shoot_from: goal posts 0.5 m inside, shot lines 20 degrees clear of every
+# opponent's reach, from within 17 m of the goal centre.
+SHOOT_FROM_DISTANCE = 17.0
+SHOOT_FROM_ANGLE = jnp.deg2rad(20.0)
+SHOOT_FROM_POST = task.GOAL_HALF_WIDTH - 0.5
+SHOOT_FROM_WATCH = 20.0
+GOALIE_CATCH_LENGTH = 1.2  # ServerParam::catchAreaLength
+# SampleFieldEvaluator adds 1.5e6 to a state whose holder can shoot from there: more than any
+# field_value (under 100), here kept small enough for float32 to tell field values apart.
+SHOOT_FROM_BONUS = 1000.0
+
+
+def can_shoot_from(point, opp_pos, opp_vel, goalie):
+    """FieldAnalyzer::can_shoot_from for the holder itself at `point` (..., 2): within 17 m of
+    the goal, one of 11 lines to the goal mouth (2 degrees apart at least) passes 20 degrees
+    or more clear of the angle every opponent within 20 m hides (its reach, seen from `point`,
+    from where its momentum stops it)."""
+    minus = jnp.array([task.PITCH_HALF_LENGTH, -SHOOT_FROM_POST])
+    plus = jnp.array([task.PITCH_HALF_LENGTH, SHOOT_FROM_POST])
+    minus_angle = physics.heading(minus - point)
+    width = jnp.abs(physics.wrap_angle(physics.heading(plus - point) - minus_angle))
+    step = jnp.maximum(jnp.deg2rad(2.0), width / 10.0)
+    offsets = jnp.arange(11.0) * step[..., None]
+    shots = minus_angle[..., None] + offsets  # (..., 11)
+    searched = offsets < width[..., None] + 1e-5
+    stop = opp_pos + opp_vel / (1.0 - physics.PLAYER_DECAY)  # inertiaFinalPoint
+    seen = stop - point[..., None, :]  # (..., opponents, 2)
+    control = jnp.where(goalie, GOALIE_CATCH_LENGTH, task.KICKABLE_AREA)
+    hide = jnp.arcsin(jnp.minimum(control / physics.norm(seen), 1.0))
+    watched = physics.norm(opp_pos - point[..., None, :]) <= SHOOT_FROM_WATCH
+    clear = _angle_off(physics.heading(seen)[..., None, :], shots[..., None]) - hide[..., None, :]
+    clearest = jnp.min(jnp.where(watched[..., None, :], clear, jnp.pi), axis=-1)
+    best = jnp.max(jnp.where(searched, clearest, -jnp.inf), axis=-1)
+    near = physics.norm(point - jnp.array(task.GOAL_CENTRE)) <= SHOOT_FROM_DISTANCE
+    return near & (best >= SHOOT_FROM_ANGLE)
+
+
+def dribble_value(point, holder, opponents, goalie):
+    """SampleFieldEvaluator's value of a state with the ball at `point` and its holder (the
+    dribbler) at `holder`: `field_value`, outranked by whether it can shoot from there."""
+    opp_pos, opp_vel, _ = opponents
+    shoots = can_shoot_from(holder, opp_pos, opp_vel, goalie)
+    return field_value(point) + SHOOT_FROM_BONUS * shoots
+
+
+def short_dribble(dribbler, ball_pos, ball_vel, opponents, safety):
+    """HFO's DRIBBLE (agent2d's action chain with ShortDribbleGenerator only): (the kick's
+    ball velocity, whether it dribbles). Of the safe `short_dribble_courses`
+    (`trap_deficit`, `safety` metres more room), the one whose trap `dribble_value` rates
+    highest, when that beats the ball where it is; else the chain holds the ball."""
+    pos, vel, body = dribbler
+    traps, first_vel, steps, feasible = short_dribble_courses(pos, vel, body, ball_pos, ball_vel)
+    safe = feasible & (trap_deficit(dribbler, ball_pos, traps, steps, opponents, safety) < 0.0)
+    goalie = jnp.array([True, False])
+    value = dribble_value(traps, traps, opponents, goalie)
+    best = jnp.argmax(jnp.where(safe, value, -jnp.inf))
+    now = dribble_value(ball_pos, pos, opponents, goalie)
+    dribbles = safe.reshape(-1)[best] & (value.reshape(-1)[best] > now)
+    return first_vel.reshape(-1, 2)[best], dribbles
 
 
 def dribble_target(dribbler, ball_pos, opponents, distance, wing_angle, safety, toward_goal=False):

@@ -163,7 +163,12 @@ def dribble_is_safe(ball, trap, dribbler, opponents):
         speed *= PLAYER_DECAY
         n_turn += 1
     run = max(float(np.linalg.norm(trap - after_kick)) - 0.525, 0.0)
-    dribble_step = 1 + n_turn + cycles_to_reach(run)
+    return trap_is_safe(ball, trap, pos, 1 + n_turn + cycles_to_reach(run), opponents)
+
+
+def trap_is_safe(ball, trap, pos, dribble_step, opponents):
+    """ShortDribbleGenerator::checkOpponent: no opponent (pos, vel, body; the goalie first)
+    reaches the trap point before the dribbler at `pos` gets there in `dribble_step`."""
     direction = (trap - ball) / np.linalg.norm(trap - ball)
     for i, (p, v, b) in enumerate(zip(*opponents, strict=True)):
         if np.linalg.norm(p - pos) > 20.0 or (p - ball) @ direction < -4.0:
@@ -297,3 +302,199 @@ def dodge_target(pos, body, target, opponents):
             emergency = True
             break
     return new, emergency
+
+
+def _existing_kickable_opponent(ball, pos, opponents, goalies, min_opp_dist):
+    """Body_Dribble2008::existKickableOpponent: (an opponent reaches `ball`, the updated
+    min_opp_dist)."""
+    order = sorted(range(len(opponents)), key=lambda i: math.dist(opponents[i], pos))
+    for i in order:
+        if math.dist(opponents[i], pos) > 30.0:
+            break
+        d = math.dist(opponents[i], ball)
+        if goalies[i] and in_penalty_area(ball):
+            if d < CATCHABLE_AREA:
+                return True, min_opp_dist
+            min_opp_dist = min(min_opp_dist, d - CATCHABLE_AREA)
+        if d < KICKABLE_AREA + 0.2:
+            return True, min_opp_dist
+        min_opp_dist = min(min_opp_dist, d)
+    return False, min_opp_dist
+
+
+def _kick_rate(pos, body, ball):
+    rel = np.subtract(ball, pos)
+    dir_diff = _angle_diff(_degrees_to(rel), body)
+    dist = max(0.0, math.hypot(*rel) - 0.3 - 0.085)
+    return 0.027 * (1.0 - 0.25 * dir_diff / 180.0 - 0.25 * min(dist / 0.7, 1.0))
+
+
+def keep_dribble_solutions(pos, vel, body, ball, ball_vel, opponents, goalies):
+    """Body_Dribble2008::doKickDashesWithBall's search with simulateKickDashes (full stamina, a
+    forward dash of 100, DRIBBLE_TO's 2 dashes, `body` in degrees): every kick that keeps the
+    ball, in search order, as (dashes, min_opp_dist, ball_forward_travel, first ball velocity)."""
+    pos, vel, ball, ball_vel = (np.asarray(a, float) for a in (pos, vel, ball, ball_vel))
+    cache, v = [pos + vel], vel * PLAYER_DECAY
+    for _ in range(12):
+        v = v + _polar(0.6, body)
+        speed = math.hypot(*v)
+        if speed > 1.05:
+            v = v * 1.05 / speed
+        cache.append(cache[-1] + v)
+        v = v * PLAYER_DECAY
+
+    def on_pitch(p):
+        return abs(p[0]) <= 52.5 - 0.2 and abs(p[1]) <= 34.0 - 0.2
+
+    def rel(p, me):
+        d = np.subtract(p, me)
+        c, s = math.cos(math.radians(body)), math.sin(math.radians(body))
+        return d[0] * c + d[1] * s, -d[0] * s + d[1] * c
+
+    kick_rate = _kick_rate(pos, body, ball)
+    solutions = []
+    first_dist = 0.3 + 0.085 + 0.15
+    dist_step = (KICKABLE_AREA + 0.2 - first_dist) / 9
+    for _ in range(10):
+        angle_step = 0.1 * 360.0 / (2.0 * first_dist * math.pi)
+        arc = 240.0 if first_dist < KICKABLE_AREA - 0.1 else 160.0
+        divs = math.ceil(arc / angle_step) + 1
+        angle = body - angle_step * (divs // 2)
+        for _ in range(divs):
+            first = cache[0] + _polar(first_dist, angle)
+            first_vel = first - ball
+            accel = math.hypot(*(first_vel - ball_vel))
+            angle += angle_step
+            if not on_pitch(first) or math.hypot(*first_vel) > BALL_SPEED:
+                continue
+            if accel > 2.7 or accel > kick_rate * 100.0:
+                continue
+            reached, min_dist = _existing_kickable_opponent(first, pos, opponents, goalies, 1000.0)
+            if reached:
+                continue
+            b, bv, count, moved = first.copy(), first_vel * BALL_DECAY, 0, np.zeros(2)
+            for me in cache[1:]:
+                b = b + bv
+                if not on_pitch(b):
+                    break
+                x, y = rel(b, me)
+                d = math.hypot(x, y)
+                ball_travel, my_travel = math.dist(b, ball), math.dist(me, pos)
+                if d < 0.385 - min(0.02 * ball_travel + 0.03 * my_travel, 0.1) + 0.2:
+                    break
+                if count == 1 and x > 0.0 and d > KICKABLE_AREA - 0.25:
+                    break
+                if d > KICKABLE_AREA - 0.2:
+                    break
+                if x > KICKABLE_AREA - min(0.02 * ball_travel + 0.04 * my_travel, 0.2) - 0.2:
+                    break
+                if (
+                    abs(y)
+                    > KICKABLE_AREA - min(0.02 * ball_travel + 0.055 + my_travel, 0.35) - 0.15
+                ):
+                    break
+                reached, min_dist = _existing_kickable_opponent(
+                    b, pos, opponents, goalies, min_dist
+                )
+                if reached:
+                    break
+                moved, count = b - ball, count + 1
+                bv = bv * BALL_DECAY
+            if count > 0:
+                solutions.append((count, min_dist, rel(ball + moved, ball)[0], first_vel))
+        first_dist += dist_step
+
+    return solutions
+
+
+def keep_dribble_better(a, b):
+    """KeepDribbleCmp: solution `a` goes before `b`."""
+    if a[0] != b[0]:
+        return a[0] > b[0]
+    if a[1] > 5.0 and b[1] > 5.0:
+        return a[2] > b[2]
+    return a[1] > b[1]
+
+
+def keep_dribble_kick(solutions):
+    """doKickDashesWithBall's choice (std::min_element with KeepDribbleCmp) of
+    `keep_dribble_solutions`, or None when there is none."""
+    if not solutions:
+        return None
+    best = solutions[0]
+    for solution in solutions[1:]:
+        if keep_dribble_better(solution, best):
+            best = solution
+    return best
+
+
+def short_dribble_courses(pos, vel, body, ball, ball_vel):
+    """ShortDribbleGenerator::createCourses and simulateKickTurnsDashes (full stamina, `body`
+    in degrees): every course it keeps before checkOpponent, as (trap, first ball velocity,
+    dribble step), in its order."""
+    pos, vel, ball, ball_vel = (np.asarray(a, float) for a in (pos, vel, ball, ball_vel))
+    courses = []
+    for a in range(16):
+        dash_angle = body + 22.5 * a
+        if pos[0] < 16.0 and _angle_diff(dash_angle, 0.0) > 100.0:
+            continue
+        n_turn, speed = 0, math.hypot(*vel) * PLAYER_DECAY
+        dir_diff = _angle_diff(22.5 * a, 0.0)
+        while dir_diff > 10.0:
+            dir_diff = max(dir_diff - 180.0 / (1.0 + 5.0 * speed), 0.0)
+            speed *= PLAYER_DECAY
+            n_turn += 1
+        if n_turn >= 3:
+            continue
+        dash_angle += -dir_diff if 22.5 * a < 180.0 else dir_diff
+        cache, v = [pos + vel], vel * PLAYER_DECAY
+        for _ in range(n_turn):
+            cache.append(cache[-1] + v)
+            v = v * PLAYER_DECAY
+        for _ in range(4):
+            v = v + _polar(0.6, dash_angle)
+            cache.append(cache[-1] + v)
+            v = v * PLAYER_DECAY
+        kick_rate = _kick_rate(pos, body, ball)
+        for n_dash in (4, 3, 2):
+            trap = cache[n_turn + n_dash] + _polar(0.525, dash_angle)
+            if abs(trap[0]) > 51.5 or abs(trap[1]) > 33.0:
+                continue
+            step = 1 + n_turn + n_dash
+            first_vel = (trap - ball) / ((1.0 - BALL_DECAY**step) / (1.0 - BALL_DECAY))
+            accel = math.hypot(*(first_vel - ball_vel))
+            if accel / kick_rate > 100.0 or accel > 2.7 or math.hypot(*first_vel) > BALL_SPEED:
+                continue
+            if math.dist(ball + first_vel, cache[0]) < 0.3 + 0.085 + 0.1:
+                continue
+            courses.append((trap, first_vel, step))
+    return courses
+
+
+def can_shoot_from(pos, opponents, goalies):
+    """FieldAnalyzer::can_shoot_from for the holder itself (SHOOT_ANGLE_THRESHOLD 20),
+    opponents as (pos, vel) pairs."""
+    if math.dist(pos, (52.5, 0.0)) > 17.0:
+        return False
+    minus_angle = _degrees_to(np.subtract((52.5, -6.51), pos))
+    plus_angle = _degrees_to(np.subtract((52.5, 6.51), pos))
+    seen = []
+    for (p, v), goalie in zip(opponents, goalies, strict=True):
+        if math.dist(p, pos) > 20.0:
+            continue
+        stop = np.asarray(p) + np.asarray(v) / (1.0 - PLAYER_DECAY)
+        control = 1.2 if goalie else KICKABLE_AREA
+        hide = math.degrees(math.asin(min(control / math.dist(stop, pos), 1.0)))
+        seen.append((_degrees_to(stop - np.asarray(pos)), hide))
+    width = _angle_diff(plus_angle, minus_angle)
+    step = max(2.0, width / 10.0)
+    best, a = 0.0, 0.0
+    while a < width + 0.001:
+        clearest = 180.0
+        for angle, hide in seen:
+            clearest = min(clearest, _angle_diff(angle, minus_angle + a) - hide)
+            if clearest < 20.0:
+                break
+        best = max(best, clearest)
+        a += step
+    return best >= 20.0

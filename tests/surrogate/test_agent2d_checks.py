@@ -163,8 +163,9 @@ def test_the_hold_parks_the_ball_on_the_far_side_from_a_near_defender_and_stops_
 
 def test_hfo_dribble_holds_the_ball_when_every_dribble_is_unsafe(sim):
     """HFO's DRIBBLE (agent2d's action chain) keeps the ball when no safe dribble is worth
-    more than the ball where it is: the defender right in front, the goalie behind it."""
-    ball, positions = (30.6, 0.0), ((30.0, 0.0), (5.0, 30.0), (32.0, 0.0), (31.8, 1.2))
+    more than the ball where it is: the defender in front to the left, the goalie to the
+    right, so the 16 directions' safe dribbles all lose ground."""
+    ball, positions = (30.6, 0.0), ((30.0, 0.0), (5.0, 30.0), (31.2, -1.8), (32.0, 0.8))
     state = sim.make_state(ball, pos=positions)
     points = jnp.tile(jnp.asarray(ball), (4, 1))
     shot_target = jnp.array([52.5, 0.0])

@@ -25,19 +25,15 @@ EPISODES = 400  # surrogate episodes a cell: a standard error of at most 0.025 a
 # a cell that starts meeting its targets fails here until it is taken off this list.
 KNOWN_MISSES = {  # surrogate vs real
     ("base", "noop"): "oot .14/.08",
-    ("base", "scripted"): "goal .43/.50, oob .22/.11",
-    ("base", "passer"): "goal .36/.48, captured .47/.40, oob .17/.12",
-    ("base", "chaser"): "goal .30/.23",
+    ("base", "passer"): "goal .36/.48, captured .46/.40, oob .17/.12",
     ("base", "shooter"): "captured .95/.89",
-    ("base", "dribbler"): "goal .02/.08, captured .67/.55",
-    ("base", "long_dribbler"): "captured .57/.49, oob .41/.48; 169 cycles/146",
+    ("base", "dribbler"): "goal .01/.08, captured .60/.55, oot .08/.02; 183 cycles/124",
     ("helios", "noop"): "captured .18/.42, oob .14/.09, oot .21/.05; 101 cycles/80",
-    ("helios", "scripted"): "captured .20/.29, oob .20/.07",
-    ("helios", "random"): "captured .41/.51, oob .19/.07; 84 cycles/72",
-    ("helios", "passer"): "goal .54/.64, oob .21/.08",
+    ("helios", "scripted"): "captured .16/.29, oob .17/.07",
+    ("helios", "random"): "captured .44/.51, oob .17/.07",
+    ("helios", "passer"): "goal .56/.64, oob .21/.08",
     ("helios", "shooter"): "goal .01/.09, captured .94/.87",
-    ("helios", "dribbler"): "goal .02/.07, captured .69/.54, oob .27/.36",
-    ("helios", "long_dribbler"): "captured .61/.51, oob .37/.43; 186 cycles/145",
+    ("helios", "dribbler"): "goal .01/.07, oob .28/.36, oot .12/.03; 223 cycles/123",
 }
 
 
@@ -90,9 +86,12 @@ def test_surrogate_meets_the_targets(measured, teammate, policy):
     assert not missed, f"{teammate} x {policy}: {missed}"
 
 
-# The committed fit's formations: both teammates wait where the real ones do.
-# The committed fit's formations predate the 2026-12-22 reference and DRIBBLE_TO's dodge.
-FORMATION_MISSES = {"base": "support_drift -.20/-.15, support_spread .48/.54"}  # surrogate/real
+# The committed fit's formations predate the 2026-12-22 reference and the agent's dribbles as
+# agent2d's (DRIBBLE_TO's dodge and kick search, DRIBBLE's ShortDribbleGenerator).
+FORMATION_MISSES = {  # surrogate/real
+    "base": "support_drift -.20/-.15, support_spread .48/.54",
+    "helios": "support_drift -.31/-.25",
+}
 
 
 @pytest.mark.parametrize(

@@ -64,7 +64,7 @@ def _reference_from(row):
 def test_loss_is_zero_at_the_reference_and_lower_at_the_truth():
     truth = fit.designed_values().copy()
     truth[fit.FITTED.index(("defense", "press_cycles"))] = 0.9
-    truth[fit.FITTED.index(("actions", "short_dribble_distance"))] = 0.1
+    truth[fit.FITTED.index(("actions", "dribble_safety"))] = 0.9
     key = jax.random.key(3)
     probe = {"meta": {}, "cells": {TEAMMATE: {POLICY: {"held_out": False}}}}
     made = fit.measure(truth[None], probe, 400, key)[(TEAMMATE, POLICY)][0]
