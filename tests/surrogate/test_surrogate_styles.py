@@ -46,17 +46,35 @@ def _descriptor(run, style_of_env, num_styles):
     return np.array(rows)
 
 
-def _close_pairs(sim):
-    """Same agent policy (the scripted one), same batch shape, two seeds. Each style's
-    descriptor moves by `noise` between seeds; the pairs of styles that differ by no more than
-    SEPARATION times the larger noise of the two, with (distance, threshold) in metres."""
+SEEDS = (0, 1, 2)  # the descriptors' seeds; HELD_OUT_SEED tests the check's power
+HELD_OUT_SEED = 3
+
+
+def _descriptors(sim, seeds):
+    """Each style's descriptor under each of `seeds`: (seeds, styles, fields)."""
     names = sim.STYLE_NAMES
-    per_seed = [
-        _descriptor(sim.rollout(seed, "scripted"), sim.style_of_env(), len(names))
-        for seed in (0, 1)
-    ]
-    noise = np.linalg.norm(per_seed[0] - per_seed[1], axis=1)
-    pooled = (per_seed[0] + per_seed[1]) / 2
+    return np.stack(
+        [_descriptor(sim.rollout(s, "scripted"), sim.style_of_env(), len(names)) for s in seeds]
+    )
+
+
+def _noise(per_seed):
+    """Each style's seed-to-seed noise: the root mean square of its descriptor's distance
+    between every two seeds (one pair alone varied 1.6-2.9 m for the same style)."""
+    pairs = itertools.combinations(range(len(per_seed)), 2)
+    squares = [np.sum((per_seed[a] - per_seed[b]) ** 2, axis=1) for a, b in pairs]
+    return np.sqrt(np.mean(squares, axis=0))
+
+
+def _close_pairs(sim):
+    """Same agent policy (the scripted one), same batch shape, SEEDS. Each style's
+    descriptor moves by `_noise` between seeds; the pairs of styles whose mean descriptors
+    differ by no more than SEPARATION times the larger noise of the two, with (distance,
+    threshold) in metres."""
+    names = sim.STYLE_NAMES
+    per_seed = _descriptors(sim, SEEDS)
+    noise = _noise(per_seed)
+    pooled = per_seed.mean(axis=0)
     close = {}
     for i, j in itertools.combinations(range(len(names)), 2):
         if {names[i], names[j]} == FITTED_PAIR:
@@ -77,17 +95,12 @@ def test_named_styles_play_measurably_differently(sim):
 
 
 def test_a_collapsed_style_would_fail_the_check(sim):
-    """The check's power: each style under a third seed, held against its own two-seed
+    """The check's power: each style under a held-out seed, held against its own SEEDS
     descriptor, lies within SEPARATION times its noise, so a pair of styles that played
     alike would be flagged."""
-    names = sim.STYLE_NAMES
-    per_seed = [
-        _descriptor(sim.rollout(seed, "scripted"), sim.style_of_env(), len(names))
-        for seed in (0, 1, 2)
-    ]
-    noise = np.linalg.norm(per_seed[0] - per_seed[1], axis=1)
-    pooled = (per_seed[0] + per_seed[1]) / 2
-    itself = np.linalg.norm(per_seed[2] - pooled, axis=1)
+    per_seed = _descriptors(sim, SEEDS)
+    noise = _noise(per_seed)
+    itself = np.linalg.norm(_descriptors(sim, (HELD_OUT_SEED,))[0] - per_seed.mean(axis=0), axis=1)
     assert np.all(itself < np.maximum(SEPARATION * noise, MIN_DISTANCE_M)), (itself, noise)
 
 
