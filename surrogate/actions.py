@@ -25,8 +25,8 @@ class ActionParams:
     """How HFO's high-level kick actions behave for the agent (agent2d's behaviours,
     simplified); metres and cycles."""
 
-    # DRIBBLE_TO the goal keeps the ball this far in front after its kick and dashes
-    # (Body_Dribble2008's trap point).
+    # When DRIBBLE_TO's kick search finds no kick, its kick leaves the ball this far in front
+    # after the kick and dashes (Body_Dribble2008::doKickDashes).
     long_dribble_ahead: float = controllers.DRIBBLE_TRAP_AHEAD
     # Metres of room HFO's dribble keeps from defenders beyond agent2d's own check (0).
     dribble_safety: float = 0.0
