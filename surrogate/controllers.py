@@ -380,10 +380,11 @@ def keep_dribble_kick(pos, vel, body, ball_pos, ball_vel, opp_pos, goalie):
     the one rolling it furthest forward when opponents are over 5 m away, else the one
     keeping it furthest from them. Opponents over 30 m away are not minded."""
     start = pos + vel  # the kick cycle coasts
-    velocity, path = vel * physics.PLAYER_DECAY, []
+    position, velocity, path = start, vel * physics.PLAYER_DECAY, []
     for _ in range(KEEP_DASHES):
         velocity = _dashed_velocity(velocity, body, physics.MAX_POWER)
-        path.append(start + velocity if not path else path[-1] + velocity)
+        position = position + velocity
+        path.append(position)
         velocity = velocity * physics.PLAYER_DECAY
     path = jnp.stack(path)  # the dribbler after each dash
     minded = physics.norm(opp_pos - pos) <= 30.0
@@ -675,6 +676,18 @@ def _leading_receiver_steps(pos, vel, body, points, ball_pos):
     return dash_steps(1.05 * distance) + turns + (turns > 0) + jnp.floor(0.3 * off_line)
 
 
+def control_areas_at(points):
+    """The defenders' (goalie, defender) control areas at `points` (..., 2) as agent2d's
+    checks count them: the goalie's catch area inside the penalty area, else the kickable
+    area. Returns (..., 2)."""
+    goalie = jnp.array([True, False])
+    return jnp.where(
+        goalie & rules.in_penalty_area(points)[..., None],
+        rules.GOALIE_CATCH_AREA,
+        task.KICKABLE_AREA,
+    )
+
+
 def pass_courses(ball_pos, ball_vel, kicker_accel, receiver, opponents):
     """agent2d's passes to the agent (StrictCheckPassGenerator, reduced): the direct pass to
     its feet and leading passes to 16 spots around it, each at the fastest speed it can
@@ -728,12 +741,7 @@ def pass_courses(ball_pos, ball_vel, kicker_accel, receiver, opponents):
     cycles = jnp.arange(1, PASS_HORIZON + 1)
     path = ball_pos + directions[:, None] * (first[:, None] * physics.travel(cycles))[..., None]
     _, opponent_vel, opponent_body = opponents
-    is_goalie = jnp.array([True, False])
-    control = jnp.where(
-        is_goalie & rules.in_penalty_area(path)[..., None],
-        rules.GOALIE_CATCH_AREA,
-        task.KICKABLE_AREA,
-    )
+    control = control_areas_at(path)
     buffer = jnp.where(points[:, 0] < 25.0, 0.5, 0.2)[:, None, None]
     steps, gap = reach_steps(
         opponent_pos[None, None],
@@ -774,12 +782,7 @@ def trap_deficit(dribbler, ball_pos, targets, my_steps, opponents, safety):
     body); the opponents (goalie, defender) in that order."""
     pos = dribbler[0]
     opponent_pos, opponent_vel, opponent_body = opponents
-    is_goalie = jnp.array([True, False])
-    area = jnp.where(
-        is_goalie & rules.in_penalty_area(targets)[..., None],
-        rules.GOALIE_CATCH_AREA,
-        task.KICKABLE_AREA,
-    )
+    area = control_areas_at(targets)
     steps, gap = reach_steps(
         opponent_pos,
         opponent_vel,
