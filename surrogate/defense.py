@@ -27,8 +27,31 @@ GOALIE_Y_MARGIN_MIN = 0.5
 GOALIE_Y_MARGIN_SHARE = 0.08
 GOALIE_LINE_TOLERANCE = jnp.deg2rad(7.0)
 GOALIE_TURN_TOLERANCE = jnp.deg2rad(5.0)
+# doCorrectX: it steps to its line unless an attacker can kick the ball or reaches it within
+# 4 cycles, while the ball is within 18 m.
+GOALIE_CORRECT_X_CYCLES = 4
+GOALIE_CORRECT_X_DISTANCE = 18.0
 GOALIE_PRESSED_DISTANCE = 7.0
 GOALIE_WATCH_DISTANCE = 20.0
+# Bhv_GoalieBasicMove::getTargetPoint's places for a ball wide of the goal: seen from the
+# near post at a sharp angle (beyond the post's side by 3 m, the line to it within 50 degrees
+# of the goal line), a metre off the goal line at that post (RPole); near the goal line (8 m)
+# and 2 m wide of the post, on the guard line just inside it (Pos(1)). Else on the guard line
+# toward the ball's point 5 cycles on (fewer if an attacker reaches it sooner).
+POLE_X = task.PITCH_HALF_LENGTH - 1.0
+POLE_WIDE = task.GOAL_HALF_WIDTH + 3.0
+POLE_ANGLE = jnp.deg2rad(50.0)
+NEAR_LINE_DEPTH = 8.0
+NEAR_LINE_WIDE = task.GOAL_HALF_WIDTH + 2.0
+NEAR_LINE_Y = task.GOAL_HALF_WIDTH - 0.1
+GOALIE_PREDICTION_CYCLES = 5
+# doPrepareDeepCross: with its target this near a post and the ball over 60 degrees off the
+# goal's axis, the goalie goes to its target (to within 0.5 m or 10% of the ball's distance),
+# then faces the field 10 degrees off the axis.
+DEEP_CROSS_MARGIN_SHARE = 0.1
+DEEP_CROSS_Y = task.GOAL_HALF_WIDTH - 0.8
+DEEP_CROSS_ANGLE = jnp.deg2rad(60.0)
+CROSS_BODY_ANGLE = jnp.deg2rad(10.0)
 SHOT_MIN_SPEED = 1.0  # m/cycle toward the goal line, and crossing it within the posts + 1 m
 SHOT_POST_MARGIN = 1.0
 # How far each defender (goalie, defender) reaches for the ball: catch area, kickable area.
@@ -113,19 +136,56 @@ def shot_on_goal(ball_pos, ball_vel):
     return moving_in & (jnp.abs(crossing_y) < task.GOAL_HALF_WIDTH + SHOT_POST_MARGIN)
 
 
+def goalie_target(ball_pos, ball_vel, params, reach_cycles, attacker_kicks):
+    """Where the guarding goalie goes (Bhv_GoalieBasicMove::getTargetPoint): for the ball where
+    the first player reaches it, the near post's danger point or goal-line point when the ball
+    is wide of the goal, else its guard line (`goalie_line_x`) where it meets the line from
+    `goalie_pivot_x` behind the goal to the ball's point a few cycles on."""
+    attackers_reach = jnp.minimum(reach_cycles[AGENT], reach_cycles[TEAMMATE])
+    first_reach = jnp.where(
+        attacker_kicks, 0.0, jnp.minimum(attackers_reach, reach_cycles[DEFENDER])
+    )
+    base = ball_pos + ball_vel * physics.travel(first_reach)
+    side = jnp.where(base[1] < 0.0, -1.0, 1.0)
+    wide = jnp.abs(base[1])
+    depth = task.PITCH_HALF_LENGTH - base[0]
+    at_pole = (
+        (wide > POLE_WIDE)
+        & (depth > 0.0)
+        & (depth < jnp.tan(POLE_ANGLE) * (wide - task.GOAL_HALF_WIDTH))
+    )
+    near_line = (depth < NEAR_LINE_DEPTH) & (wide > NEAR_LINE_WIDE)
+    ahead = jnp.where(attacker_kicks, 0.0, jnp.minimum(GOALIE_PREDICTION_CYCLES, attackers_reach))
+    point = base + ball_vel * physics.travel(ahead)
+    share = (params.goalie_pivot_x - params.goalie_line_x) / jnp.maximum(
+        params.goalie_pivot_x - point[0], 0.1
+    )
+    guard = jnp.stack(
+        [params.goalie_line_x, jnp.clip(point[1] * share, -GOALIE_MAX_Y, GOALIE_MAX_Y)]
+    )
+    return jnp.select(
+        [at_pole, near_line],
+        [
+            jnp.stack([POLE_X, side * (task.GOAL_HALF_WIDTH + 0.001)]),
+            jnp.stack([params.goalie_line_x, side * NEAR_LINE_Y]),
+        ],
+        guard,
+    )
+
+
 def goalie_command(state, params, intercept_points, reach_cycles):
     """The goalie's (turn, dash), agent2d's RoleGoalie reduced. It comes out for a ball it
     reaches first in its penalty area (Bhv_GoalieChaseBall), sliding along its body to the
-    ball's path when it faces along the goal line; else it guards the line between ball and
-    goal facing along the goal line, moving sideways by dashing forwards or backwards
+    ball's path when it faces along the goal line; else it goes to its target
+    (`goalie_target`), facing the field for a cross from wide (doPrepareDeepCross) and else
+    along the goal line, moving sideways by dashing forwards or backwards
     (Bhv_GoalieBasicMove)."""
     ball = state.ball_pos
     me, vel, body = state.pos[GOALIE], state.vel[GOALIE], state.body[GOALIE]
-    share = (params.goalie_pivot_x - params.goalie_line_x) / jnp.maximum(
-        params.goalie_pivot_x - ball[0], 1.0
-    )
-    guard_y = jnp.clip(ball[1] * share, -GOALIE_MAX_Y, GOALIE_MAX_Y)
-    guard = jnp.stack([params.goalie_line_x, guard_y])
+    attackers = state.pos[jnp.array([AGENT, TEAMMATE])]
+    attacker_distance = jnp.min(physics.norm(attackers - ball))
+    attacker_kicks = attacker_distance <= task.KICKABLE_AREA
+    target = goalie_target(ball, state.ball_vel, params, reach_cycles, attacker_kicks)
     attackers_reach = jnp.minimum(reach_cycles[AGENT], reach_cycles[TEAMMATE])
     comes_out = rules.in_penalty_area(intercept_points[GOALIE]) & (
         attackers_reach > reach_cycles[GOALIE] - params.goalie_slack
@@ -136,27 +196,56 @@ def goalie_command(state, params, intercept_points, reach_cycles):
     along_power = jnp.clip(along / physics.DASH_POWER_RATE, -physics.MAX_POWER, physics.MAX_POWER)
     chase = controllers.go_to(me, vel, body, intercept_points[GOALIE], back_dash=True)
 
-    # Guarding: doCorrectX, doCorrectBodyDir, doGoToMovePoint, doCorrectBodyDir.
+    # Guarding: doPrepareDeepCross, doCorrectX, doCorrectBodyDir, doGoToMovePoint,
+    # doCorrectBodyDir.
     ball_distance = physics.norm(ball - me)
-    y_gap = guard_y - me[1]
-    at_y = jnp.abs(y_gap) < jnp.maximum(GOALIE_Y_MARGIN_MIN, GOALIE_Y_MARGIN_SHARE * ball_distance)
+    near = jnp.maximum(GOALIE_Y_MARGIN_MIN, GOALIE_Y_MARGIN_SHARE * ball_distance)
+    off_axis = jnp.abs(physics.heading(jnp.array(task.GOAL_CENTRE) - ball))  # from the goal's axis
+    deep_cross = (jnp.abs(target[1]) >= DEEP_CROSS_Y) & (off_axis >= DEEP_CROSS_ANGLE)
+    settled = physics.norm(me + vel / (1.0 - physics.PLAYER_DECAY) - target) <= jnp.maximum(
+        GOALIE_Y_MARGIN_MIN, DEEP_CROSS_MARGIN_SHARE * ball_distance
+    )
+    cross_body = jnp.where(ball[1] < 0.0, jnp.pi - CROSS_BODY_ANGLE, CROSS_BODY_ANGLE - jnp.pi)
+    y_gap = target[1] - me[1]
+    at_y = jnp.abs(y_gap) < near
     line_angle = jnp.where(ball[1] + state.ball_vel[1] >= 0.0, jnp.pi / 2, -jnp.pi / 2)
-    line_turn = physics.wrap_angle(line_angle - body)
-    attackers = state.pos[jnp.array([AGENT, TEAMMATE])]
-    pressed = (jnp.min(physics.norm(attackers - ball)) <= GOALIE_PRESSED_DISTANCE) & (
+    pressed = (attacker_distance <= GOALIE_PRESSED_DISTANCE) & (
         ball_distance <= GOALIE_WATCH_DISTANCE
     )
-    face_line = (jnp.abs(line_turn) >= GOALIE_TURN_TOLERANCE) & (~pressed | at_y)
+    face_line = (jnp.abs(physics.wrap_angle(line_angle - body)) >= GOALIE_TURN_TOLERANCE) & (
+        ~pressed | at_y
+    )
     sidestep = jnp.clip(
         y_gap * jnp.sign(jnp.sin(body)) / physics.DASH_POWER_RATE,
         -physics.MAX_POWER,
         physics.MAX_POWER,
     )
-    walk = controllers.go_to(me, vel, body, guard, back_dash=True)
-    off_line = jnp.abs(params.goalie_line_x - me[0]) >= GOALIE_X_MARGIN
+    walk = controllers.go_to(me, vel, body, target, back_dash=True)
+    corrects_x = (jnp.abs(target[0] - me[0]) >= GOALIE_X_MARGIN) & (
+        (~attacker_kicks & (attackers_reach >= GOALIE_CORRECT_X_CYCLES))
+        | (ball_distance > GOALIE_CORRECT_X_DISTANCE)
+    )
     # Each branch's (turn, dash), in agent2d's order; the first that applies is taken.
-    conditions = [comes_out & slides, comes_out, off_line, face_line, ~at_y & along_line, ~at_y]
-    commands = [(0.0, along_power), chase, walk, (line_turn, 0.0), (0.0, sidestep), walk]
+    conditions = [
+        comes_out & slides,
+        comes_out,
+        deep_cross & ~settled,
+        deep_cross,
+        corrects_x,
+        face_line,
+        ~at_y & along_line,
+        ~at_y,
+    ]
+    commands = [
+        (0.0, along_power),
+        chase,
+        walk,
+        (physics.wrap_angle(cross_body - body), 0.0),
+        walk,
+        (physics.wrap_angle(line_angle - body), 0.0),
+        (0.0, sidestep),
+        walk,
+    ]
     turn = jnp.select(conditions, [c[0] for c in commands], 0.0)
     dash = jnp.select(conditions, [c[1] for c in commands], 0.0)
     return turn, dash

@@ -498,3 +498,38 @@ def can_shoot_from(pos, opponents, goalies):
         best = max(best, clearest)
         a += step
     return best >= 20.0
+
+
+def goalie_target_point(ball, ball_vel, teammate_reach, opponent_reach, opponent_kicks):
+    """Bhv_GoalieBasicMove::getTargetPoint with its numbers, in agent2d's own frame (its goal
+    at x -52.5): the ball and the point are mirrored in x on the way in and out."""
+    half_length, goal_half_width = 52.5, 7.01
+    base_move_x, danger_move_x = -49.8, -51.5
+    ball = np.array([-ball[0], ball[1]])
+    ball_vel = np.array([-ball_vel[0], ball_vel[1]])
+
+    def inertia(start, cycles):
+        return start + ball_vel * (1.0 - BALL_DECAY**cycles) / (1.0 - BALL_DECAY)
+
+    reach_step = 0 if opponent_kicks else min(teammate_reach, opponent_reach)
+    base_pos = inertia(ball, reach_step)
+    target = None
+    if base_pos[1] > goal_half_width + 3.0:
+        angle = math.degrees(heading(np.array([-half_length, goal_half_width]) - base_pos))
+        if -140.0 < angle < -90.0:
+            target = (danger_move_x, goal_half_width + 0.001)
+    elif base_pos[1] < -goal_half_width - 3.0:
+        angle = math.degrees(heading(np.array([-half_length, -goal_half_width]) - base_pos))
+        if 90.0 < angle < 140.0:
+            target = (danger_move_x, -goal_half_width - 0.001)
+    near_line = base_pos[0] < -half_length + 8.0 and abs(base_pos[1]) > goal_half_width + 2.0
+    if target is None and near_line:
+        target = (base_move_x, math.copysign(goal_half_width - 0.1, base_pos[1]))
+    if target is None:
+        base_point = np.array([-half_length - 7.0, 0.0])
+        ball_point = base_pos if opponent_kicks else inertia(base_pos, min(5, opponent_reach))
+        ball_point = np.array([max(ball_point[0], base_point[0] + 0.1), ball_point[1]])
+        share = (base_move_x - base_point[0]) / (ball_point[0] - base_point[0])
+        move_y = base_point[1] + share * (ball_point[1] - base_point[1])
+        target = (base_move_x, min(max(move_y, -goal_half_width + 0.5), goal_half_width - 0.5))
+    return np.array([-target[0], target[1]])

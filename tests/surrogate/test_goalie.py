@@ -7,10 +7,11 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
+from agent2d_port import goalie_target_point
 
 from otlpp_jax import task
 from surrogate import controllers, defense, physics, rules
-from surrogate.features import GOALIE
+from surrogate.features import AGENT, DEFENDER, GOALIE, TEAMMATE
 
 
 def _command(dash):
@@ -149,3 +150,65 @@ def test_a_goalie_facing_along_its_line_catches_a_shot_it_must_sidestep_for(sim)
         outcomes = [_shot_outcome(sim, body, side) for side in sides]
         assert outcomes == [task.Status.CAPTURED_BY_DEFENSE] * len(sides), body
     assert _shot_outcome(sim, math.pi, 6.0) == task.Status.GOAL
+
+
+def _targets(n, seed):
+    """Balls over the attacked third (a quarter within 8 m of the goal line, wide of the
+    posts), moving or still, reached by the first player in 0-8 cycles, held or not."""
+    rng = np.random.default_rng(seed)
+    ball = np.stack([rng.uniform(30.0, 52.4, n), rng.uniform(-25.0, 25.0, n)], 1)
+    corner = rng.random(n) < 0.25
+    ball[corner, 0] = rng.uniform(44.5, 52.4, corner.sum())
+    ball[corner, 1] = rng.choice([-1.0, 1.0], corner.sum()) * rng.uniform(7.0, 20.0, corner.sum())
+    ball_vel = rng.normal(0.0, 0.6, (n, 2)) * (rng.random((n, 1)) < 0.7)
+    reach = rng.integers(0, 9, (n, 2))  # the defender's, the attackers'
+    kicks = rng.random(n) < 0.3
+    return ball, ball_vel, reach, kicks
+
+
+def test_the_goalie_target_is_agent2ds_get_target_point():
+    """`defense.goalie_target` with agent2d's numbers (guard line 49.8, pivot 59.5) against a
+    plain-loop port of Bhv_GoalieBasicMove::getTargetPoint (`agent2d_port`): the near post's
+    danger point, the goal-line point and the guard line, each for some of the cases."""
+    params = defense.DefenseParams(goalie_line_x=49.8, goalie_pivot_x=59.5)
+    ball, ball_vel, reach, kicks = _targets(600, seed=3)
+    cycles = np.zeros((len(ball), 4), np.float32)
+    cycles[:, AGENT] = cycles[:, TEAMMATE] = reach[:, 1]
+    cycles[:, DEFENDER], cycles[:, GOALIE] = reach[:, 0], 20.0
+    got = jax.vmap(defense.goalie_target, in_axes=(0, 0, None, 0, 0))(
+        *map(jnp.asarray, (ball, ball_vel)), params, jnp.asarray(cycles), jnp.asarray(kicks)
+    )
+    want = np.array(
+        [
+            goalie_target_point(b, v, r[0], r[1], k)
+            for b, v, r, k in zip(ball, ball_vel, reach, kicks, strict=True)
+        ]
+    )
+    kinds = np.select([want[:, 0] > 51.0, np.abs(want[:, 1]) > 6.6], [0, 1], 2)
+    assert np.bincount(kinds, minlength=3).min() >= 30  # each place is in the sample
+    np.testing.assert_allclose(np.asarray(got), want, atol=1e-3)
+
+
+def test_the_goalie_faces_the_field_at_its_post_for_a_ball_held_in_the_corner(sim):
+    """A ball held at (50, 11): the goalie goes to the near post's danger point (51.5, 7.01),
+    and there turns to face the field 10 degrees off the goal's axis, away from the ball's
+    side (doPrepareDeepCross)."""
+    params = sim.style_params("agent2d").defense
+    ball = jnp.array([50.0, 11.0])
+    state = sim.make_state(ball, body=(0.0, 0.0, math.pi / 2, 0.0))
+    state = state.replace(pos=state.pos.at[AGENT].set(ball - jnp.array([0.5, 0.0])))
+    far = state.replace(pos=state.pos.at[GOALIE].set([49.0, 2.0]))
+    points, cycles = controllers.intercepts(far.pos, far.ball_pos, far.ball_vel)
+    post = jnp.array([51.5, 7.011])
+    want = controllers.go_to(
+        far.pos[GOALIE], far.vel[GOALIE], far.body[GOALIE], post, back_dash=True
+    )
+    got = defense.goalie_command(far, params, points, cycles)
+    np.testing.assert_allclose(np.array(got), np.array(want), atol=1e-5)
+    there = state.replace(pos=state.pos.at[GOALIE].set([51.5, 7.01]))
+    points, cycles = controllers.intercepts(there.pos, there.ball_pos, there.ball_vel)
+    turn, dash = defense.goalie_command(there, params, points, cycles)
+    assert float(dash) == 0.0
+    np.testing.assert_allclose(
+        float(physics.wrap_angle(math.pi / 2 + turn)), math.radians(-170.0), atol=1e-5
+    )
