@@ -21,7 +21,8 @@ from surrogate.features import AGENT, DEFENDER, GOALIE, TEAMMATE
 GOALIE_MAX_Y = task.GOAL_HALF_WIDTH - 0.5
 # Bhv_GoalieBasicMove's tolerances: on its line within 0.5 m of x; at its y within 0.5 m or 8%
 # of the ball's distance; facing along the goal line within 7 degrees (it turns until within
-# 5); it turns to the line first unless an attacker is within 7 m of a ball within 20 m.
+# 5); it turns to the line first unless an attacker is within 7 m of a ball within 20 m and
+# it is more than 1 m off its y or an attacker can kick the ball.
 GOALIE_X_MARGIN = 0.5
 GOALIE_Y_MARGIN_MIN = 0.5
 GOALIE_Y_MARGIN_SHARE = 0.08
@@ -32,6 +33,7 @@ GOALIE_TURN_TOLERANCE = jnp.deg2rad(5.0)
 GOALIE_CORRECT_X_CYCLES = 4
 GOALIE_CORRECT_X_DISTANCE = 18.0
 GOALIE_PRESSED_DISTANCE = 7.0
+GOALIE_SETTLED_Y = 1.0
 GOALIE_WATCH_DISTANCE = 20.0
 # Bhv_GoalieBasicMove::getTargetPoint's places for a ball wide of the goal: seen from the
 # near post at a sharp angle (beyond the post's side by 3 m, the line to it within 50 degrees
@@ -197,7 +199,7 @@ def goalie_command(state, params, intercept_points, reach_cycles):
     chase = controllers.go_to(me, vel, body, intercept_points[GOALIE], back_dash=True)
 
     # Guarding: doPrepareDeepCross, doCorrectX, doCorrectBodyDir, doGoToMovePoint,
-    # doCorrectBodyDir.
+    # doCorrectBodyDir (agent2d's doStopAtMovePoint and doMoveForDangerousState are left out).
     ball_distance = physics.norm(ball - me)
     near = jnp.maximum(GOALIE_Y_MARGIN_MIN, GOALIE_Y_MARGIN_SHARE * ball_distance)
     off_axis = jnp.abs(physics.heading(jnp.array(task.GOAL_CENTRE) - ball))  # from the goal's axis
@@ -208,13 +210,17 @@ def goalie_command(state, params, intercept_points, reach_cycles):
     cross_body = jnp.where(ball[1] < 0.0, jnp.pi - CROSS_BODY_ANGLE, CROSS_BODY_ANGLE - jnp.pi)
     y_gap = target[1] - me[1]
     at_y = jnp.abs(y_gap) < near
+    # doCorrectBodyDir: along the goal line toward the ball's side, unless the ball is over
+    # 60 degrees off the goal's axis; while an attacker near the ball presses, first only
+    # within 1 m of its y with the ball loose, else after going to its y.
     line_angle = jnp.where(ball[1] + state.ball_vel[1] >= 0.0, jnp.pi / 2, -jnp.pi / 2)
+    turns_to_line = (jnp.abs(physics.wrap_angle(line_angle - body)) >= GOALIE_TURN_TOLERANCE) & (
+        off_axis < DEEP_CROSS_ANGLE
+    )
     pressed = (attacker_distance <= GOALIE_PRESSED_DISTANCE) & (
         ball_distance <= GOALIE_WATCH_DISTANCE
     )
-    face_line = (jnp.abs(physics.wrap_angle(line_angle - body)) >= GOALIE_TURN_TOLERANCE) & (
-        ~pressed | at_y
-    )
+    settled_y = (jnp.abs(y_gap) < GOALIE_SETTLED_Y) & ~attacker_kicks
     sidestep = jnp.clip(
         y_gap * jnp.sign(jnp.sin(body)) / physics.DASH_POWER_RATE,
         -physics.MAX_POWER,
@@ -232,9 +238,10 @@ def goalie_command(state, params, intercept_points, reach_cycles):
         deep_cross & ~settled,
         deep_cross,
         corrects_x,
-        face_line,
+        turns_to_line & (~pressed | settled_y),
         ~at_y & along_line,
         ~at_y,
+        turns_to_line,
     ]
     commands = [
         (0.0, along_power),
@@ -245,6 +252,7 @@ def goalie_command(state, params, intercept_points, reach_cycles):
         (physics.wrap_angle(line_angle - body), 0.0),
         (0.0, sidestep),
         walk,
+        (physics.wrap_angle(line_angle - body), 0.0),
     ]
     turn = jnp.select(conditions, [c[0] for c in commands], 0.0)
     dash = jnp.select(conditions, [c[1] for c in commands], 0.0)

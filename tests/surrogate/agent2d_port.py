@@ -500,11 +500,13 @@ def can_shoot_from(pos, opponents, goalies):
     return best >= 20.0
 
 
-def goalie_target_point(ball, ball_vel, teammate_reach, opponent_reach, opponent_kicks):
-    """Bhv_GoalieBasicMove::getTargetPoint with its numbers, in agent2d's own frame (its goal
-    at x -52.5): the ball and the point are mirrored in x on the way in and out."""
+def goalie_target_point(
+    ball, ball_vel, teammate_reach, opponent_reach, opponent_kicks, base_move_x=-49.8, x_back=7.0
+):
+    """Bhv_GoalieBasicMove::getTargetPoint, in agent2d's own frame (its goal at x -52.5): the
+    ball and the point are mirrored in x on the way in and out."""
     half_length, goal_half_width = 52.5, 7.01
-    base_move_x, danger_move_x = -49.8, -51.5
+    danger_move_x = -51.5
     ball = np.array([-ball[0], ball[1]])
     ball_vel = np.array([-ball_vel[0], ball_vel[1]])
 
@@ -526,7 +528,7 @@ def goalie_target_point(ball, ball_vel, teammate_reach, opponent_reach, opponent
     if target is None and near_line:
         target = (base_move_x, math.copysign(goal_half_width - 0.1, base_pos[1]))
     if target is None:
-        base_point = np.array([-half_length - 7.0, 0.0])
+        base_point = np.array([-half_length - x_back, 0.0])
         ball_point = base_pos if opponent_kicks else inertia(base_pos, min(5, opponent_reach))
         ball_point = np.array([max(ball_point[0], base_point[0] + 0.1), ball_point[1]])
         share = (base_move_x - base_point[0]) / (ball_point[0] - base_point[0])

@@ -7,6 +7,7 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from agent2d_port import goalie_target_point
 
 from otlpp_jax import task
@@ -154,61 +155,97 @@ def test_a_goalie_facing_along_its_line_catches_a_shot_it_must_sidestep_for(sim)
 
 def _targets(n, seed):
     """Balls over the attacked third (a quarter within 8 m of the goal line, wide of the
-    posts), moving or still, reached by the first player in 0-8 cycles, held or not."""
+    posts), moving or still; reach cycles of the agent, the teammate and the defender 0-8
+    (the goalie's 0: it is not its own teammate), the ball held or not."""
     rng = np.random.default_rng(seed)
     ball = np.stack([rng.uniform(30.0, 52.4, n), rng.uniform(-25.0, 25.0, n)], 1)
     corner = rng.random(n) < 0.25
     ball[corner, 0] = rng.uniform(44.5, 52.4, corner.sum())
     ball[corner, 1] = rng.choice([-1.0, 1.0], corner.sum()) * rng.uniform(7.0, 20.0, corner.sum())
     ball_vel = rng.normal(0.0, 0.6, (n, 2)) * (rng.random((n, 1)) < 0.7)
-    reach = rng.integers(0, 9, (n, 2))  # the defender's, the attackers'
+    cycles = np.zeros((n, 4), np.float32)
+    for player in (AGENT, TEAMMATE, DEFENDER):
+        cycles[:, player] = rng.integers(0, 9, n)
     kicks = rng.random(n) < 0.3
-    return ball, ball_vel, reach, kicks
+    return ball, ball_vel, cycles, kicks
 
 
-def test_the_goalie_target_is_agent2ds_get_target_point():
-    """`defense.goalie_target` with agent2d's numbers (guard line 49.8, pivot 59.5) against a
-    plain-loop port of Bhv_GoalieBasicMove::getTargetPoint (`agent2d_port`): the near post's
-    danger point, the goal-line point and the guard line, each for some of the cases."""
-    params = defense.DefenseParams(goalie_line_x=49.8, goalie_pivot_x=59.5)
-    ball, ball_vel, reach, kicks = _targets(600, seed=3)
-    cycles = np.zeros((len(ball), 4), np.float32)
-    cycles[:, AGENT] = cycles[:, TEAMMATE] = reach[:, 1]
-    cycles[:, DEFENDER], cycles[:, GOALIE] = reach[:, 0], 20.0
+@pytest.mark.parametrize("line_x, pivot_x", [(49.8, 59.5), (51.0, 62.0)])
+def test_the_goalie_target_is_agent2ds_get_target_point(line_x, pivot_x):
+    """`defense.goalie_target` against a plain-loop port of Bhv_GoalieBasicMove::getTargetPoint
+    (`agent2d_port`), with agent2d's guard line and pivot (49.8, 59.5 m) and others: the near
+    post's danger point, the goal-line point and the guard line, each for some of the cases."""
+    params = defense.DefenseParams(goalie_line_x=line_x, goalie_pivot_x=pivot_x)
+    ball, ball_vel, cycles, kicks = _targets(600, seed=3)
     got = jax.vmap(defense.goalie_target, in_axes=(0, 0, None, 0, 0))(
         *map(jnp.asarray, (ball, ball_vel)), params, jnp.asarray(cycles), jnp.asarray(kicks)
     )
+    attackers = np.minimum(cycles[:, AGENT], cycles[:, TEAMMATE])
     want = np.array(
         [
-            goalie_target_point(b, v, r[0], r[1], k)
-            for b, v, r, k in zip(ball, ball_vel, reach, kicks, strict=True)
+            goalie_target_point(b, v, d, a, k, -line_x, pivot_x - 52.5)
+            for b, v, d, a, k in zip(
+                ball, ball_vel, cycles[:, DEFENDER], attackers, kicks, strict=True
+            )
         ]
     )
-    kinds = np.select([want[:, 0] > 51.0, np.abs(want[:, 1]) > 6.6], [0, 1], 2)
+    at_post = np.isclose(want[:, 0], 51.5) & np.isclose(np.abs(want[:, 1]), 7.011)
+    kinds = np.select([at_post, np.abs(want[:, 1]) > 6.6], [0, 1], 2)
     assert np.bincount(kinds, minlength=3).min() >= 30  # each place is in the sample
     np.testing.assert_allclose(np.asarray(got), want, atol=1e-3)
 
 
-def test_the_goalie_faces_the_field_at_its_post_for_a_ball_held_in_the_corner(sim):
-    """A ball held at (50, 11): the goalie goes to the near post's danger point (51.5, 7.01),
-    and there turns to face the field 10 degrees off the goal's axis, away from the ball's
-    side (doPrepareDeepCross)."""
+def _goalie(sim, ball, goalie, body=math.pi / 2, goalie_vel=(0.0, 0.0), holder=True):
+    """The goalie's (turn, dash) with the ball at `ball`, the agent 0.5 m behind it (kicking
+    it when `holder`, else 6 m off), the goalie at `goalie` facing `body`."""
     params = sim.style_params("agent2d").defense
-    ball = jnp.array([50.0, 11.0])
-    state = sim.make_state(ball, body=(0.0, 0.0, math.pi / 2, 0.0))
-    state = state.replace(pos=state.pos.at[AGENT].set(ball - jnp.array([0.5, 0.0])))
-    far = state.replace(pos=state.pos.at[GOALIE].set([49.0, 2.0]))
-    points, cycles = controllers.intercepts(far.pos, far.ball_pos, far.ball_vel)
-    post = jnp.array([51.5, 7.011])
+    state = sim.make_state(jnp.asarray(ball), body=(0.0, 0.0, body, 0.0))
+    agent = jnp.asarray(ball) - jnp.array([0.5 if holder else 6.0, 0.0])
+    state = state.replace(
+        pos=state.pos.at[AGENT].set(agent).at[GOALIE].set(jnp.asarray(goalie)),
+        vel=state.vel.at[GOALIE].set(jnp.asarray(goalie_vel)),
+    )
+    points, cycles = controllers.intercepts(state.pos, state.ball_pos, state.ball_vel)
+    return state, np.array(defense.goalie_command(state, params, points, cycles))
+
+
+@pytest.mark.parametrize("side", [1.0, -1.0])
+def test_the_goalie_faces_the_field_at_its_post_for_a_ball_held_in_the_corner(sim, side):
+    """A ball held at (50, 11) or (50, -11): the goalie goes to the near post's danger point
+    (51.5, +-7.011), and there turns to face the field 10 degrees off the goal's axis, away
+    from the ball's side (doPrepareDeepCross); still drifting away from it, it goes back."""
+    ball, post = (50.0, side * 11.0), jnp.array([51.5, side * 7.011])
+    state, got = _goalie(sim, ball, (49.0, side * 2.0))
     want = controllers.go_to(
-        far.pos[GOALIE], far.vel[GOALIE], far.body[GOALIE], post, back_dash=True
+        state.pos[GOALIE], state.vel[GOALIE], state.body[GOALIE], post, back_dash=True
     )
-    got = defense.goalie_command(far, params, points, cycles)
-    np.testing.assert_allclose(np.array(got), np.array(want), atol=1e-5)
-    there = state.replace(pos=state.pos.at[GOALIE].set([51.5, 7.01]))
-    points, cycles = controllers.intercepts(there.pos, there.ball_pos, there.ball_vel)
-    turn, dash = defense.goalie_command(there, params, points, cycles)
-    assert float(dash) == 0.0
-    np.testing.assert_allclose(
-        float(physics.wrap_angle(math.pi / 2 + turn)), math.radians(-170.0), atol=1e-5
+    np.testing.assert_allclose(got, np.array(want), atol=1e-5)
+    _, (turn, dash) = _goalie(sim, ball, post)
+    assert dash == 0.0
+    facing = physics.wrap_angle(math.pi / 2 + turn)
+    np.testing.assert_allclose(float(facing), -side * math.radians(170.0), atol=1e-5)
+    state, got = _goalie(sim, ball, post, goalie_vel=(-0.6, 0.0))
+    want = controllers.go_to(
+        state.pos[GOALIE], state.vel[GOALIE], state.body[GOALIE], post, back_dash=True
     )
+    np.testing.assert_allclose(got, np.array(want), atol=1e-5)
+
+
+def test_the_goalie_steps_to_its_line_only_while_no_attacker_kicks_or_nears_the_ball(sim):
+    """doCorrectX: 2 m in front of its line, the goalie walks back to it with the ball loose
+    and the attackers 4+ cycles away, or the ball over 18 m away; not while an attacker
+    kicks a ball within 18 m."""
+    params = sim.style_params("agent2d").defense
+    line_x = params.goalie_line_x
+    for ball, holder, steps in (
+        ((36.0, 0.0), False, True),
+        ((36.0, 0.0), True, False),
+        ((30.0, 0.0), True, True),
+    ):
+        state, (turn, dash) = _goalie(sim, ball, (line_x - 2.0, 0.0), body=0.0, holder=holder)
+        _, cycles = controllers.intercepts(state.pos, state.ball_pos, state.ball_vel)
+        target = defense.goalie_target(state.ball_pos, state.ball_vel, params, cycles, holder)
+        walk = controllers.go_to(
+            state.pos[GOALIE], state.vel[GOALIE], state.body[GOALIE], target, back_dash=True
+        )
+        assert np.allclose([turn, dash], np.array(walk), atol=1e-5) == steps, (ball, holder)
