@@ -9,7 +9,7 @@ import surrogate
 from otlpp_jax import task
 from surrogate import fidelity, styles
 
-SEPARATION = 3.0  # every pair of styles differs by this many times the seed-to-seed noise
+SEPARATION = 3.0  # every pair of styles differs by this many standard errors of the difference
 MIN_DISTANCE_M = 2.0
 # agent2d and helios are fitted to real base and real helios (both agent2d's code), which play
 # alike: how far apart those two are is real HFO's to say (test_fidelity), not this check's.
@@ -66,11 +66,18 @@ def _noise(per_seed):
     return np.sqrt(np.mean(squares, axis=0))
 
 
+def _standard_error(noise_a, noise_b, seeds_a, seeds_b):
+    """Of the distance between two descriptors averaged over `seeds_a` and `seeds_b` seeds:
+    a seed's descriptor varies by noise**2 / 2 in all (`_noise` is the RMS distance of two)."""
+    return np.sqrt(noise_a**2 / (2 * seeds_a) + noise_b**2 / (2 * seeds_b))
+
+
 def _close_pairs(sim):
-    """Same agent policy (the scripted one), same batch shape, SEEDS. Each style's
-    descriptor moves by `_noise` between seeds; the pairs of styles whose mean descriptors
-    differ by no more than SEPARATION times the larger noise of the two, with (distance,
-    threshold) in metres."""
+    """Same agent policy (the scripted one), same batch shape, SEEDS. The pairs of styles whose
+    mean descriptors over SEEDS differ by no more than SEPARATION standard errors of that
+    difference (`_standard_error`), with (distance, threshold) in metres, and each style's
+    `_noise`. (helios's support width varies 5.4-10.6 m between seeds, one env's mean -3 to
+    19 m: three times one seed's noise put aut and gliders, 8 m from helios, inside it.)"""
     names = sim.STYLE_NAMES
     per_seed = _descriptors(sim, SEEDS)
     noise = _noise(per_seed)
@@ -80,7 +87,8 @@ def _close_pairs(sim):
         if {names[i], names[j]} == FITTED_PAIR:
             continue
         distance = float(np.linalg.norm(pooled[i] - pooled[j]))
-        threshold = max(SEPARATION * max(noise[i], noise[j]), MIN_DISTANCE_M)
+        error = _standard_error(noise[i], noise[j], len(SEEDS), len(SEEDS))
+        threshold = max(SEPARATION * error, MIN_DISTANCE_M)
         if distance <= threshold:
             close[names[i], names[j]] = (round(distance, 2), round(threshold, 2))
     return close, dict(zip(names, noise.round(2), strict=True))
@@ -95,13 +103,14 @@ def test_named_styles_play_measurably_differently(sim):
 
 
 def test_a_collapsed_style_would_fail_the_check(sim):
-    """The check's power: each style under a held-out seed, held against its own SEEDS
-    descriptor, lies within SEPARATION times its noise, so a pair of styles that played
-    alike would be flagged."""
+    """The check's power: each style under a held-out seed lies within SEPARATION standard
+    errors of its own descriptor over SEEDS, as `_standard_error` predicts from the noise,
+    so a pair of styles that played alike would be flagged."""
     per_seed = _descriptors(sim, SEEDS)
     noise = _noise(per_seed)
     itself = np.linalg.norm(_descriptors(sim, (HELD_OUT_SEED,))[0] - per_seed.mean(axis=0), axis=1)
-    assert np.all(itself < np.maximum(SEPARATION * noise, MIN_DISTANCE_M)), (itself, noise)
+    error = _standard_error(noise, noise, 1, len(SEEDS))
+    assert np.all(itself < np.maximum(SEPARATION * error, MIN_DISTANCE_M)), (itself, error)
 
 
 def test_random_styles_stay_in_bounds_and_are_valid(sim):
