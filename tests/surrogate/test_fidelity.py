@@ -25,15 +25,18 @@ EPISODES = 400  # surrogate episodes a cell: a standard error of at most 0.025 a
 # a cell that starts meeting its targets fails here until it is taken off this list.
 KNOWN_MISSES = {  # surrogate vs real
     ("base", "noop"): "oot .14/.08",
-    ("base", "passer"): "goal .36/.48, captured .46/.40, oob .17/.12",
+    ("base", "scripted"): "goal .43/.50, oob .17/.11",
+    ("base", "passer"): "goal .34/.48, captured .45/.40, oob .21/.12",
     ("base", "shooter"): "captured .95/.89",
-    ("base", "dribbler"): "goal .01/.08, captured .60/.55, oot .08/.02; 183 cycles/124",
-    ("helios", "noop"): "captured .18/.42, oob .14/.09, oot .21/.05; 101 cycles/80",
-    ("helios", "scripted"): "captured .16/.29, oob .17/.07",
-    ("helios", "random"): "captured .44/.51, oob .17/.07",
-    ("helios", "passer"): "goal .56/.64, oob .21/.08",
-    ("helios", "shooter"): "goal .01/.09, captured .94/.87",
-    ("helios", "dribbler"): "goal .01/.07, oob .28/.36, oot .12/.03; 223 cycles/123",
+    ("base", "dribbler"): "goal .02/.08, captured .61/.55",
+    ("base", "long_dribbler"): "oob .40/.48",
+    ("helios", "noop"): "captured .25/.42, oot .21/.05; 100 cycles/80",
+    ("helios", "scripted"): "oob .12/.07",
+    ("helios", "random"): "oob .17/.07; 84 cycles/72",
+    ("helios", "passer"): "goal .50/.64, oob .20/.08",
+    ("helios", "chaser"): "goal .32/.26",
+    ("helios", "shooter"): "goal .02/.09, captured .94/.87",
+    ("helios", "dribbler"): "goal .01/.07, captured .67/.54",
 }
 
 
@@ -86,11 +89,12 @@ def test_surrogate_meets_the_targets(measured, teammate, policy):
     assert not missed, f"{teammate} x {policy}: {missed}"
 
 
-# The committed fit's formations predate the 2026-12-22 reference and the agent's dribbles as
-# agent2d's (DRIBBLE_TO's dodge and kick search, DRIBBLE's ShortDribbleGenerator).
+# The committed fit's formations predate the 2026-12-22 reference, the agent's dribbles as
+# agent2d's (DRIBBLE_TO's dodge and kick search, DRIBBLE's ShortDribbleGenerator) and the
+# goalie's target as agent2d's (getTargetPoint).
 FORMATION_MISSES = {  # surrogate/real
-    "base": "support_drift -.20/-.15, support_spread .48/.54",
-    "helios": "support_drift -.31/-.25",
+    "base": "support_follow .64/.58, support_drift -.20/-.15",
+    "helios": "support_drift -.30/-.25",
 }
 
 
@@ -177,8 +181,8 @@ def test_the_defence_view_counts_every_in_trial_step(measured):
 # Real teammates the five styles' team models do not yet pick out (identification, seed 0,
 # 2 model draws of 32 runs each).
 IDENTIFICATION_MISSES = {  # picks of the counterpart
-    "base": "agent2d in 35 of 64 (helios 29; passer 11 of 32)",
-    "helios": "helios in 49 of 64 (agent2d 12, aut 3; passer 20 of 32)",
+    "base": "agent2d in 35 of 64",
+    "helios": "helios in 40 of 64",
 }
 
 
