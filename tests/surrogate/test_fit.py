@@ -101,7 +101,7 @@ def test_formation_fixed_point_recovers_known_formations():
     made = fit.measure(fit.designed_values(), probe, 200, jax.random.key(5), formations=truth)
     reference = _reference_from(made[(TEAMMATE, POLICY)][0])
     formations, history = fit.fit_formations(
-        reference, fit.designed_values(), 200, 4, jax.random.key(6), progress=False
+        reference, fit.designed_values(), 200, 6, jax.random.key(6), progress=False
     )
     assert set(formations) == {"agent2d", "defense"}
     assert formations["agent2d"]["support_width"] == 0.0
