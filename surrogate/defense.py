@@ -214,9 +214,8 @@ def goalie_command(state, params, intercept_points, reach_cycles):
     # 60 degrees off the goal's axis; while an attacker near the ball presses, first only
     # within 1 m of its y with the ball loose, else after going to its y.
     line_angle = jnp.where(ball[1] + state.ball_vel[1] >= 0.0, jnp.pi / 2, -jnp.pi / 2)
-    turns_to_line = (jnp.abs(physics.wrap_angle(line_angle - body)) >= GOALIE_TURN_TOLERANCE) & (
-        off_axis < DEEP_CROSS_ANGLE
-    )
+    line_turn = physics.wrap_angle(line_angle - body)
+    turns_to_line = (jnp.abs(line_turn) >= GOALIE_TURN_TOLERANCE) & (off_axis < DEEP_CROSS_ANGLE)
     pressed = (attacker_distance <= GOALIE_PRESSED_DISTANCE) & (
         ball_distance <= GOALIE_WATCH_DISTANCE
     )
@@ -249,10 +248,10 @@ def goalie_command(state, params, intercept_points, reach_cycles):
         walk,
         (physics.wrap_angle(cross_body - body), 0.0),
         walk,
-        (physics.wrap_angle(line_angle - body), 0.0),
+        (line_turn, 0.0),
         (0.0, sidestep),
         walk,
-        (physics.wrap_angle(line_angle - body), 0.0),
+        (line_turn, 0.0),
     ]
     turn = jnp.select(conditions, [c[0] for c in commands], 0.0)
     dash = jnp.select(conditions, [c[1] for c in commands], 0.0)
