@@ -267,8 +267,7 @@ def avoid_kick(pos, vel, body, ball_pos, angle):
     `angle` at 0.7 m/cycle when the dribbler dashes that way next, 0.5 after one turn, 0.3
     after more."""
     spot = pos + AVOID_KICK_DISTANCE * physics.unit(angle)
-    coast = vel / (1.0 - physics.PLAYER_DECAY)
-    off = _angle_off(physics.heading(spot - (pos + coast)), body)
+    off = _angle_off(physics.heading(spot - physics.inertia_final_point(pos, vel)), body)
     margin = jnp.maximum(
         jnp.deg2rad(12.0), jnp.arctan2(task.KICKABLE_AREA * 0.8, AVOID_KICK_DISTANCE)
     )
@@ -662,7 +661,7 @@ def _leading_receiver_steps(pos, vel, body, points, ball_pos):
     """Steps the receiver needs to a leading pass's spot (predictReceiverReachStep, 'L'): its
     turns, 5% longer dashes, a turn more for a spot behind it or 30 degrees off its body, and
     a step per 3.3 m it stands off the ball's line (createLeadingPass)."""
-    inertia = pos + vel / (1.0 - physics.PLAYER_DECAY)
+    inertia = physics.inertia_final_point(pos, vel)
     offset = points - inertia
     distance = physics.norm(offset)
     turns = turn_steps(offset, body, task.KICKABLE_AREA, physics.norm(vel), False)
@@ -698,7 +697,7 @@ def pass_courses(ball_pos, ball_vel, kicker_accel, receiver, opponents):
     goes to an agent beyond the offside line. Returns (spots, first speeds, safe), one row per
     pass."""
     pos, vel, body = receiver
-    inertia = pos + vel / (1.0 - physics.PLAYER_DECAY)
+    inertia = physics.inertia_final_point(pos, vel)
     angles = physics.heading(pos - ball_pos) + PASS_LEAD_ANGLES
     ring = (inertia + PASS_LEAD_DISTANCES[:, None, None] * physics.unit(angles)[None]).reshape(
         -1, 2
@@ -913,7 +912,7 @@ def can_shoot_from(point, opp_pos, opp_vel, goalie):
     offsets = jnp.arange(11.0) * step[..., None]
     shots = minus_angle[..., None] + offsets  # (..., 11)
     searched = offsets < width[..., None] + 1e-5
-    stop = opp_pos + opp_vel / (1.0 - physics.PLAYER_DECAY)  # inertiaFinalPoint
+    stop = physics.inertia_final_point(opp_pos, opp_vel)
     seen = stop - point[..., None, :]  # (..., opponents, 2)
     control = jnp.where(goalie, GOALIE_CATCH_LENGTH, task.KICKABLE_AREA)
     hide = jnp.arcsin(jnp.minimum(control / physics.norm(seen), 1.0))

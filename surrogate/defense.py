@@ -204,7 +204,7 @@ def goalie_command(state, params, intercept_points, reach_cycles):
     near = jnp.maximum(GOALIE_Y_MARGIN_MIN, GOALIE_Y_MARGIN_SHARE * ball_distance)
     off_axis = jnp.abs(physics.heading(jnp.array(task.GOAL_CENTRE) - ball))  # from the goal's axis
     deep_cross = (jnp.abs(target[1]) >= DEEP_CROSS_Y) & (off_axis >= DEEP_CROSS_ANGLE)
-    settled = physics.norm(me + vel / (1.0 - physics.PLAYER_DECAY) - target) <= jnp.maximum(
+    settled = physics.norm(physics.inertia_final_point(me, vel) - target) <= jnp.maximum(
         GOALIE_Y_MARGIN_MIN, DEEP_CROSS_MARGIN_SHARE * ball_distance
     )
     cross_body = jnp.where(ball[1] < 0.0, jnp.pi - CROSS_BODY_ANGLE, CROSS_BODY_ANGLE - jnp.pi)

@@ -46,6 +46,12 @@ def travel(cycles, decay=BALL_DECAY):
     return (1.0 - decay**cycles) / (1.0 - decay)
 
 
+def inertia_final_point(pos, vel):
+    """Where a player coasting at `vel` stops (rcsc's inertiaFinalPoint: the limit of `travel`
+    with PLAYER_DECAY)."""
+    return pos + vel / (1.0 - PLAYER_DECAY)
+
+
 def wrap_angle(angle):
     """Angle in [-pi, pi)."""
     return (angle + jnp.pi) % (2 * jnp.pi) - jnp.pi

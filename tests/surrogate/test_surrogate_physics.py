@@ -74,3 +74,13 @@ def test_dot_and_norm_agree_with_numpy_and_refuse_other_vectors():
     np.testing.assert_allclose(physics.norm(jnp.asarray(a)), np.linalg.norm(a, axis=-1), rtol=1e-5)
     with pytest.raises(ValueError, match=r"\(4, 3\)"):
         physics.norm(jnp.zeros((4, 3)))
+
+
+def test_inertia_final_point_is_where_a_coasting_player_stops():
+    """rcssserver moves a player by its velocity, then decays the velocity by PLAYER_DECAY; a
+    plain loop of that settles where inertia_final_point says."""
+    pos, vel = np.array([[3.0, -2.0], [0.0, 0.0]]), np.array([[0.6, 0.3], [-0.2, 0.0]])
+    stop, speed = pos.copy(), vel.copy()
+    for _ in range(60):
+        stop, speed = stop + speed, speed * physics.PLAYER_DECAY
+    np.testing.assert_allclose(physics.inertia_final_point(pos, vel), stop, atol=1e-6)
