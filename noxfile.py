@@ -10,11 +10,12 @@ nox.options.reuse_existing_virtualenvs = True
 def test(session: nox.Session) -> None:
     """The test suite: small configs, on two pytest-xdist workers a file at a time (XLA's
     compiles are single-threaded, so two workers keep both cores busy: 751 s on 2 cores
-    against 963 s in one process, 2026-12-18); module fixtures stay with their file."""
+    against 963 s in one process, 2026-12-18); module fixtures stay with their file. The 25
+    slowest tests are listed at the end, so every CI log says where the time goes."""
     session.install("-e", ".[test]")
     session.run(
         "pytest",
-        *(session.posargs or ["-q", "-n", "2", "--dist", "loadfile"]),
+        *(session.posargs or ["-q", "-n", "2", "--dist", "loadfile", "--durations=25"]),
         env={"JAX_PLATFORMS": "cpu"},
     )
 
