@@ -61,9 +61,10 @@ def hfo_commit(root):
     return result.stdout.strip()
 
 
-def cell_spec(root, teammate, policy, episodes, seed, out, transitions=False):
+def cell_spec(root, teammate, policy, episodes, seed, out, transitions=False, game_logs=False):
     """The validation-run spec of one (teammate, policy) cell; with `transitions` its records
-    keep every in-trial (s, s')."""
+    keep every in-trial (s, s'); with `game_logs` its servers write HFO's logs
+    (`hfo_bridge.game_log`)."""
     return {
         "hfo_root": str(root),
         "teammate": teammate,
@@ -73,6 +74,7 @@ def cell_spec(root, teammate, policy, episodes, seed, out, transitions=False):
         "seed": seed,
         "out": str((Path(out) / f"{teammate}-{policy}").resolve()),
         **({"transitions": True} if transitions else {}),
+        **({"game_logs": True} if game_logs else {}),
     }
 
 
@@ -159,7 +161,9 @@ def calibrate(args):
     root = check_args(args)
     out = Path(args.out)
     specs = [
-        cell_spec(root, teammate, policy, args.episodes, args.seed, out, args.transitions)
+        cell_spec(
+            root, teammate, policy, args.episodes, args.seed, out, args.transitions, args.game_logs
+        )
         for teammate in args.teammates
         for policy in args.policies
     ]

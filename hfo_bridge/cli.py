@@ -35,6 +35,10 @@ def _in_real_hfo(name, module, function):
 def add_commands(commands):
     """Add the real-HFO subcommands to the `otlpp` subparsers."""
     hfo_help = "HFO install (default: $HFO_ROOT)"
+    game_logs_help = (
+        "rcssserver's game and command logs and the agent's own, under OUT/.../game_logs "
+        "(hfo_bridge.game_log reads them; about 35 MB per 100 episodes)"
+    )
     run = commands.add_parser("validate", help="play a method in real HFO and report")
     run.add_argument("--hfo-root", default=None, help=hfo_help)
     run.add_argument("--teammate", default="base", help="base or helios")
@@ -52,6 +56,7 @@ def add_commands(commands):
     run.add_argument(
         "--checkpoint-every", type=int, default=10, help="episodes between learner checkpoints"
     )
+    run.add_argument("--game-logs", action="store_true", help=game_logs_help)
     run.set_defaults(run=_in_real_hfo("validate", "validate", "validate"))
 
     cal = commands.add_parser(
@@ -75,6 +80,7 @@ def add_commands(commands):
         help="keep every in-trial (s, s') and write OUT/hfo_transitions.npz (identification)",
     )
     cal.add_argument("--write-transitions", default=None, help="also write the pairs here")
+    cal.add_argument("--game-logs", action="store_true", help=game_logs_help)
     cal.set_defaults(run=_in_real_hfo("calibrate", "calibrate", "calibrate"))
 
     study = commands.add_parser(

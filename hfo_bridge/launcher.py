@@ -82,7 +82,8 @@ def load_hfo_module(root):
 
 def connect_client(server):
     """HFO's own client (`hfo.HFOEnvironment`) in this process, connected to the started
-    `server` as the agent, with the high-level feature set."""
+    `server` as the agent, with the high-level feature set. With the server's game logs on,
+    the client writes its own log beside them (`game_log.read_agent_commands`)."""
     hfo = load_hfo_module(server.root)
     env = hfo.HFOEnvironment()
     env.connectToServer(
@@ -92,6 +93,7 @@ def connect_client(server):
         "localhost",
         server.team_name,
         False,
+        str(server.game_log_dir) if server.game_log_dir else "",
     )
     return env
 
@@ -144,6 +146,7 @@ class Server:
         log_dir=".",
         start_timeout=60.0,
         note=False,
+        game_logs=None,
     ):
         self.root = check_root(hfo_root)
         check_teammate(teammate, self.root)
@@ -156,6 +159,8 @@ class Server:
         self.log_dir = Path(log_dir)
         self.start_timeout = start_timeout
         self.note = note
+        self.game_logs = Path(game_logs) if game_logs else None
+        self.game_log_dir = None  # this start's folder under game_logs
         self.process = None
         self.workdir = None
         self.log_path = None
@@ -171,14 +176,16 @@ class Server:
         """The base team's formations, which HFO's agent client reads."""
         return str(self.root / "bin" / "teams" / "base" / "config" / "formations-dt")
 
-    def command(self):
-        """The `bin/HFO` command line for the paper's 2v2 setting."""
+    def command(self, game_log_dir=None):
+        """The `bin/HFO` command line for the paper's 2v2 setting; with `game_log_dir`,
+        rcssserver writes its game (.rcg) and command (.rcl) logs there."""
+        logging = [f"--log-dir={game_log_dir}"] if game_log_dir else ["--no-logging"]
         return [
             sys.executable,
             str(self.root / "bin" / "HFO"),
             "--headless",
             "--fullstate",
-            "--no-logging",
+            *logging,
             "--offense-agents=1",
             "--offense-npcs=1",
             "--defense-npcs=2",
@@ -199,13 +206,18 @@ class Server:
         if self.port is None:
             self.port = find_free_port()
         self.log_dir.mkdir(parents=True, exist_ok=True)
+        if self.game_logs:  # a folder a start: rcssserver names its logs by the second
+            self.game_logs.mkdir(parents=True, exist_ok=True)
+            self.game_log_dir = Path(
+                tempfile.mkdtemp(prefix=f"port{self.port}-", dir=self.game_logs)
+            )
         self.workdir = tempfile.mkdtemp(prefix=f"hfo-{self.port}-")
         self.log_path = self.log_dir / f"hfo-server-{self.port}.log"
         env = dict(os.environ, HOME=self.workdir, PYTHONUNBUFFERED="1")
         with open(self.log_path, "ab") as log:
             self.log_offset = log.tell()  # a reused port appends: read only this start's lines
             self.process = subprocess.Popen(
-                self.command(),
+                self.command(self.game_log_dir),
                 cwd=self.workdir,
                 env=env,
                 stdout=log,

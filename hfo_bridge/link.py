@@ -113,6 +113,7 @@ class _Address:
     def __init__(self, server):
         self.root, self.config_dir = server.root, server.config_dir
         self.port, self.team_name = server.port, server.team_name
+        self.game_log_dir = server.game_log_dir
 
 
 class ProcessLink:

@@ -35,6 +35,8 @@ from otlpp_jax import library as library_lib
 
 RESULTS = "results.jsonl"
 RUN = "run.json"
+GAME_LOGS = "game_logs"  # with --game-logs: a folder a server start (hfo_bridge.game_log)
+RESUMABLE = ("episodes", "game_logs")  # what --resume may change
 REPORT = "report.md"
 LEARNER = "learner"  # the learner's checkpoints
 REPLACED = "results-replaced.jsonl"  # records set aside on resume: their episodes ran again
@@ -184,6 +186,7 @@ def launch(spec, port, seed, in_process=False, note=None):
         seed=seed,
         log_dir=Path(spec["out"]) / "logs",
         note=in_process if note is None else note,
+        game_logs=Path(spec["out"]) / GAME_LOGS if spec.get("game_logs") else None,
     ).start()
     try:
         return server, HFOEnv.connect(server, in_process=in_process)
@@ -506,20 +509,23 @@ def prepare(args):
         "seed": args.seed,
         "identify_games": args.identify_games,
         "out": str(out.resolve()),
+        **({"game_logs": True} if args.game_logs else {}),
     }
     return spec, open_run(spec, args.resume)
 
 
 def open_run(spec, resume):
     """Write `spec` as the run in `spec["out"]`, or check it against the run already there
-    (only with `resume`; only `episodes` may change); the episode indices still to play."""
+    (only with `resume`; only RESUMABLE keys may change); the episode indices still to play."""
     out = Path(spec["out"])
     if (out / RUN).exists():
         if not resume:
             raise RunError(f"{out} already holds a run; pass --resume to continue it")
         saved = json.loads((out / RUN).read_text())
         changed = {
-            k: (saved.get(k), v) for k, v in spec.items() if k != "episodes" and saved.get(k) != v
+            k: (saved.get(k), v)
+            for k, v in spec.items()
+            if k not in RESUMABLE and saved.get(k) != v
         }
         if changed:
             raise RunError(f"--resume with different settings than {out / RUN}: {changed}")

@@ -188,7 +188,7 @@ UNGUARDED = {
 
         class Server:  # what ProcessLink needs of a started server
             root, config_dir, port, team_name = "/nonexistent", "/nonexistent", 6000, "base_left"
-            log_dir = LOGS
+            log_dir, game_log_dir = LOGS, None
 
         ProcessLink(Server(), timeout=60)
     """,

@@ -85,6 +85,7 @@ def test_agent_process_death_is_server_down(tmp_path):
 
     class Server:
         config_dir, port, team_name, log_dir = str(root), 6000, "base_left", tmp_path
+        game_log_dir = None
 
     Server.root = root
     with pytest.raises(ServerDown, match="died"):
