@@ -118,24 +118,16 @@ def stack(models, rows=None):
     )
 
 
-def _first_argmin(scores):
-    """argmin along the last axis as two plain min-reductions (first index among ties).
-
-    XLA's CPU argmin is a slow variadic reduce; min, compare and an index min vectorise.
-    """
-    best = jnp.min(scores, axis=-1, keepdims=True)
-    index = jax.lax.broadcasted_iota(jnp.int32, scores.shape, scores.ndim - 1)
-    return jnp.min(jnp.where(scores == best, index, scores.shape[-1]), axis=-1)
-
-
 def nearest(model, state):
     """Index of the recorded state nearest to `state` (Euclidean over all features).
 
     argmin ||x||^2 - 2 x.s (the ||s||^2 term is constant): one matvec over precomputed norms,
-    written as a feature-major multiply-add that XLA fuses with the search into one pass.
+    written as a feature-major multiply-add that XLA fuses with the search into one pass
+    (jnp.argmin, first index among ties: on jaxlib 0.10's CPU a min-then-compare search fused
+    this way ran 3x slower for 32 models of 100,000 pairs, `nox -s bench`'s belief_update).
     """
     dots = sum(model.states_t[..., f, :] * state[..., f, None] for f in range(state.shape[-1]))
-    return _first_argmin(model.sq_norms - 2.0 * dots)
+    return jnp.argmin(model.sq_norms - 2.0 * dots, axis=-1)
 
 
 def predict(model, state):

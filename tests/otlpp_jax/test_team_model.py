@@ -47,6 +47,18 @@ def test_nearest_on_a_recorded_state_is_itself(random_transitions, np_rng):
         np.testing.assert_array_equal(team_model.predict(model, states[i]), next_states[i])
 
 
+def test_nearest_among_equal_states_is_the_first_recorded(random_transitions, np_rng):
+    """A state recorded several times (a teammate standing still) resolves to its first copy,
+    as NumPy's argmin does, alone and vmapped over a stacked library."""
+    states, next_states = random_transitions(np_rng, 50, (0.0, 0.0))
+    states[[9, 23, 41]] = states[30]
+    model = team_model.fit(states, next_states)
+    assert int(team_model.nearest(model, states[30])) == 9
+    library = team_model.stack([model, team_model.fit(states[::-1].copy(), next_states)])
+    found = jax.vmap(team_model.nearest, in_axes=(0, None))(library, states[30])
+    np.testing.assert_array_equal(found, [9, 49 - 41])
+
+
 def test_transition_probability_uses_teammate_metres(random_transitions, np_rng):
     states, next_states = random_transitions(np_rng, 50, (0.05, -0.05))
     model = team_model.fit(states, next_states)
