@@ -1,7 +1,12 @@
 """Real HFO's own logs read back (`hfo_bridge.game_log`), on an excerpt of a real run: the
 always-DRIBBLE agent with base, 21 cycles ending in a goal (rcssserver's game and command
 logs and the agent client's log, gzipped). Each reader is checked against another log or
-against rcssserver's physics, not against numbers typed in."""
+against rcssserver's physics, not against numbers typed in.
+
+The excerpt: a server started with `game_logs` (what `--game-logs` does; HFO b8b2a1d, seed 5,
+2026-12-22) and 100 episodes of `calibration.POLICIES["dribbler"]`; kept are the .rcg's first
+three lines and its show lines of cycles 4590-4610, and the .rcl's and agent log's lines of
+those cycles."""
 
 from pathlib import Path
 
