@@ -44,6 +44,27 @@ class FakeServer:
         self.stopped = True
 
 
+# What HFO's hfo/hfo.py does first: load the C library beside it.
+LOADER = (
+    "import ctypes, os\n"
+    "ctypes.cdll.LoadLibrary(os.path.join(os.path.dirname(__file__), 'libhfo_c.so'))\n"
+)
+
+
+def partial_root(tmp_path, *present):
+    """A fake HFO install under `tmp_path` holding only the `present` paths (a path ending
+    in / is a folder; hfo/__init__.py loads the C library as HFO's does)."""
+    root = tmp_path / "hfo"
+    root.mkdir()
+    for rel in present:
+        if rel.endswith("/"):
+            (root / rel).mkdir(parents=True)
+            continue
+        (root / rel).parent.mkdir(parents=True, exist_ok=True)
+        (root / rel).write_text(LOADER if rel == "hfo/__init__.py" else "")
+    return root
+
+
 def recorded_trial():
     """One recorded real trial with base (features and statuses, its end included)."""
     import numpy as np

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hfo_fakes import partial_root
 
 from hfo_bridge import game_log, launcher, validate
 from hfo_bridge.env import HFOEnv
@@ -117,17 +118,10 @@ def test_a_file_that_is_not_a_game_log_is_named(tmp_path):
         game_log.read_game(path)
 
 
-def _root(tmp_path):
-    root = tmp_path / "hfo"
-    for rel in ("bin/HFO", "bin/rcssserver", "hfo/hfo.py", "hfo/libhfo_c.so"):
-        (root / rel).parent.mkdir(parents=True, exist_ok=True)
-        (root / rel).write_text("")
-    (root / "bin/teams/base/config/formations-dt").mkdir(parents=True)
-    return root
-
-
 def test_server_writes_game_logs_only_when_asked(tmp_path):
-    server = launcher.Server(_root(tmp_path), "base")
+    needed = ("bin/HFO", "bin/rcssserver", "hfo/hfo.py", "hfo/libhfo_c.so")
+    root = partial_root(tmp_path, *needed, "bin/teams/base/config/formations-dt/")
+    server = launcher.Server(root, "base")
     quiet, logged = server.command(), server.command(tmp_path / "game")
     assert "--no-logging" in quiet and not any(c.startswith("--log-dir") for c in quiet)
     assert f"--log-dir={tmp_path / 'game'}" in logged and "--no-logging" not in logged

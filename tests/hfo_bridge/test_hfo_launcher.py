@@ -4,24 +4,10 @@ import socket
 
 import jax
 import pytest
+from hfo_fakes import partial_root
 
 from hfo_bridge import launcher, validate
 from otlpp_jax import cli, dqn, library, team_model
-
-# What HFO's hfo/hfo.py does first: load the C library beside it.
-LOADER = (
-    "import ctypes, os\n"
-    "ctypes.cdll.LoadLibrary(os.path.join(os.path.dirname(__file__), 'libhfo_c.so'))\n"
-)
-
-
-def _partial_root(tmp_path, *present):
-    root = tmp_path / "hfo"
-    root.mkdir()
-    for rel in present:
-        (root / rel).parent.mkdir(parents=True, exist_ok=True)
-        (root / rel).write_text(LOADER if rel == "hfo/__init__.py" else "")
-    return root
 
 
 def test_missing_root_says_how_to_give_one():
@@ -36,13 +22,13 @@ def test_root_that_is_not_a_directory(tmp_path):
 
 def test_root_without_hfo_names_every_missing_piece(tmp_path):
     with pytest.raises(launcher.HFOError) as error:
-        launcher.check_root(_partial_root(tmp_path))
+        launcher.check_root(partial_root(tmp_path))
     for piece in ("bin/HFO", "the `hfo` python module", "libhfo_c.so"):
         assert piece in str(error.value)
 
 
 def test_root_names_only_what_is_missing(tmp_path):
-    root = _partial_root(tmp_path, "bin/HFO", "bin/rcssserver", "hfo/hfo.py")
+    root = partial_root(tmp_path, "bin/HFO", "bin/rcssserver", "hfo/hfo.py")
     with pytest.raises(launcher.HFOError) as error:
         launcher.check_root(root)
     message = str(error.value)
@@ -50,7 +36,7 @@ def test_root_names_only_what_is_missing(tmp_path):
 
 
 def test_unloadable_library_is_named(tmp_path):
-    root = _partial_root(tmp_path, "hfo/__init__.py", "hfo/libhfo_c.so")
+    root = partial_root(tmp_path, "hfo/__init__.py", "hfo/libhfo_c.so")
     with pytest.raises(launcher.HFOError, match="cannot load .*libhfo_c.so"):
         launcher.load_hfo_module(root)
 
@@ -88,7 +74,7 @@ def test_library_of_other_dimensions_is_refused(tmp_path):
 
 
 def test_cli_reports_missing_hfo_before_starting(tmp_path, capsys):
-    root = _partial_root(tmp_path, "bin/HFO")
+    root = partial_root(tmp_path, "bin/HFO")
     argv = ["validate", "--hfo-root", str(root), "--library", str(tmp_path), "--out", "x"]
     with pytest.raises(SystemExit, match="otlpp validate: .*libhfo_c.so"):
         cli.main(argv)
