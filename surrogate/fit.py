@@ -59,6 +59,7 @@ FITTED_STYLE_FIELDS = (
     "dribble_safety",
     "marking_response",
     "intercept_margin",
+    "idle_margin",
     "run_power",
     "self_pass_distance",
 )

@@ -38,6 +38,11 @@ class TeammateStyle:
     support_width: float
     marking_response: float  # how far it moves away from the nearest defender when waiting
     intercept_margin: float  # leaves a loose ball to the agent unless this much nearer to it
+    # ...or, while the agent is not going for the ball (`teammate.chases_ball`), this much: real
+    # helios heads for a loose ball it is 0-5 m farther from than a NOOP agent in .57-.72 of
+    # cycles, the surrogate's with one margin in .39; with an agent running for it the two
+    # agree (.77/.69 at 0-2 m, .45/.51 at 2-5 m; 200 real episodes a policy, 2026-12-23).
+    idle_margin: float
     run_power: float  # dash power while positioning (intercepts are always at full power)
     # How far ahead it kicks the ball into free space to run onto (agent2d's SelfPass, its
     # "long dribble": 5-20 dashes); 0 never does.
@@ -62,6 +67,7 @@ STYLE_BOUNDS = {
     "support_width": (0.0, 25.0),
     "marking_response": (0.0, 8.0),
     "intercept_margin": (-5.0, 5.0),
+    "idle_margin": (-8.0, 5.0),
     "run_power": (30.0, 100.0),
     "self_pass_distance": (0.0, 25.0),
 }
@@ -89,11 +95,13 @@ DESIGNED_STYLES = {
         support_width=10.0,
         marking_response=2.0,
         intercept_margin=-3.0,
+        idle_margin=-3.0,
         run_power=80.0,
     ),
     # A finisher that feeds runs: waits 12 m ahead in the middle, leaves loose balls to the
-    # agent unless it is 5 m nearer, barely dribbles, shoots from 26 m through any gap, and
-    # passes half the time, but only when the spot ahead of the agent is worth 4 m more.
+    # agent unless it is 5 m nearer (but fetches one an idle agent is 4 m nearer), barely
+    # dribbles, shoots from 26 m through any gap, and passes half the time, but only when
+    # the spot ahead of the agent is worth 4 m more.
     "helios": TeammateStyle(
         shoot_range=26.0,
         shot_safety=-3.0,
@@ -111,6 +119,7 @@ DESIGNED_STYLES = {
         support_width=0.0,
         marking_response=5.0,
         intercept_margin=5.0,
+        idle_margin=-4.0,
         run_power=100.0,
     ),
     # A trailing shooter: supports from well behind the ball, gives it back often and shoots
@@ -132,6 +141,7 @@ DESIGNED_STYLES = {
         support_width=3.0,
         marking_response=1.0,
         intercept_margin=-3.0,
+        idle_margin=-3.0,
         run_power=80.0,
     ),
     # A winger: waits behind the ball out on the far wing, leaves loose balls the agent reaches
@@ -153,6 +163,7 @@ DESIGNED_STYLES = {
         support_width=22.0,
         marking_response=2.0,
         intercept_margin=1.0,
+        idle_margin=1.0,
         run_power=70.0,
     ),
     # A runner into space: waits deep behind the defence, well away from its marker, and
@@ -174,6 +185,7 @@ DESIGNED_STYLES = {
         support_width=12.0,
         marking_response=7.0,
         intercept_margin=-1.0,
+        idle_margin=-1.0,
         run_power=100.0,
     ),
 }

@@ -15,6 +15,7 @@ SHOT_SPEED = physics.BALL_SPEED_MAX
 FIELD_MARGIN = 3.0
 # agent2d chases any ball it reaches this soon, and none a defender reaches this much sooner
 CHASE_CYCLES = 3
+IDLE_SPEED = 0.2  # m/cycle: an agent closing on the ball slower than this is not going for it
 
 
 def support_position(pos, ball_pos, style):
@@ -41,19 +42,18 @@ def support_position(pos, ball_pos, style):
     return controllers.clamp_to_field(target + jnp.where(close, step_away, 0.0), FIELD_MARGIN)
 
 
-def chases_ball(agent_kickable, reach_cycles, style):
+def chases_ball(agent_kickable, agent_goes, reach_cycles, style):
     """Whether the teammate goes for the ball (agent2d's Bhv_BasicMove): not while the agent
     holds it; always when it reaches the ball within CHASE_CYCLES; else when it reaches it
-    `intercept_margin` metres sooner than the agent and no defender reaches it more than
-    CHASE_CYCLES sooner. `reach_cycles` is per player (`controllers.intercepts`)."""
+    `intercept_margin` metres sooner than the agent (`idle_margin` while the agent is not
+    going for it, `agent_goes`) and no defender reaches it more than CHASE_CYCLES sooner.
+    `reach_cycles` is per player (`controllers.intercepts`)."""
+    margin = jnp.where(agent_goes, style.intercept_margin, style.idle_margin)
     reach_gap = (reach_cycles[AGENT] - reach_cycles[TEAMMATE]) * physics.PLAYER_SPEED_MAX
     defender_first = jnp.min(reach_cycles[jnp.array(OPPONENTS)])
     return ~agent_kickable & (
         (reach_cycles[TEAMMATE] <= CHASE_CYCLES)
-        | (
-            (reach_gap > style.intercept_margin)
-            & (reach_cycles[TEAMMATE] < defender_first + CHASE_CYCLES)
-        )
+        | ((reach_gap > margin) & (reach_cycles[TEAMMATE] < defender_first + CHASE_CYCLES))
     )
 
 
@@ -143,7 +143,9 @@ def teammate_command(state, style, intercept_points, reach_cycles, shot):
     kick, shoots, passes, dribbles = gating.where_needed(
         has_ball, _with_ball_command, state, style, shot
     )
-    chases = chases_ball(kickable[AGENT], reach_cycles, style) | running
+    toward_ball = physics.unit(physics.heading(ball - pos[AGENT]))
+    agent_goes = physics.dot(state.vel[AGENT], toward_ball) > IDLE_SPEED
+    chases = chases_ball(kickable[AGENT], agent_goes, reach_cycles, style) | running
     target = jnp.where(chases, intercept_points[TEAMMATE], support_position(pos, ball, style))
     power = jnp.where(chases, physics.MAX_POWER, style.run_power)
     turn, dash = controllers.go_to(me, state.vel[TEAMMATE], state.body[TEAMMATE], target, power)

@@ -24,19 +24,17 @@ EPISODES = 400  # surrogate episodes a cell: a standard error of at most 0.025 a
 # Cells the surrogate misses today (issue 13 open; docs/fidelity.md has the figures). Strict:
 # a cell that starts meeting its targets fails here until it is taken off this list.
 KNOWN_MISSES = {  # surrogate vs real
-    ("base", "noop"): "oot .14/.08",
-    ("base", "scripted"): "goal .43/.50, oob .17/.11",
-    ("base", "passer"): "goal .34/.48, captured .45/.40, oob .21/.12",
+    ("helios", "noop"): "captured .32/.42, oob .17/.09; 98 cycles/80",
+    ("base", "scripted"): "goal .44/.50, oob .19/.11",
+    ("helios", "scripted"): "goal .54/.63, oob .15/.07",
+    ("helios", "random"): "captured .45/.51, oob .18/.07",
+    ("base", "passer"): "goal .36/.48, captured .45/.40, oob .19/.12",
+    ("helios", "passer"): "goal .53/.64, oob .18/.08",
     ("base", "shooter"): "captured .95/.89",
-    ("base", "dribbler"): "goal .02/.08, captured .61/.55",
-    ("base", "long_dribbler"): "oob .40/.48",
-    ("helios", "noop"): "captured .25/.42, oot .21/.05; 100 cycles/80",
-    ("helios", "scripted"): "oob .12/.07",
-    ("helios", "random"): "oob .17/.07; 84 cycles/72",
-    ("helios", "passer"): "goal .50/.64, oob .20/.08",
-    ("helios", "chaser"): "goal .32/.26",
-    ("helios", "shooter"): "goal .02/.09, captured .94/.87",
-    ("helios", "dribbler"): "goal .01/.07, captured .67/.54",
+    ("helios", "shooter"): "goal .02/.09, captured .95/.87",
+    ("base", "dribbler"): "goal .01/.08, captured .63/.55",
+    ("helios", "dribbler"): "goal .01/.07, captured .64/.54",
+    ("base", "long_dribbler"): "captured .56/.49, oob .40/.48",
     # At the edge: goal .014 over 6,400 check episodes of the shipped fit and .0135-.015 over
     # 2,000 here and before issue 15's speed-ups (surrogate.equivalence, p .54), so 400
     # episodes pass or miss by their sample; seed 0 gives .007 today.
@@ -97,7 +95,7 @@ def test_surrogate_meets_the_targets(measured, teammate, policy):
 # agent2d's (DRIBBLE_TO's dodge and kick search, DRIBBLE's ShortDribbleGenerator) and the
 # goalie's target as agent2d's (getTargetPoint).
 FORMATION_MISSES = {  # surrogate/real
-    "base": "support_follow .64/.58, support_drift -.20/-.15",
+    "base": "support_follow .64/.58",
     "helios": "support_drift -.30/-.25",
 }
 
@@ -185,7 +183,7 @@ def test_the_defence_view_counts_every_in_trial_step(measured):
 # Real teammates the five styles' team models do not yet pick out (identification, seed 0,
 # 2 model draws of 32 runs each).
 IDENTIFICATION_MISSES = {  # picks of the counterpart
-    "base": "agent2d in 35 of 64",
+    "base": "agent2d in 39 of 64",
     "helios": "helios in 40 of 64",
 }
 

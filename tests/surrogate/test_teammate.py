@@ -17,6 +17,7 @@ STYLE = styles.DESIGNED_STYLES["agent2d"].replace(
     support_width=4.0,
     marking_response=0.0,
     intercept_margin=0.0,
+    idle_margin=-3.0,
 )
 
 
@@ -49,5 +50,20 @@ def _reach(agent, mate, goalie, defender):
     ],
 )
 def test_chases_the_ball_as_agent2d_bhv_basic_move(agent_kickable, reach, chases):
-    got = teammate.chases_ball(jnp.asarray(agent_kickable), _reach(*reach), STYLE)
+    got = teammate.chases_ball(
+        jnp.asarray(agent_kickable), jnp.asarray(True), _reach(*reach), STYLE
+    )
+    assert bool(got) == chases
+
+
+@pytest.mark.parametrize(
+    "reach, agent_goes, chases",
+    [
+        ((5, 6, 20, 20), True, False),  # the agent is first and goes for the ball
+        ((5, 6, 20, 20), False, True),  # ... standing: 1.05 m behind is inside idle_margin 3 m
+        ((5, 8, 20, 20), False, False),  # ... 3.15 m behind is not
+    ],
+)
+def test_an_idle_agent_is_left_less_of_the_ball(reach, agent_goes, chases):
+    got = teammate.chases_ball(jnp.asarray(False), jnp.asarray(agent_goes), _reach(*reach), STYLE)
     assert bool(got) == chases
