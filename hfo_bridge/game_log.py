@@ -86,6 +86,26 @@ def read_referee(path):
     ]
 
 
+TRIAL_ENDS = ("GOAL", "CAPTURED_BY_DEFENSE", "OUT_OF_BOUNDS", "OUT_OF_TIME")
+
+
+def trial_ends(path):
+    """Each trial's end in a command log: [(cycle, status, last toucher)]. HFO's referee tags
+    every in-trial cycle with who touched the ball last (`IN_GAME-L7`: left number 7;
+    `IN_GAME-U-1`: no one yet), so the toucher is "L7" or "R2", or None for an untouched
+    trial. Where real trials end and whose touch ended them is what the outcome fractions
+    alone cannot show (a pass over the halfway line against a dribble out of bounds)."""
+    ends, toucher = [], None
+    for cycle, message in read_referee(path):
+        status, _, tag = message.partition("-")
+        if status == "IN_GAME":
+            toucher = None if tag.startswith("U") else tag
+        elif status in TRIAL_ENDS:
+            ends.append((cycle, status, toucher))
+            toucher = None
+    return ends
+
+
 def read_agent_commands(path):
     """HFO's agent client log: {cycle: [(command, arguments)]}, every body command its
     behaviours issued in the order issued. rcsc's ActionEffector sends only the last: a

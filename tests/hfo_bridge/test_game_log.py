@@ -111,6 +111,28 @@ def test_referee_messages_carry_hfo_statuses():
     assert [cycle for cycle, _ in messages] == sorted(cycle for cycle, _ in messages)
 
 
+def test_trial_ends_name_the_last_toucher():
+    """The excerpt's goal, scored by the agent (GOAL-11: the last kick by number 11), ends
+    with the agent as the last toucher; an untouched trial has none."""
+    assert game_log.trial_ends(DATA / "goal.rcl.gz") == [(4608, "GOAL", "L11")]
+
+
+def test_an_untouched_trial_ends_with_no_toucher(tmp_path):
+    path = tmp_path / "two.rcl"
+    lines = [
+        "10,0\t(referee IN_GAME-U-1)",
+        "11,0\t(referee IN_GAME-R2)",
+        "12,0\t(referee CAPTURED_BY_DEFENSE-2)",
+        "13,0\t(referee IN_GAME-U-1)",
+        "113,0\t(referee OUT_OF_TIME)",
+    ]
+    path.write_text("\n".join(lines) + "\n")
+    assert game_log.trial_ends(path) == [
+        (12, "CAPTURED_BY_DEFENSE", "R2"),
+        (113, "OUT_OF_TIME", None),
+    ]
+
+
 def test_a_file_that_is_not_a_game_log_is_named(tmp_path):
     path = tmp_path / "notes.rcg"
     path.write_text("(playmode 1 play_on)\n")
@@ -149,6 +171,7 @@ def test_a_logged_real_run_reads_back(hfo_root, tmp_path):
     assert {"l7", "l11", "r1", "r2"} <= set(game["players"])
     referee = [text.split("-")[0] for _, text in game_log.read_referee(rcl)]
     assert [t for t in referee if t in task.Status.__members__ and t != "IN_GAME"][:2] == statuses
+    assert [status for _, status, _ in game_log.trial_ends(rcl)][:2] == statuses
     (agent_log,) = folder.glob(f"{server.team_name}-*.log")
     issued = game_log.read_agent_commands(agent_log)
     unum = int(agent_log.stem.rsplit("-", 1)[1])
