@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from otlpp_jax import task
+
 _NUMBER = r"(-?[\d.]+(?:e-?\d+)?)"
 _SHOW = re.compile(r"\(show (\d+) ")
 _BALL = re.compile(r"\(\(b\) " + " ".join([_NUMBER] * 4) + r"\)")
@@ -86,7 +88,9 @@ def read_referee(path):
     ]
 
 
-TRIAL_ENDS = ("GOAL", "CAPTURED_BY_DEFENSE", "OUT_OF_BOUNDS", "OUT_OF_TIME")
+TRIAL_ENDS = tuple(
+    s.name for s in task.Status if s not in (task.Status.IN_GAME, task.Status.SERVER_DOWN)
+)
 
 
 def trial_ends(path):

@@ -113,7 +113,7 @@ def test_referee_messages_carry_hfo_statuses():
 
 def test_trial_ends_name_the_last_toucher():
     """The excerpt's goal, scored by the agent (GOAL-11: the last kick by number 11), ends
-    with the agent as the last toucher; an untouched trial has none."""
+    with the agent as the last toucher."""
     assert game_log.trial_ends(DATA / "goal.rcl.gz") == [(4608, "GOAL", "L11")]
 
 

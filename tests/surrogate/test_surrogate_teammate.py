@@ -78,25 +78,30 @@ def test_self_pass_kicks_the_ball_far_ahead_to_run_onto_in_open_field(sim):
     assert short_lead < 1.0 < long_lead - 0.5
 
 
+def _teammate_turn_dash(state, style):
+    """The teammate's (turn, dash) this cycle, and its (turn, dash) if it chased the ball."""
+    points, cycles = controllers.intercepts(state.pos, state.ball_pos, state.ball_vel)
+    shot = controllers.best_shot(
+        state.ball_pos, state.pos[2:], state.vel[2:], state.body[2:], defense.REACH_RADII
+    )
+    command = teammate.teammate_command(state, style, points, cycles, shot)[:2]
+    chase = controllers.go_to(
+        state.pos[1], state.vel[1], state.body[1], points[1], physics.MAX_POWER
+    )
+    return np.array(command), np.array(chase)
+
+
 def test_helios_fetches_a_ball_the_idle_agent_is_nearer_but_leaves_it_to_a_running_one(sim):
-    """Real helios goes for a loose ball it is 2-5 m farther from than a NOOP agent in .57-.80
-    of cycles, from an agent running for it in .45-.86 (`styles` idle_margin): the same ball,
-    3 m nearer the agent, with the agent standing or running at it."""
+    """Real helios heads for a loose ball it is 0-5 m farther from than a NOOP agent in
+    .57-.72 of cycles, and leaves more of it to an agent running for it (`styles`
+    idle_margin): the same ball, 3 m nearer the agent, with the agent standing or running at
+    it."""
     ball = (30.0, 0.0)
     pos = ((24.0, 0.0), (30.0, -9.0), (52.5, 0.0), (45.0, -20.0))
     standing = sim.make_state(ball, pos=pos, body=(0.0, 1.57, 0.0, 0.0))
     running = standing.replace(vel=standing.vel.at[0].set(jnp.array([0.8, 0.0])))
     style = sim.style_params("helios").style
-    commands = []
-    for state in (standing, running):
-        points, cycles = controllers.intercepts(state.pos, state.ball_pos, state.ball_vel)
-        shot = controllers.best_shot(
-            state.ball_pos, state.pos[2:], state.vel[2:], state.body[2:], defense.REACH_RADII
-        )
-        commands.append(teammate.teammate_command(state, style, points, cycles, shot)[:2])
-        if state is standing:
-            chase = controllers.go_to(
-                state.pos[1], state.vel[1], state.body[1], points[1], physics.MAX_POWER
-            )
-    np.testing.assert_allclose(np.array(commands[0]), np.array(chase), rtol=1e-6)
-    assert not np.allclose(np.array(commands[1]), np.array(chase))
+    command, chase = _teammate_turn_dash(standing, style)
+    np.testing.assert_allclose(command, chase, rtol=1e-6)
+    command, chase = _teammate_turn_dash(running, style)
+    assert not np.allclose(command, chase)
