@@ -74,9 +74,12 @@ PASS_HORIZON = 20
 PASS_EXTRA_STEPS = 3  # slower passes tried after the fastest: 2 more for a direct pass, 3 leading
 
 
-def go_to(pos, vel, body, target, power=physics.MAX_POWER, back_dash=False):
-    """Turn toward `target`, or dash to it when facing it (agent2d's Body_GoToPoint); with
-    `back_dash`, a target within 5 m behind the body is reached dashing backwards."""
+def go_to(
+    pos, vel, body, target, power=physics.MAX_POWER, back_dash=False, arrived=ARRIVED_DISTANCE
+):
+    """Turn toward `target`, or dash to it when facing it, until within `arrived` metres
+    (agent2d's Body_GoToPoint and its dist_thr); with `back_dash`, a target within 5 m behind
+    the body is reached dashing backwards."""
     offset = target - (pos + vel)
     distance = physics.norm(offset)
     turn = physics.wrap_angle(physics.heading(offset) - body)
@@ -84,9 +87,9 @@ def go_to(pos, vel, body, target, power=physics.MAX_POWER, back_dash=False):
         back_dash & (distance < BACK_DASH_DISTANCE) & (jnp.abs(turn) > jnp.pi - TURN_THRESHOLD)
     )
     needs_turn = (jnp.abs(turn) > TURN_THRESHOLD) & (distance > 1.0) & ~backwards
-    arrived = distance < ARRIVED_DISTANCE
-    dash = jnp.where(needs_turn | arrived, 0.0, jnp.minimum(power, distance * 100.0))
-    return jnp.where(needs_turn & ~arrived, turn, 0.0), jnp.where(backwards, -dash, dash)
+    there = distance < arrived
+    dash = jnp.where(needs_turn | there, 0.0, jnp.minimum(power, distance * 100.0))
+    return jnp.where(needs_turn & ~there, turn, 0.0), jnp.where(backwards, -dash, dash)
 
 
 def kick_velocity(ball_pos, target, end_speed):

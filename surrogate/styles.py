@@ -44,6 +44,11 @@ class TeammateStyle:
     # agree (.77/.69 at 0-2 m, .45/.51 at 2-5 m; 200 real episodes a policy, 2026-12-23).
     idle_margin: float
     run_power: float  # dash power while positioning (intercepts are always at full power)
+    # ...and while the agent holds the ball within teammate.HOLD_RANGE: agent2d's
+    # get_normal_dash_power gives stamina_inc_max x 1.1 = 49.5 there (1.7 x = 76.5 elsewhere).
+    # Real base and helios then move 0.36-0.47 m a cycle, the surrogate's at run_power 0.63-0.70
+    # (400 real episodes of scripted and of passer a teammate, 2026-12-23).
+    hold_power: float
     # How far ahead it kicks the ball into free space to run onto (agent2d's SelfPass, its
     # "long dribble": 5-20 dashes); 0 never does.
     self_pass_distance: float = 0.0
@@ -69,6 +74,7 @@ STYLE_BOUNDS = {
     "intercept_margin": (-5.0, 5.0),
     "idle_margin": (-8.0, 5.0),
     "run_power": (30.0, 100.0),
+    "hold_power": (20.0, 100.0),
     "self_pass_distance": (0.0, 25.0),
 }
 FIELDS = tuple(f.name for f in dataclasses.fields(TeammateStyle))
@@ -97,6 +103,7 @@ DESIGNED_STYLES = {
         intercept_margin=-3.0,
         idle_margin=-3.0,
         run_power=80.0,
+        hold_power=49.5,
     ),
     # A finisher that feeds runs: waits 12 m ahead in the middle, leaves loose balls to the
     # agent unless it is 5 m nearer (but fetches one an idle agent is 4 m nearer), barely
@@ -121,6 +128,7 @@ DESIGNED_STYLES = {
         intercept_margin=5.0,
         idle_margin=-4.0,
         run_power=100.0,
+        hold_power=49.5,
     ),
     # A trailing shooter: supports from well behind the ball, gives it back often and shoots
     # through tight gaps from 21 m; the agent has to carry the ball forward.
@@ -143,6 +151,7 @@ DESIGNED_STYLES = {
         intercept_margin=-3.0,
         idle_margin=-3.0,
         run_power=80.0,
+        hold_power=80.0,
     ),
     # A winger: waits behind the ball out on the far wing, leaves loose balls the agent reaches
     # sooner, never passes, runs the ball down the wing and shoots from 28 m.
@@ -165,6 +174,7 @@ DESIGNED_STYLES = {
         intercept_margin=1.0,
         idle_margin=1.0,
         run_power=70.0,
+        hold_power=70.0,
     ),
     # A runner into space: waits deep behind the defence, well away from its marker, and
     # gives the ball back a third of the time.
@@ -187,6 +197,7 @@ DESIGNED_STYLES = {
         intercept_margin=-1.0,
         idle_margin=-1.0,
         run_power=100.0,
+        hold_power=100.0,
     ),
 }
 

@@ -16,6 +16,12 @@ FIELD_MARGIN = 3.0
 # agent2d chases any ball it reaches this soon, and none a defender reaches this much sooner
 CHASE_CYCLES = 3
 IDLE_SPEED = 0.2  # m/cycle: an agent closing on the ball slower than this is not going for it
+# agent2d's Bhv_BasicMove: positioning dashes at `hold_power` while the agent holds a ball this
+# near (Strategy::get_normal_dash_power), and stops within a tenth of the ball's distance of
+# its position, at least 1 m (Body_GoToPoint's dist_thr).
+HOLD_RANGE = 20.0
+ARRIVED_SHARE = 0.1
+ARRIVED_MIN = 1.0
 
 
 def support_position(pos, ball_pos, style):
@@ -147,8 +153,17 @@ def teammate_command(state, style, intercept_points, reach_cycles, shot):
     agent_goes = physics.dot(state.vel[AGENT], toward_ball) > IDLE_SPEED
     chases = chases_ball(kickable[AGENT], agent_goes, reach_cycles, style) | running
     target = jnp.where(chases, intercept_points[TEAMMATE], support_position(pos, ball, style))
-    power = jnp.where(chases, physics.MAX_POWER, style.run_power)
-    turn, dash = controllers.go_to(me, state.vel[TEAMMATE], state.body[TEAMMATE], target, power)
+    ball_distance = physics.norm(ball - me)
+    held_near = kickable[AGENT] & (ball_distance < HOLD_RANGE)
+    power = jnp.select([chases, held_near], [physics.MAX_POWER, style.hold_power], style.run_power)
+    arrived = jnp.where(
+        chases,
+        controllers.ARRIVED_DISTANCE,
+        jnp.maximum(ARRIVED_SHARE * ball_distance, ARRIVED_MIN),
+    )
+    turn, dash = controllers.go_to(
+        me, state.vel[TEAMMATE], state.body[TEAMMATE], target, power, arrived=arrived
+    )
     return (
         jnp.where(has_ball, 0.0, turn),
         jnp.where(has_ball, 0.0, dash),

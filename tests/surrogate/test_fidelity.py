@@ -24,21 +24,18 @@ EPISODES = 400  # surrogate episodes a cell: a standard error of at most 0.025 a
 # Cells the surrogate misses today (issue 13 open; docs/fidelity.md has the figures). Strict:
 # a cell that starts meeting its targets fails here until it is taken off this list.
 KNOWN_MISSES = {  # surrogate vs real
-    ("helios", "noop"): "captured .32/.42, oob .17/.09; 98 cycles/80",
-    ("base", "scripted"): "goal .44/.50, oob .19/.11",
-    ("helios", "scripted"): "goal .54/.63, oob .15/.07",
-    ("helios", "random"): "captured .45/.51, oob .18/.07",
-    ("base", "passer"): "goal .36/.48, captured .45/.40, oob .19/.12",
-    ("helios", "passer"): "goal .53/.64, oob .18/.08",
-    ("base", "shooter"): "captured .95/.89",
+    ("base", "noop"): "out of time .14/.08",
+    ("helios", "noop"): "captured .33/.42, oob .15/.09; 97 cycles/80",
+    ("base", "scripted"): "goal .45/.50",
+    ("helios", "scripted"): "goal .57/.63, oob .17/.07",
+    ("helios", "random"): "captured .41/.51, oob .19/.07; 83 cycles/72",
+    ("base", "passer"): "goal .34/.48, captured .46/.40, oob .20/.12",
+    ("helios", "passer"): "goal .54/.64, oob .16/.08",
+    ("base", "shooter"): "captured .96/.89",
     ("helios", "shooter"): "goal .02/.09, captured .95/.87",
-    ("base", "dribbler"): "goal .01/.08, captured .63/.55",
-    ("helios", "dribbler"): "goal .01/.07, captured .64/.54",
-    ("base", "long_dribbler"): "captured .56/.49, oob .40/.48",
-    # At the edge: goal .014 over 6,400 check episodes of the shipped fit and .0135-.015 over
-    # 2,000 here and before issue 15's speed-ups (surrogate.equivalence, p .54), so 400
-    # episodes pass or miss by their sample; seed 0 gives .007 today.
-    ("helios", "long_dribbler"): "goal .01/.06",
+    ("base", "dribbler"): "goal .01/.08, captured .66/.55",
+    ("helios", "dribbler"): "goal .01/.07, captured .65/.54",
+    ("base", "long_dribbler"): "captured .58/.49, oob .39/.48",
 }
 
 
@@ -93,9 +90,10 @@ def test_surrogate_meets_the_targets(measured, teammate, policy):
 
 # The committed fit's formations predate the 2026-12-22 reference, the agent's dribbles as
 # agent2d's (DRIBBLE_TO's dodge and kick search, DRIBBLE's ShortDribbleGenerator) and the
-# goalie's target as agent2d's (getTargetPoint).
+# goalie's target as agent2d's (getTargetPoint), and the teammate's positioning dashes as
+# agent2d's (styles.hold_power, Body_GoToPoint's dist_thr).
 FORMATION_MISSES = {  # surrogate/real
-    "base": "support_follow .64/.58",
+    "base": "support_drift -.21/-.15",
     "helios": "support_drift -.30/-.25",
 }
 
@@ -183,8 +181,8 @@ def test_the_defence_view_counts_every_in_trial_step(measured):
 # Real teammates the five styles' team models do not yet pick out (identification, seed 0,
 # 2 model draws of 32 runs each).
 IDENTIFICATION_MISSES = {  # picks of the counterpart
-    "base": "agent2d in 39 of 64",
-    "helios": "helios in 40 of 64",
+    "base": "agent2d in 32 of 64",
+    "helios": "helios in 44 of 64",
 }
 
 

@@ -105,8 +105,11 @@ def test_formation_fixed_point_recovers_known_formations():
     )
     assert set(formations) == {"agent2d", "defense"}
     assert formations["agent2d"]["support_width"] == 0.0
+    # 400 fresh episodes: the teammate stops short of its position by up to a tenth of the
+    # ball's distance (Body_GoToPoint's dist_thr), so where it stands varies with its path and
+    # 200 episodes measure a gain to within about 0.03.
     check = fit.measure(
-        fit.designed_values(), reference, 200, jax.random.key(7), formations=formations
+        fit.designed_values(), reference, 400, jax.random.key(7), formations=formations
     )
     check = {cell: per[0] for cell, per in check.items()}
     for group, (constants, gains, gain_tolerance) in {

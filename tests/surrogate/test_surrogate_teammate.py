@@ -105,3 +105,36 @@ def test_helios_fetches_a_ball_the_idle_agent_is_nearer_but_leaves_it_to_a_runni
     np.testing.assert_allclose(command, chase, rtol=1e-6)
     command, chase = _teammate_turn_dash(running, style)
     assert not np.allclose(command, chase)
+
+
+def test_positioning_dashes_at_hold_power_while_the_agent_holds_a_near_ball(sim):
+    """agent2d's Bhv_BasicMove: to its position at hold_power while the agent holds a ball within
+    20 m (get_normal_dash_power's stamina_inc_max x 1.1), run_power while it is farther, and not
+    at all within a tenth of the ball's distance of the position (Body_GoToPoint's dist_thr).
+    The position is (ball x / 2, 0); the teammate stands `behind` metres short of it, facing it."""
+    style = sim.style_params("agent2d").style.replace(
+        support_depth=0.0,
+        support_follow=0.5,
+        support_offset=0.0,
+        support_drift=0.0,
+        support_spread=0.0,
+        support_width=0.0,
+        marking_response=0.0,
+        run_power=80.0,
+        hold_power=50.0,
+    )
+
+    def dash(ball_x, behind):
+        position = ball_x / 2.0
+        pos = ((ball_x - 0.5, 0.0), (position - behind, 0.0), (52.5, 0.0), (45.0, -25.0))
+        state = sim.make_state((ball_x, 0.0), pos=pos, body=(0.0, 0.0, 0.0, 0.0))
+        turn, power = _teammate_turn_dash(state, style)[0]
+        assert turn == 0.0
+        return power
+
+    assert dash(20.0, 5.0) == 50.0  # the ball 15 m away
+    assert dash(20.0, 1.5) == 50.0  # 1.5 m short, dist_thr 1.15 m
+    assert dash(40.0, 5.0) == 80.0  # the ball 25 m away
+    assert dash(40.0, 2.5) == 80.0  # 2.5 m short, dist_thr 2.25 m
+    assert dash(40.0, 2.0) == 0.0  # 2 m short, dist_thr 2.2 m: there
+    assert dash(20.0, 0.9) == 0.0  # within the 1 m floor
