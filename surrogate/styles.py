@@ -46,7 +46,7 @@ class TeammateStyle:
     run_power: float  # dash power while positioning (intercepts are always at full power)
     # ...and while the agent holds the ball within teammate.HOLD_RANGE: agent2d's
     # get_normal_dash_power gives stamina_inc_max x 1.1 = 49.5 there (1.7 x = 76.5 elsewhere).
-    # Real base and helios then move 0.36-0.47 m a cycle, the surrogate's at run_power 0.63-0.70
+    # Real base and helios then move 0.36-0.47 m a cycle, the surrogate's at run_power 0.59-0.70
     # (400 real episodes of scripted and of passer a teammate, 2026-12-23).
     hold_power: float
     # How far ahead it kicks the ball into free space to run onto (agent2d's SelfPass, its
