@@ -141,7 +141,8 @@ def teammate_command(state, style, intercept_points, reach_cycles, shot):
     envs of a batch whose teammate has the ball (`gating.where_needed`)."""
     pos, ball = state.pos, state.ball_pos
     me = pos[TEAMMATE]
-    kickable = physics.norm(ball - pos) <= task.KICKABLE_AREA
+    ball_distances = physics.norm(ball - pos)
+    kickable = ball_distances <= task.KICKABLE_AREA
     # Without it, or running after its dribble kick: chase a ball it reaches first, else
     # take up the support position.
     running = state.dribbling[1] > 0
@@ -153,7 +154,7 @@ def teammate_command(state, style, intercept_points, reach_cycles, shot):
     agent_goes = physics.dot(state.vel[AGENT], toward_ball) > IDLE_SPEED
     chases = chases_ball(kickable[AGENT], agent_goes, reach_cycles, style) | running
     target = jnp.where(chases, intercept_points[TEAMMATE], support_position(pos, ball, style))
-    ball_distance = physics.norm(ball - me)
+    ball_distance = ball_distances[TEAMMATE]
     held_near = kickable[AGENT] & (ball_distance < HOLD_RANGE)
     power = jnp.select([chases, held_near], [physics.MAX_POWER, style.hold_power], style.run_power)
     arrived = jnp.where(
