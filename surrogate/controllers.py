@@ -990,6 +990,131 @@ def short_dribble(dribbler, ball_pos, ball_vel, opponents, safety):
     return first_vel.reshape(-1, 2)[best], dribbles
 
 
+# agent2d's SelfPassGenerator ("long dribble"): the ball kicked once into space the holder
+# runs onto, receiving it where its own full dashes take it. agent2d tries 60 directions 6
+# degrees apart round the body (those off it one turn away; short of x 41 none more than 85
+# degrees off the x axis), then max_dash down to 5 full dashes, every second one above 10;
+# max_dash by the ball's x (SELF_PASS_MAX_DASHES: below x -20, 0, 10, 20, and beyond).
+# Reduced to the body's direction and every 6 degrees within 84 of the x axis (30 courses
+# where agent2d has up to 60: the backward ones it may try near the goal are left out), and
+# to 5-10 then 12-20 even dashes.
+SELF_PASS_HEADINGS = np.deg2rad(np.arange(-84.0, 85.0, 6.0))
+SELF_PASS_DASHES = np.array([5, 6, 7, 8, 9, 10, 12, 14, 16, 18, 20])
+SELF_PASS_MAX_DASHES = ((-20.0, 6), (0.0, 7), (10.0, 13), (20.0, 15))
+SELF_PASS_LONGEST = 20
+# Short of their penalty area line + 5 m it dashes within 85 degrees of the x axis.
+SELF_PASS_FORWARD_X = task.PITCH_HALF_LENGTH - rules.PENALTY_AREA_LENGTH + 5.0
+SELF_PASS_FORWARD_ANGLE = np.deg2rad(85.0)
+# Its run stops 2.5 m short of the goal line and 3 m inside a touch line it runs toward.
+SELF_PASS_LIMIT = (task.PITCH_HALF_LENGTH - 2.5, task.PITCH_HALF_WIDTH - 3.0)
+
+
+def self_pass_max_dashes(ball_x):
+    """SelfPassGenerator's max_dash: the longest run it tries from a ball at `ball_x`."""
+    longest = jnp.asarray(SELF_PASS_LONGEST)
+    for bound, dashes in reversed(SELF_PASS_MAX_DASHES):
+        longest = jnp.where(ball_x < bound, dashes, longest)
+    return longest
+
+
+def self_pass_courses(dribbler, ball_pos, ball_vel, opponents):
+    """SelfPassGenerator::createCourses, canKick and checkOpponent: (receive points (30, 11,
+    2), first ball velocities, the holder's steps to each (the kick, a turn, the dashes),
+    safe): on a course one kick makes with the ball clear of the holder and of every
+    opponent's next reach, and no opponent (not 4 m behind the ball) reaching the point by
+    the holder's step, counting its turns and dashes to its control area + 0.2 m, a step
+    less for one ahead of the ball (two short of x 27). `opponents` are (pos, vel, body) of
+    the goalie and the defender."""
+    pos, vel, body = dribbler
+    opp_pos, opp_vel, opp_body = opponents
+    dash_angle = jnp.concatenate([body[None], jnp.asarray(SELF_PASS_HEADINGS)])
+    turns = jnp.arange(dash_angle.shape[0]) > 0  # one turn, but along the body
+    max_turn = physics.MAX_MOMENT / (
+        1.0 + physics.INERTIA_MOMENT * physics.norm(vel) * physics.PLAYER_DECAY
+    )
+    allowed = (_angle_off(dash_angle, body) <= max_turn) & ~(
+        (ball_pos[0] < SELF_PASS_FORWARD_X)
+        & (_angle_off(dash_angle, 0.0) > SELF_PASS_FORWARD_ANGLE)
+    )
+    accel = physics.DASH_POWER_RATE * physics.MAX_POWER * physics.unit(dash_angle)
+    outward = jnp.sign(physics.unit(dash_angle)[:, 1])
+    position, velocity, cache, inside = pos + vel, vel * physics.PLAYER_DECAY, [], []
+    for step in range(1, 2 + SELF_PASS_LONGEST):
+        dashing = step > turns
+        velocity = physics.limit(
+            velocity + jnp.where(dashing[:, None], accel, 0.0), physics.PLAYER_SPEED_MAX
+        )
+        position = position + velocity
+        cache.append(position)
+        inside.append(
+            ~dashing
+            | (
+                (position[:, 0] <= SELF_PASS_LIMIT[0])
+                & ~(
+                    (jnp.abs(position[:, 1]) > SELF_PASS_LIMIT[1])
+                    & (position[:, 1] * outward > 0.0)
+                )
+            )
+        )
+        velocity = velocity * physics.PLAYER_DECAY
+    cache = jnp.stack(cache, axis=1)  # (30, 21, 2): the holder after each cycle
+    ran = jnp.cumprod(jnp.stack(inside, axis=1), axis=1).astype(bool)  # its run not stopped
+    dashes = jnp.asarray(SELF_PASS_DASHES)
+    last = turns[:, None] + dashes[None] - 1  # (30, 11)
+    receive = jnp.take_along_axis(cache, last[..., None], axis=1)
+    steps = (1 + turns[:, None] + dashes[None]).astype(jnp.float32)
+    first_vel = (receive - ball_pos) / physics.travel(steps)[..., None]
+    # canKick: one kick, no collision with the holder, no opponent's reach next cycle.
+    ball_next = ball_pos + first_vel
+    opp_next = opp_pos + opp_vel
+    opp_dashed = opp_next + physics.DASH_POWER_RATE * physics.MAX_POWER * physics.unit(opp_body)
+    control_next = control_areas_at(ball_next)
+    effectiveness = physics.kick_effectiveness(pos, body, ball_pos)[0]
+    kickable = (
+        (physics.norm(first_vel - ball_vel) <= physics.max_kick_accel(effectiveness))
+        & (physics.norm(first_vel) <= physics.BALL_SPEED_MAX)
+        & (physics.norm(ball_next - (pos + vel)) >= task.PLAYER_SIZE + task.BALL_SIZE + 0.1)
+        & jnp.all(physics.norm(ball_next[..., None, :] - opp_next) >= control_next + 0.1, -1)
+        & jnp.all(physics.norm(ball_next[..., None, :] - opp_dashed) >= control_next, -1)
+    )
+    # checkOpponent.
+    direction = physics.unit(physics.heading(receive - ball_pos))
+    ahead = physics.dot(opp_pos - ball_pos, direction[..., None, :])  # (30, 11, 2)
+    control = control_areas_at(receive)
+    inertia = opp_pos + opp_vel * physics.travel(steps, physics.PLAYER_DECAY)[..., None, None]
+    offset = receive[..., None, :] - inertia
+    target_dist = physics.norm(offset)
+    dash_dist = target_dist - control - 0.2 - 0.01 * physics.norm(opp_pos - pos)
+    opp_turns = turn_steps(offset, opp_body, control, physics.norm(opp_vel), back_dash=False)
+    opp_steps = dash_steps(jnp.maximum(dash_dist, 0.0)) + opp_turns + (opp_turns > 0)
+    bonus = jnp.where(ahead > 0.8, 1.0 + (receive[..., 0] < 27.0)[..., None], 0.0)
+    watched = (ahead >= -4.0) & (target_dist <= REAL_SPEED_MAX * steps[..., None] + control)
+    reaches = (target_dist - control < 0.001) | (opp_steps - bonus <= steps[..., None])
+    clear = ~jnp.any(watched & reaches, axis=-1)
+    available = (dashes <= self_pass_max_dashes(ball_pos[0]))[None] & jnp.take_along_axis(
+        ran, last, axis=1
+    )
+    safe = allowed[:, None] & available & kickable & clear
+    return receive, first_vel, steps, safe
+
+
+def self_pass(dribbler, ball_pos, ball_vel, opponents, longest, end_x):
+    """agent2d's SelfPass: (receive point, first ball velocity, the holder's steps, safe): of
+    the safe `self_pass_courses` no more than `longest` metres from the ball and short of x
+    `end_x`, the one whose receive point `dribble_value` rates highest (the holder is there
+    with the ball)."""
+    receive, first_vel, steps, safe = self_pass_courses(dribbler, ball_pos, ball_vel, opponents)
+    safe = safe & (physics.norm(receive - ball_pos) <= longest) & (receive[..., 0] <= end_x)
+    value = dribble_value(receive, receive, opponents, jnp.array([True, False]))
+    best = jnp.argmax(jnp.where(safe, value, -jnp.inf).reshape(-1))
+    return (
+        receive.reshape(-1, 2)[best],
+        first_vel.reshape(-1, 2)[best],
+        steps.reshape(-1)[best],
+        safe.reshape(-1)[best],
+    )
+
+
 def dribble_target(dribbler, ball_pos, opponents, distance, wing_angle, safety, toward_goal=False):
     """(spot, safe): of `dribble_courses`, the safe spot agent2d's dribbles and HFO's DRIBBLE
     value most (`field_value`), or with `toward_goal` the one nearest the goal; failing a

@@ -141,8 +141,8 @@ def _simulate_cycle(key, state, agent_action, params):
         kick_key, command, state.pos, state.body, state.ball_pos, state.ball_vel, push
     )
     dribbling = jnp.where(
-        jnp.stack([agent[4], mate[5]]),
-        controllers.DRIBBLE_RUN_CYCLES,
+        jnp.stack([agent[4], mate[5] > 0]),
+        jnp.stack([jnp.asarray(controllers.DRIBBLE_RUN_CYCLES), mate[5]]),
         jnp.maximum(state.dribbling - 1, 0),
     )
     frozen = jnp.where(

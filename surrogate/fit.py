@@ -62,6 +62,7 @@ FITTED_STYLE_FIELDS = (
     "idle_margin",
     "run_power",
     "self_pass_distance",
+    "self_pass_end_x",
 )
 # Formations the fixed point fits (`fit_formations`) rather than the search: {(player, axis,
 # input): field}, each a coefficient of the least squares of where a player stands on the

@@ -49,9 +49,14 @@ class TeammateStyle:
     # Real base and helios then move 0.36-0.47 m a cycle, the surrogate's at run_power 0.59-0.70
     # (400 real episodes of scripted and of passer a teammate, 2026-12-23).
     hold_power: float
-    # How far ahead it kicks the ball into free space to run onto (agent2d's SelfPass, its
-    # "long dribble": 5-20 dashes); 0 never does.
+    # The farthest from the ball it kicks a self pass (agent2d's SelfPass, its "long dribble":
+    # the ball kicked into space and run onto in 5-20 full dashes, up to about 20 m; 25 leaves
+    # it every course, 0 none: `controllers.self_pass`).
     self_pass_distance: float = 0.0
+    # ...and the farthest x it receives one at (agent2d's run stops 2.5 m short of the goal
+    # line, 50; real helios's long kicks end short of x 45 in .99 of 771, real base's beyond
+    # it in .20 of 432: 200-300 real episodes a policy, 2026-12-23).
+    self_pass_end_x: float = 50.0
 
 
 # Valid range of every field: the box `random_style` samples and `validate` checks.
@@ -76,6 +81,7 @@ STYLE_BOUNDS = {
     "run_power": (30.0, 100.0),
     "hold_power": (20.0, 100.0),
     "self_pass_distance": (0.0, 25.0),
+    "self_pass_end_x": (30.0, 50.0),
 }
 FIELDS = tuple(f.name for f in dataclasses.fields(TeammateStyle))
 assert set(FIELDS) == set(STYLE_BOUNDS)

@@ -4,7 +4,6 @@ With the ball it shoots, passes or dribbles; without it, it intercepts a loose b
 reach first, or takes up its support position relative to the ball.
 """
 
-import jax
 import jax.numpy as jnp
 
 from otlpp_jax import task
@@ -63,9 +62,10 @@ def chases_ball(agent_kickable, agent_goes, reach_cycles, style):
     )
 
 
-def _with_ball_command(state, style, shot):
-    """(kick velocity, shoots, passes, dribbles) of the teammate with the ball: shoot, pass,
-    dribble or hold (agent2d's action chain, reduced)."""
+def _with_ball_command(state, style, shot, self_pass):
+    """(kick velocity, shoots, passes, dribbles, the cycles it then runs after the ball) of
+    the teammate with the ball: shoot, pass, dribble, self pass (`self_pass`, from
+    `controllers.self_pass`) or hold (agent2d's action chain, reduced)."""
     pos, ball = state.pos, state.ball_pos
     me, agent = pos[TEAMMATE], pos[AGENT]
     opponents = pos[jnp.array(OPPONENTS)]
@@ -78,20 +78,18 @@ def _with_ball_command(state, style, shot):
     defenders = jnp.array(OPPONENTS)
     defence = (opponents, state.vel[defenders], state.body[defenders])
     dribbler = (me, state.vel[TEAMMATE], state.body[TEAMMATE])
-    # A dribble, and agent2d's SelfPass: the ball kicked far ahead into space no defender
-    # reaches first (one search over both distances).
-    (short_target, long_target), (short_safe, long_safe) = jax.vmap(
-        lambda distance: controllers.dribble_target(
-            dribbler, ball, defence, distance, style.dribble_angle, style.dribble_safety
-        )
-    )(jnp.stack([style.dribble_distance, style.self_pass_distance]))
-    runs = long_safe & (
-        ~short_safe | (controllers.field_value(long_target) > controllers.field_value(short_target))
+    # A dribble, or agent2d's SelfPass: the ball kicked far ahead into space to run onto.
+    short_target, short_safe = controllers.dribble_target(
+        dribbler, ball, defence, style.dribble_distance, style.dribble_angle, style.dribble_safety
     )
-    dribble_target = jnp.where(runs, long_target, short_target)
-    dribble_safe = short_safe | long_safe
-    # agent2d's action chain keeps the best of: a safe dribble, or holding the ball where it is.
-    dribbles = dribble_safe & (
+    receive, self_pass_vel, self_pass_steps, long_safe = self_pass
+    runs = long_safe & (
+        ~short_safe | (controllers.field_value(receive) > controllers.field_value(short_target))
+    )
+    dribble_target = jnp.where(runs, receive, short_target)
+    # agent2d's action chain keeps the best of: a safe dribble or self pass, or holding the
+    # ball where it is.
+    dribbles = (short_safe | long_safe) & (
         controllers.field_value(dribble_target) > controllers.field_value(ball)
     )
     keep_value = controllers.field_value(jnp.where(dribbles, dribble_target, ball))
@@ -118,7 +116,7 @@ def _with_ball_command(state, style, shot):
         [
             physics.unit(physics.heading(shot_target - ball)) * SHOT_SPEED,
             physics.unit(physics.heading(pass_target - ball)) * pass_speed,
-            controllers.dribble_kick(ball, dribble_target),
+            jnp.where(runs, self_pass_vel, controllers.dribble_kick(ball, dribble_target)),
         ],
         controllers.hold_kick(
             me, state.vel[TEAMMATE], state.body[TEAMMATE], ball, state.ball_vel, opponents
@@ -130,11 +128,16 @@ def _with_ball_command(state, style, shot):
     kick = controllers.smart_kick(
         me, state.vel[TEAMMATE], state.body[TEAMMATE], ball, state.ball_vel, wanted, speed_fraction
     )
-    return kick, shoots, passes, dribbles
+    # It runs after a dribble a few dashes; after a self pass, all the way to the receive point.
+    run_cycles = jnp.where(
+        runs, self_pass_steps.astype(jnp.int32) - 1, controllers.DRIBBLE_RUN_CYCLES
+    )
+    return kick, shoots, passes, dribbles, run_cycles
 
 
 def teammate_command(state, style, intercept_points, reach_cycles, shot):
-    """This cycle's (turn, dash, kick velocity, kicks, shoots, dribble kick) for the teammate;
+    """This cycle's (turn, dash, kick velocity, kicks, shoots, the cycles it runs after a
+    dribble kick made now, 0 for none) for the teammate;
     `shot` is this cycle's `controllers.best_shot` (target, margin). A shot once begun is finished
     (`state.mate_shooting`); it passes when `state.mate_draw`, one uniform draw per
     possession, is below the style's pass tendency. The with-ball decision runs only for the
@@ -147,8 +150,20 @@ def teammate_command(state, style, intercept_points, reach_cycles, shot):
     # take up the support position.
     running = state.dribbling[1] > 0
     has_ball = kickable[TEAMMATE] & ~running
-    kick, shoots, passes, dribbles = gating.where_needed(
-        has_ball, _with_ball_command, state, style, shot
+    # The self pass search (330 courses) runs only for a style that self-passes.
+    defenders = jnp.array(OPPONENTS)
+    self_pass = gating.where_needed(
+        has_ball & (style.self_pass_distance > 0.0),
+        controllers.self_pass,
+        (me, state.vel[TEAMMATE], state.body[TEAMMATE]),
+        ball,
+        state.ball_vel,
+        (pos[defenders], state.vel[defenders], state.body[defenders]),
+        style.self_pass_distance,
+        style.self_pass_end_x,
+    )
+    kick, shoots, passes, dribbles, run_cycles = gating.where_needed(
+        has_ball, _with_ball_command, state, style, shot, self_pass
     )
     toward_ball = physics.unit(physics.heading(ball - pos[AGENT]))
     agent_goes = physics.dot(state.vel[AGENT], toward_ball) > IDLE_SPEED
@@ -171,5 +186,5 @@ def teammate_command(state, style, intercept_points, reach_cycles, shot):
         kick,
         has_ball,
         shoots,
-        has_ball & ~shoots & ~passes & dribbles,
+        jnp.where(has_ball & ~shoots & ~passes & dribbles, run_cycles, 0),
     )
