@@ -54,6 +54,7 @@ MAX_TURNS = 3
 GOALIE_CONTROL_SHARE = 0.9  # dashes end this share of the control area short of the ball
 FIELD_CONTROL_SHARE = 0.8
 CATCH_BUFFER = 0.15
+SEEN_DISTANCE_NOISE = 0.02  # maybeGoalieCatch: 2% of the goalie's distance from the shooter
 SHOT_WATCH_MIN_X = task.PITCH_HALF_LENGTH - rules.PENALTY_AREA_LENGTH - 30.0
 NO_DEFENDER_MARGIN = 100.0  # the margin of a course no defender is watched on
 # agent2d's strict pass check (StrictCheckPassGenerator), reduced: leading passes to 8
@@ -644,16 +645,22 @@ def shot_courses(ball_pos, pos, vel, body, control_areas, num_targets=9, horizon
     before_line = travelled[None, :] < line_distance[:, None]
     is_goalie = jnp.array([True, False])
     share = jnp.where(is_goalie, GOALIE_CONTROL_SHARE, FIELD_CONTROL_SHARE)
+    # maybeGoalieCatch: the goalie's catchable area where the path is in the penalty area (its
+    # distance there less 2% of its distance from the shooter, agent2d's seen-distance noise).
+    boxed = is_goalie & rules.in_penalty_area(path)[..., None]  # (targets, cycles, 2)
+    areas = jnp.where(boxed, CATCHABLE_AREA, control_areas)
+    seen_noise = jnp.where(boxed, SEEN_DISTANCE_NOISE * physics.norm(pos - ball_pos), 0.0)
     steps, distance = reach_steps(
         pos[None, None],
         vel[None, None],
         body[None, None],
         path[:, :, None],
         cycles[None, :, None],
-        jnp.where(cycles[None, :, None] > 1, share * control_areas, 0.0),
-        control_areas + jnp.where(is_goalie, 0.1, 0.0),
+        jnp.where(cycles[None, :, None] > 1, share * areas, 0.0),
+        areas + jnp.where(is_goalie, 0.1, 0.0),
     )
-    caught = distance - control_areas - jnp.where(is_goalie, CATCH_BUFFER, 0.0) < 0.001
+    distance = distance - seen_noise
+    caught = distance - areas - jnp.where(is_goalie, CATCH_BUFFER, 0.0) < 0.001
     spare = jnp.where(caught, -1.0, steps) - cycles[None, :, None] + jnp.where(is_goalie, 0.0, 1.0)
     ahead = physics.dot((pos - ball_pos)[None], directions[:, None]) > 0.0  # (targets, 2)
     watched = (pos[:, 0] >= SHOT_WATCH_MIN_X) & (

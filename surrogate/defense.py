@@ -54,6 +54,20 @@ DEEP_CROSS_MARGIN_SHARE = 0.1
 DEEP_CROSS_Y = task.GOAL_HALF_WIDTH - 0.8
 DEEP_CROSS_ANGLE = jnp.deg2rad(60.0)
 CROSS_BODY_ANGLE = jnp.deg2rad(10.0)
+# Bhv_GoalieChaseBall::is_ball_chase_situation: its danger area (CHASE_DANGER_DEPTH from the
+# goal line, CHASE_DANGER_WIDE beyond the posts), where it gives way only to attackers
+# CHASE_DANGER_CYCLES + 1 sooner within CHASE_DANGER_WITHIN; a ball nearer than
+# CHASE_NEAR_DISTANCE it reaches within CHASE_NEAR_CYCLES; elsewhere its catch point inside the
+# penalty area by 1 m + a tenth of the ball's distance, and no attacker CHASE_NEARER metres nearer.
+CHASE_DANGER_DEPTH = 8.0
+CHASE_DANGER_WIDE = 3.0
+CHASE_DANGER_CYCLES = 3
+CHASE_DANGER_WITHIN = 7
+CHASE_NEAR_DISTANCE = 3.0
+CHASE_NEAR_CYCLES = 3
+CHASE_BOX_INSET = 1.0
+CHASE_BOX_SHARE = 0.1
+CHASE_NEARER = 2.0
 SHOT_MIN_SPEED = 1.0  # m/cycle toward the goal line, and crossing it within the posts + 1 m
 SHOT_POST_MARGIN = 1.0
 # How far each defender (goalie, defender) reaches for the ball: catch area, kickable area.
@@ -175,6 +189,43 @@ def goalie_target(ball_pos, ball_vel, params, reach_cycles, attacker_kicks):
     )
 
 
+def chases_ball(state, params, intercept_points, reach_cycles):
+    """Whether the goalie comes out for the ball (Bhv_GoalieChaseBall::is_ball_chase_situation).
+    With the ball's next position in the danger area (8 m from the goal line, within 3 m of
+    the posts) it chases unless attackers reach it 4 cycles sooner, within 7; a ball within
+    3 m it reaches in 3 always. Elsewhere it chases a shot it reaches first, or a ball it
+    reaches inside its penalty area (by a tenth of the ball's distance + 1 m) that attackers
+    do not reach `goalie_slack` cycles sooner, with no attacker 2 m nearer to where it
+    catches it. (agent2d's cases of a defender with the ball are left out: that ends the
+    trial.)"""
+    ball = state.ball_pos
+    me = state.pos[GOALIE]
+    attackers = state.pos[jnp.array([AGENT, TEAMMATE])]
+    own = reach_cycles[GOALIE]
+    attackers_reach = jnp.minimum(reach_cycles[AGENT], reach_cycles[TEAMMATE])
+    ball_distance = physics.norm(ball - me)
+    following = ball + state.ball_vel
+    in_danger = (following[0] > task.PITCH_HALF_LENGTH - CHASE_DANGER_DEPTH) & (
+        jnp.abs(following[1]) < task.GOAL_HALF_WIDTH + CHASE_DANGER_WIDE
+    )
+    danger_chase = ((ball_distance < CHASE_NEAR_DISTANCE) & (own <= CHASE_NEAR_CYCLES)) | ~(
+        (own > attackers_reach + CHASE_DANGER_CYCLES) & (attackers_reach < CHASE_DANGER_WITHIN)
+    )
+    catch_point = intercept_points[GOALIE]
+    inset = CHASE_BOX_INSET + CHASE_BOX_SHARE * ball_distance
+    in_box = (jnp.abs(catch_point[1]) <= rules.PENALTY_AREA_HALF_WIDTH - inset) & (
+        catch_point[0] >= task.PITCH_HALF_LENGTH - rules.PENALTY_AREA_LENGTH + inset
+    )
+    nearest_attacker = jnp.min(physics.norm(attackers - catch_point))
+    box_chase = (
+        in_box
+        & (attackers_reach > own - params.goalie_slack)
+        & (nearest_attacker >= physics.norm(catch_point - me) - CHASE_NEARER)
+    )
+    shot = shot_on_goal(ball, state.ball_vel) & (own < attackers_reach)
+    return jnp.where(in_danger, danger_chase, shot | box_chase)
+
+
 def goalie_command(state, params, intercept_points, reach_cycles):
     """The goalie's (turn, dash), agent2d's RoleGoalie reduced. It comes out for a ball it
     reaches first in its penalty area (Bhv_GoalieChaseBall), sliding along its body to the
@@ -189,9 +240,7 @@ def goalie_command(state, params, intercept_points, reach_cycles):
     attacker_kicks = attacker_distance <= task.KICKABLE_AREA
     target = goalie_target(ball, state.ball_vel, params, reach_cycles, attacker_kicks)
     attackers_reach = jnp.minimum(reach_cycles[AGENT], reach_cycles[TEAMMATE])
-    comes_out = rules.in_penalty_area(intercept_points[GOALIE]) & (
-        attackers_reach > reach_cycles[GOALIE] - params.goalie_slack
-    )
+    comes_out = chases_ball(state, params, intercept_points, reach_cycles)
     along_line = jnp.abs(jnp.abs(physics.wrap_angle(body)) - jnp.pi / 2) < GOALIE_LINE_TOLERANCE
     caught, along = slide_intercept(me, vel, body, ball, state.ball_vel)
     slides = along_line & (caught | shot_on_goal(ball, state.ball_vel))

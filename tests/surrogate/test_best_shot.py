@@ -31,6 +31,8 @@ def _reaches(ball, velocity, reach_step, pos, vel, body, goalie):
         distance = float(np.linalg.norm(point - inertia))
         in_area = point[0] >= 36.0 and abs(point[1]) <= 20.16
         control = CATCHABLE_AREA if goalie and in_area else KICKABLE_AREA
+        if goalie and in_area:
+            distance -= 0.02 * float(np.linalg.norm(pos - ball))  # seen_dist_noise
         if distance - control - (0.15 if goalie else 0.0) < 0.001:
             return True
         dash = distance
@@ -110,6 +112,25 @@ def test_a_shot_is_safe_where_agent2d_finds_a_course_no_defender_reaches():
     assert chosen_safe / safe_count >= 0.95
 
 
+def test_from_the_byline_the_goalie_at_the_near_post_catches_every_course():
+    """A real HFO scene (base x noop, 2026-12-24): the teammate at the byline, 13.7 m out,
+    the goalie at its near post facing the field. agent2d does not shoot there (it dribbles
+    on along the byline): maybeGoalieCatch counts the catchable area and 2% of the goalie's
+    distance as noise, which leaves the near-post course 0.01 m inside its reach."""
+    ball = np.array([50.4, 13.4])
+    pos = np.array([[51.2, 6.4], [46.6, 7.7]])
+    vel, body = np.zeros((2, 2)), np.array([math.radians(-170.0), math.pi])
+    _, margins = controllers.shot_courses(
+        jnp.asarray(ball),
+        jnp.asarray(pos),
+        jnp.asarray(vel),
+        jnp.asarray(body),
+        defense.REACH_RADII,
+    )
+    assert not agent2d_safe_courses(ball, _targets(ball), pos, vel, body).any()
+    assert float(jnp.max(margins)) <= 0.0
+
+
 def test_the_margin_counts_a_turn_for_a_goalie_facing_away_from_the_course():
     ball = jnp.array([40.0, 10.0])
     pos = jnp.array([[50.0, 4.0], [5.0, 30.0]])  # the defender is out of the picture
@@ -144,7 +165,7 @@ A = task.Action
 # ahead), or only the middle ones safe (first safe: y = 0; safest: just above it).
 AGENT_AT, BALL_AT = (39.4, 0.0), (40.0, 0.0)
 BLOCKED = (AGENT_AT, (5.0, 30.0), (42.5, 0.0), (41.5, 1.5))
-GAP = (AGENT_AT, (5.0, 30.0), (42.0, -1.0), (42.0, 1.0))
+GAP = (AGENT_AT, (5.0, 30.0), (42.0, -1.2), (42.0, 1.2))
 FACING_BALL = (0.0, 0.0, math.pi, math.pi)
 
 

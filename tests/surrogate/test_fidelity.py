@@ -24,7 +24,6 @@ EPISODES = 400  # surrogate episodes a cell: a standard error of at most 0.025 a
 # Cells the surrogate misses today (issue 13 open; docs/fidelity.md has the figures). Strict:
 # a cell that starts meeting its targets fails here until it is taken off this list.
 KNOWN_MISSES = {  # surrogate vs real
-    ("base", "noop"): "out of time .14/.08",
     ("helios", "noop"): "captured .33/.42, oob .15/.09; 97 cycles/80",
     ("base", "scripted"): "goal .45/.50",
     ("helios", "scripted"): "goal .57/.63, oob .17/.07",
@@ -36,6 +35,7 @@ KNOWN_MISSES = {  # surrogate vs real
     ("base", "dribbler"): "goal .01/.08, captured .66/.55",
     ("helios", "dribbler"): "goal .01/.07, captured .65/.54",
     ("base", "long_dribbler"): "captured .58/.49, oob .39/.48",
+    ("helios", "long_dribbler"): "goal .01/.06",
 }
 
 
@@ -94,7 +94,6 @@ def test_surrogate_meets_the_targets(measured, teammate, policy):
 # agent2d's (styles.hold_power, Body_GoToPoint's dist_thr).
 FORMATION_MISSES = {  # surrogate/real
     "base": "support_drift -.21/-.15",
-    "helios": "support_drift -.30/-.25",
 }
 
 

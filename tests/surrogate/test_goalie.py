@@ -249,3 +249,67 @@ def test_the_goalie_steps_to_its_line_only_while_no_attacker_kicks_or_nears_the_
             state.pos[GOALIE], state.vel[GOALIE], state.body[GOALIE], target, back_dash=True
         )
         assert np.allclose([turn, dash], np.array(walk), atol=1e-5) == steps, (ball, holder)
+
+
+def _agent2d_chases(ball, ball_vel, goalie, attackers, own, opponents_min, catch, shot, slack):
+    """Bhv_GoalieChaseBall::is_ball_chase_situation, in the attackers' frame (the goalie's
+    goal at +x), for a ball no defender holds."""
+    following = ball + ball_vel
+    ball_distance = float(np.linalg.norm(ball - goalie))
+    if following[0] > task.PITCH_HALF_LENGTH - 8.0 and abs(following[1]) < task.GOAL_HALF_WIDTH + 3:
+        if ball_distance < 3.0 and own <= 3:
+            return True
+        return not (own > opponents_min + 3 and opponents_min < 7)
+    if shot and own < opponents_min:
+        return True
+    threshold = max(1.0, ball_distance * 0.1 + 1.0)
+    if abs(catch[1]) > rules.PENALTY_AREA_HALF_WIDTH - threshold:
+        return False
+    if catch[0] < task.PITCH_HALF_LENGTH - rules.PENALTY_AREA_LENGTH + threshold:
+        return False
+    if opponents_min <= own - slack:
+        return False
+    nearest = min(float(np.linalg.norm(a - catch)) for a in attackers)
+    return not nearest < float(np.linalg.norm(goalie - catch)) - 2.0
+
+
+def test_the_goalie_comes_out_when_agent2ds_chase_situation_says_so(sim):
+    """`defense.chases_ball` against a plain loop over agent2d's rule, on the same intercepts,
+    in scenes around the penalty area (both answers occur, in and out of the danger area)."""
+    rng = np.random.default_rng(3)
+    count = 400
+    ball = np.stack([rng.uniform(30.0, 52.0, count), rng.uniform(-18.0, 18.0, count)], -1)
+    ball_vel = rng.uniform(-1.5, 1.5, (count, 2)) * (rng.uniform(size=(count, 1)) < 0.7)
+    goalie = np.stack([rng.uniform(47.0, 52.0, count), rng.uniform(-7.0, 7.0, count)], -1)
+    agent = ball + rng.uniform(-8.0, 8.0, (count, 2))
+    mate = ball + rng.uniform(-8.0, 8.0, (count, 2))
+    defender = ball + rng.uniform(-8.0, 8.0, (count, 2))
+    params = defense.FITTED_DEFENSE.replace(goalie_slack=2.0)
+    states = [
+        sim.make_state(ball[i], ball_vel[i], pos=(agent[i], mate[i], goalie[i], defender[i]))
+        for i in range(count)
+    ]
+    batch = jax.tree.map(lambda *xs: jnp.stack(xs), *states)
+    points, cycles = jax.vmap(controllers.intercepts)(batch.pos, batch.ball_pos, batch.ball_vel)
+    chases = jax.jit(jax.vmap(defense.chases_ball, in_axes=(0, None, 0, 0)))(
+        batch, params, points, cycles
+    )
+    shots = jax.vmap(defense.shot_on_goal)(batch.ball_pos, batch.ball_vel)
+    points, cycles, chases, shots = map(np.asarray, (points, cycles, chases, shots))
+    expected = [
+        _agent2d_chases(
+            ball[i],
+            ball_vel[i],
+            goalie[i],
+            (agent[i], mate[i]),
+            cycles[i, GOALIE],
+            min(cycles[i, AGENT], cycles[i, TEAMMATE]),
+            points[i, GOALIE],
+            bool(shots[i]),
+            params.goalie_slack,
+        )
+        for i in range(count)
+    ]
+    danger = (ball[:, 0] + ball_vel[:, 0] > 44.5) & (np.abs(ball[:, 1] + ball_vel[:, 1]) < 10.01)
+    assert 0.1 < np.mean(chases) < 0.9 and 0.05 < np.mean(danger) < 0.9
+    np.testing.assert_array_equal(chases, np.array(expected))
