@@ -8,6 +8,7 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from agent2d_port import (
     BALL_DECAY,
     BALL_SPEED,
@@ -112,14 +113,23 @@ def test_a_shot_is_safe_where_agent2d_finds_a_course_no_defender_reaches():
     assert chosen_safe / safe_count >= 0.95
 
 
-def test_from_the_byline_the_goalie_at_the_near_post_catches_every_course():
-    """A real HFO scene (base x noop, 2026-12-24): the teammate at the byline, 13.7 m out,
-    the goalie at its near post facing the field. agent2d does not shoot there (it dribbles
-    on along the byline): maybeGoalieCatch counts the catchable area and 2% of the goalie's
-    distance as noise, which leaves the near-post course 0.01 m inside its reach."""
-    ball = np.array([50.4, 13.4])
-    pos = np.array([[51.2, 6.4], [46.6, 7.7]])
-    vel, body = np.zeros((2, 2)), np.array([math.radians(-170.0), math.pi])
+@pytest.mark.parametrize(
+    "ball, goalie, goalie_body",
+    [
+        # A real HFO scene (base x noop, 2026-12-24): the teammate at the byline 13.7 m out,
+        # the goalie at its near post facing the field; agent2d dribbled on.
+        ((50.4, 13.4), (51.2, 6.4), -170.0),
+        # The goalie 2 m from a ball 8.6 m out: the course past its side is 0.2 m inside its
+        # catchable area less the 2% noise (safe with the catch area and no noise).
+        ((47.1, -7.0), (49.1, -7.0), 180.0),
+    ],
+)
+def test_each_course_is_safe_where_agent2d_finds_it_safe_near_the_goalie(ball, goalie, goalie_body):
+    """maybeGoalieCatch inside the penalty area: the catchable area, and the goalie's distance
+    less 2% of its distance from the shooter (seen_dist_noise), course by course."""
+    ball = np.array(ball)
+    pos = np.array([goalie, (46.6, -0.4)])
+    vel, body = np.zeros((2, 2)), np.radians([goalie_body, 180.0])
     _, margins = controllers.shot_courses(
         jnp.asarray(ball),
         jnp.asarray(pos),
@@ -127,8 +137,8 @@ def test_from_the_byline_the_goalie_at_the_near_post_catches_every_course():
         jnp.asarray(body),
         defense.REACH_RADII,
     )
-    assert not agent2d_safe_courses(ball, _targets(ball), pos, vel, body).any()
-    assert float(jnp.max(margins)) <= 0.0
+    safe = agent2d_safe_courses(ball, _targets(ball), pos, vel, body)
+    np.testing.assert_array_equal(np.asarray(margins) > 0, safe)
 
 
 def test_the_margin_counts_a_turn_for_a_goalie_facing_away_from_the_course():
