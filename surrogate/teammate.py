@@ -62,22 +62,20 @@ def chases_ball(agent_kickable, agent_goes, reach_cycles, style):
     )
 
 
-def _with_ball_command(state, style, shot, self_pass):
+def _with_ball_command(state, style, shot, self_pass, dribbler, defence):
     """(kick velocity, shoots, passes, dribbles, the cycles it then runs after the ball) of
     the teammate with the ball: shoot, pass, dribble, self pass (`self_pass`, from
-    `controllers.self_pass`) or hold (agent2d's action chain, reduced)."""
+    `controllers.self_pass`) or hold (agent2d's action chain, reduced). `dribbler` and
+    `defence` are the teammate's and the defenders' (pos, vel, body)."""
     pos, ball = state.pos, state.ball_pos
     me, agent = pos[TEAMMATE], pos[AGENT]
-    opponents = pos[jnp.array(OPPONENTS)]
+    opponents = defence[0]
     shot_target, shot_margin = shot
     goal_distance = physics.norm(jnp.array(task.GOAL_CENTRE) - me)
     shoots = state.mate_shooting | (
         (goal_distance < style.shoot_range) & (shot_margin >= style.shot_safety)
     )
     pass_open = features.pass_opening_angle(me, agent, [pos[i] for i in OPPONENTS])
-    defenders = jnp.array(OPPONENTS)
-    defence = (opponents, state.vel[defenders], state.body[defenders])
-    dribbler = (me, state.vel[TEAMMATE], state.body[TEAMMATE])
     # A dribble, or agent2d's SelfPass: the ball kicked far ahead into space to run onto.
     short_target, short_safe = controllers.dribble_target(
         dribbler, ball, defence, style.dribble_distance, style.dribble_angle, style.dribble_safety
@@ -95,9 +93,7 @@ def _with_ball_command(state, style, shot, self_pass):
     keep_value = controllers.field_value(jnp.where(dribbles, dribble_target, ball))
     # agent2d's strict pass: of the passes no defender intercepts, the one to the spot its
     # field evaluator values most, chosen when worth `pass_lead` more than keeping the ball.
-    kick_accel = physics.max_kick_accel(
-        physics.kick_effectiveness(me, state.body[TEAMMATE], ball)[0]
-    )
+    kick_accel = physics.max_kick_accel(physics.kick_effectiveness(me, dribbler[2], ball)[0])
     pass_target, pass_speed, pass_safe = controllers.best_pass(
         ball,
         state.ball_vel,
@@ -118,16 +114,12 @@ def _with_ball_command(state, style, shot, self_pass):
             physics.unit(physics.heading(pass_target - ball)) * pass_speed,
             jnp.where(runs, self_pass_vel, controllers.dribble_kick(ball, dribble_target)),
         ],
-        controllers.hold_kick(
-            me, state.vel[TEAMMATE], state.body[TEAMMATE], ball, state.ball_vel, opponents
-        ),
+        controllers.hold_kick(*dribbler, ball, state.ball_vel, opponents),
     )
     speed_fraction = jnp.select(
         [shoots, passes], [controllers.SHOT_SPEED_FRACTION, controllers.PASS_SPEED_FRACTION], 0.0
     )
-    kick = controllers.smart_kick(
-        me, state.vel[TEAMMATE], state.body[TEAMMATE], ball, state.ball_vel, wanted, speed_fraction
-    )
+    kick = controllers.smart_kick(*dribbler, ball, state.ball_vel, wanted, speed_fraction)
     # It runs after a dribble a few dashes; after a self pass, all the way to the receive point.
     run_cycles = jnp.where(
         runs, self_pass_steps.astype(jnp.int32) - 1, controllers.DRIBBLE_RUN_CYCLES
@@ -152,18 +144,20 @@ def teammate_command(state, style, intercept_points, reach_cycles, shot):
     has_ball = kickable[TEAMMATE] & ~running
     # The self pass search (330 courses) runs only for a style that self-passes.
     defenders = jnp.array(OPPONENTS)
+    dribbler = (me, state.vel[TEAMMATE], state.body[TEAMMATE])
+    defence = (pos[defenders], state.vel[defenders], state.body[defenders])
     self_pass = gating.where_needed(
         has_ball & (style.self_pass_distance > 0.0),
         controllers.self_pass,
-        (me, state.vel[TEAMMATE], state.body[TEAMMATE]),
+        dribbler,
         ball,
         state.ball_vel,
-        (pos[defenders], state.vel[defenders], state.body[defenders]),
+        defence,
         style.self_pass_distance,
         style.self_pass_end_x,
     )
     kick, shoots, passes, dribbles, run_cycles = gating.where_needed(
-        has_ball, _with_ball_command, state, style, shot, self_pass
+        has_ball, _with_ball_command, state, style, shot, self_pass, dribbler, defence
     )
     toward_ball = physics.unit(physics.heading(ball - pos[AGENT]))
     agent_goes = physics.dot(state.vel[AGENT], toward_ball) > IDLE_SPEED
@@ -177,9 +171,7 @@ def teammate_command(state, style, intercept_points, reach_cycles, shot):
         controllers.ARRIVED_DISTANCE,
         jnp.maximum(ARRIVED_SHARE * ball_distance, ARRIVED_MIN),
     )
-    turn, dash = controllers.go_to(
-        me, state.vel[TEAMMATE], state.body[TEAMMATE], target, power, arrived=arrived
-    )
+    turn, dash = controllers.go_to(*dribbler, target, power, arrived=arrived)
     return (
         jnp.where(has_ball, 0.0, turn),
         jnp.where(has_ball, 0.0, dash),
