@@ -582,14 +582,17 @@ def dash_steps(distance):
     return jnp.where(distance > 0.0, distance / REAL_SPEED_MAX + DASH_LAG, 0.0)
 
 
-def turn_steps(offset, body, dist_thr, speed, back_dash=True, min_margin=TURN_MARGIN):
+def turn_steps(
+    offset, body, dist_thr, speed, back_dash=True, min_margin=TURN_MARGIN, seen_noise=0.0
+):
     """Turns before a player with body angle `body` faces a point `offset` away
     (FieldAnalyzer::predict_player_turn_cycle): while the point lies more than `min_margin`
     (15 degrees), or the angle `dist_thr` subtends, off its body, one turn each (slower when
-    it moves), backwards within 5 m when `back_dash`. Worked with cosines: turn k happens
-    when the angle exceeds the margin plus the first k turns, so no arctangent is needed."""
-    distance = physics.norm(offset)
-    cos_angle = physics.dot(offset, physics.unit(body)) / distance
+    it moves), backwards within 5 m when `back_dash`; the distance is taken `seen_noise`
+    metres short, as the caller saw it. Worked with cosines: turn k happens when the angle
+    exceeds the margin plus the first k turns, so no arctangent is needed."""
+    cos_angle = physics.dot(offset, physics.unit(body)) / physics.norm(offset)
+    distance = physics.norm(offset) - seen_noise
     back = back_dash & (distance < BACK_DASH_DISTANCE) & (cos_angle < 0.0)
     cos_angle = jnp.where(back, -cos_angle, cos_angle)
     # The margin lies in [min_margin, pi/2) when dist_thr < distance; else no turn is needed.
@@ -611,16 +614,18 @@ def turn_steps(offset, body, dist_thr, speed, back_dash=True, min_margin=TURN_MA
     return turns
 
 
-def reach_steps(pos, vel, body, point, cycle, control, dist_thr):
+def reach_steps(pos, vel, body, point, cycle, control, dist_thr, seen_noise=0.0):
     """agent2d's estimate of the steps an opponent needs to reach `point` (ShootGenerator's
-    opponentCanReach, StrictCheckPassGenerator's predictOpponentReachStep): from where its
-    own momentum takes it by `cycle`, dashes from rest to within `control` metres of the
-    point, plus its turns (`turn_steps`) and one cycle more when it turns at all."""
+    opponentCanReach and maybeGoalieCatch, StrictCheckPassGenerator's
+    predictOpponentReachStep): from where its own momentum takes it by `cycle`, dashes from
+    rest to within `control` metres of the point, plus its turns (`turn_steps`) and one cycle
+    more when it turns at all; with the distance seen `seen_noise` metres short (returned
+    so)."""
     inertia = pos + vel * physics.travel(cycle, physics.PLAYER_DECAY)[..., None]
     offset = point - inertia
-    distance = physics.norm(offset)
+    distance = physics.norm(offset) - seen_noise
     dashes = dash_steps(jnp.maximum(distance - control, 0.0))
-    turns = turn_steps(offset, body, dist_thr, physics.norm(vel))
+    turns = turn_steps(offset, body, dist_thr, physics.norm(vel), seen_noise=seen_noise)
     return dashes + turns + (turns > 0), distance
 
 
@@ -658,8 +663,8 @@ def shot_courses(ball_pos, pos, vel, body, control_areas, num_targets=9, horizon
         cycles[None, :, None],
         jnp.where(cycles[None, :, None] > 1, share * areas, 0.0),
         areas + jnp.where(is_goalie, 0.1, 0.0),
+        seen_noise,
     )
-    distance = distance - seen_noise
     caught = distance - areas - jnp.where(is_goalie, CATCH_BUFFER, 0.0) < 0.001
     spare = jnp.where(caught, -1.0, steps) - cycles[None, :, None] + jnp.where(is_goalie, 0.0, 1.0)
     ahead = physics.dot((pos - ball_pos)[None], directions[:, None]) > 0.0  # (targets, 2)

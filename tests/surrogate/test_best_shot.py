@@ -114,21 +114,29 @@ def test_a_shot_is_safe_where_agent2d_finds_a_course_no_defender_reaches():
 
 
 @pytest.mark.parametrize(
-    "ball, goalie, goalie_body",
+    "ball, goalie, goalie_body, defender",
     [
         # A real HFO scene (base x noop, 2026-12-24): the teammate at the byline 13.7 m out,
         # the goalie at its near post facing the field; agent2d dribbled on.
-        ((50.4, 13.4), (51.2, 6.4), -170.0),
+        ((50.4, 13.4), (51.2, 6.4), -170.0, (46.6, -0.4)),
         # The goalie 2 m from a ball 8.6 m out: the course past its side is 0.2 m inside its
         # catchable area less the 2% noise (safe with the catch area and no noise).
-        ((47.1, -7.0), (49.1, -7.0), 180.0),
+        ((47.1, -7.0), (49.1, -7.0), 180.0, (46.6, -0.4)),
+        # A real HFO scene (base x scripted, 2026-12-24): the teammate 17 m out in the middle,
+        # the goalie on its line facing along it; agent2d dribbled on. The far-post course
+        # passes 4.9 m from the goalie once the noise is taken off: within 5 m it back-dashes
+        # instead of turning, and catches (safe when the noise is taken off the catch only).
+        ((35.6, 1.78), (50.1, 0.7), 92.0, (32.4, 7.9)),
     ],
 )
-def test_each_course_is_safe_where_agent2d_finds_it_safe_near_the_goalie(ball, goalie, goalie_body):
+def test_each_course_is_safe_where_agent2d_finds_it_safe_near_the_goalie(
+    ball, goalie, goalie_body, defender
+):
     """maybeGoalieCatch inside the penalty area: the catchable area, and the goalie's distance
-    less 2% of its distance from the shooter (seen_dist_noise), course by course."""
+    less 2% of its distance from the shooter (seen_dist_noise) in its dashes, turns and
+    catch, course by course."""
     ball = np.array(ball)
-    pos = np.array([goalie, (46.6, -0.4)])
+    pos = np.array([goalie, defender])
     vel, body = np.zeros((2, 2)), np.radians([goalie_body, 180.0])
     _, margins = controllers.shot_courses(
         jnp.asarray(ball),
