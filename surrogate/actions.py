@@ -43,14 +43,14 @@ FITTED_ACTIONS = ActionParams().replace(**fitted.values().get("actions", {}))
 
 def shoot_target(action, state, courses):
     """(where HFO's SHOOT kicks this cycle, the agent's `shot_memory` after it), from this
-    cycle's `controllers.shot_courses`. With a safe course SHOOT kicks for the safest; with
+    cycle's `controllers.shot_courses`. With a safe course SHOOT kicks for the best one; with
     none, for the first safe course of the last search that found one: Agent::doSmartKick
     dereferences min_element of an empty course list, which reads the vector's stale first
     element. The agent's process, and so the memory, lasts across trials. On real base x
     chaser's unsafe shots the kick crosses the line a median 0.9 m from the remembered course
     and 2.5 m from the safest one (75 shots, 2026-12-18)."""
-    targets, margins = courses
-    best, _ = controllers.best_course(targets, margins)
+    targets, margins, _ = courses
+    best, _ = controllers.best_course(*courses)
     first_safe, any_safe = controllers.first_safe_course(targets, margins)
     me = state.pos[AGENT]
     kickable = physics.norm(state.ball_pos - me) <= task.KICKABLE_AREA

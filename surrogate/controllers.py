@@ -631,13 +631,15 @@ def reach_steps(pos, vel, body, point, cycle, control, dist_thr, seen_noise=0.0)
 
 def shot_courses(ball_pos, pos, vel, body, control_areas, num_targets=9, horizon=16):
     """agent2d's ShootGenerator courses (targets on the goal line from its lowest y up, at full
-    speed) and each one's margin: the fewest steps (`reach_steps`) any defender has to spare
-    reaching the ball's path before it crosses the line; positive when neither reaches it, as
-    agent2d requires of a shot. `pos`, `vel`, `body` and `control_areas` (catch area, kickable
-    area) are the goalie's and the defender's, in that order: the goalie must reach the path
-    in time (at once within its catch area + 0.15 m), a field player a cycle early; defenders
-    behind the course, wider than the penalty area or more than 30 m before it are not
-    counted (nine courses; agent2d tries 25 speeds and courses, the surrogate full speed only)."""
+    speed), each one's margin and its score. The margin: the fewest steps (`reach_steps`) any
+    defender has to spare reaching the ball's path before it crosses the line; positive when
+    neither reaches it, as agent2d requires of a shot. `pos`, `vel`, `body` and
+    `control_areas` (catch area, kickable area) are the goalie's and the defender's, in that
+    order: the goalie must reach the path in time (at once within its catch area + 0.15 m), a
+    field player a cycle early; defenders behind the course, wider than the penalty area or
+    more than 30 m before it are not counted. The score: `course_scores` (nine courses;
+    agent2d tries 25 speeds and courses, the surrogate full speed only). Returns (targets,
+    margins, scores)."""
     inset = jnp.minimum(1.5, 0.6 + 0.042 * physics.norm(jnp.array(task.GOAL_CENTRE) - ball_pos))
     ys = jnp.linspace(-1.0, 1.0, num_targets) * (task.GOAL_HALF_WIDTH - inset)
     targets = jnp.stack([jnp.full_like(ys, task.PITCH_HALF_LENGTH), ys], axis=-1)
@@ -655,13 +657,14 @@ def shot_courses(ball_pos, pos, vel, body, control_areas, num_targets=9, horizon
     boxed = is_goalie & rules.in_penalty_area(path)[..., None]  # (targets, cycles, 2)
     areas = jnp.where(boxed, CATCHABLE_AREA, control_areas)
     seen_noise = jnp.where(boxed, SEEN_DISTANCE_NOISE * physics.norm(pos - ball_pos), 0.0)
+    control = jnp.where(cycles[None, :, None] > 1, share * areas, 0.0)
     steps, distance = reach_steps(
         pos[None, None],
         vel[None, None],
         body[None, None],
         path[:, :, None],
         cycles[None, :, None],
-        jnp.where(cycles[None, :, None] > 1, share * areas, 0.0),
+        control,
         areas + jnp.where(is_goalie, 0.1, 0.0),
         seen_noise,
     )
@@ -672,12 +675,48 @@ def shot_courses(ball_pos, pos, vel, body, control_areas, num_targets=9, horizon
         jnp.abs(pos[:, 1]) <= rules.PENALTY_AREA_HALF_WIDTH
     )
     counted = before_line[..., None] & (ahead & watched)[:, None, :]
-    return targets, jnp.min(jnp.where(counted, spare, jnp.inf), axis=(1, 2))
+    margins = jnp.min(jnp.where(counted, spare, jnp.inf), axis=(1, 2))
+    # agent2d's "may reach": its dashes in time and its steps at most one late (the goalie's
+    # only where the path is in the penalty area).
+    dashes = dash_steps(jnp.maximum(distance - control, 0.0))
+    may_reach = (
+        counted
+        & (boxed | ~is_goalie)
+        & (dashes <= cycles[None, :, None])
+        & (steps <= cycles[None, :, None] + 1)
+    )
+    never_reach = ~jnp.any(may_reach, axis=1)  # (targets, 2)
+    return targets, margins, course_scores(ball_pos, targets, pos[0], never_reach)
 
 
-def best_course(targets, margins):
-    """Of `shot_courses`, the one agent2d rates safest: (target, margin)."""
-    best = jnp.argmax(margins)
+def course_scores(ball_pos, targets, goalie_pos, never_reach):
+    """ShootGenerator::evaluateCourses: 1, plus 100 when the goalie never reaches the course
+    and 100 when no field player does (`never_reach`: (courses, 2)), times how far the course
+    passes from the goalie's direction (a normal bell of 1 degree when it never reaches, else
+    10) and, from beyond 8 m, how near the target lies to 4 m of the goal's centre. Its 50
+    for a course one kick fast enough is left out (the surrogate shoots at full speed)."""
+    score = 1.0 + 100.0 * jnp.sum(never_reach, axis=-1)
+    course_angle = physics.heading(targets - ball_pos)
+    goalie_angle = physics.heading(goalie_pos - ball_pos)
+    off_goalie = jnp.rad2deg(jnp.abs(physics.wrap_angle(course_angle - goalie_angle)))
+    spread = jnp.where(never_reach[:, 0], 1.0, 10.0)
+    goalie_rate = 1.0 - jnp.exp(-(off_goalie**2) / (2.0 * spread**2))
+    y_off = jnp.maximum(0.0, jnp.abs(targets[:, 1]) - 4.0)
+    y_rate = jnp.where(
+        physics.norm(targets - ball_pos) > 8.0,
+        jnp.exp(-(y_off**2) / (2.0 * (task.GOAL_HALF_WIDTH - 1.5) ** 2)),
+        1.0,
+    )
+    return score * goalie_rate * y_rate
+
+
+def best_course(targets, margins, scores):
+    """Of `shot_courses`, the one agent2d shoots for: the safe course it scores highest, or
+    with none safe the one with the largest margin: (target, margin)."""
+    safe = margins > 0.0
+    best = jnp.where(
+        jnp.any(safe), jnp.argmax(jnp.where(safe, scores, -jnp.inf)), jnp.argmax(margins)
+    )
     return targets[best], jnp.minimum(margins[best], NO_DEFENDER_MARGIN)
 
 
@@ -689,7 +728,8 @@ def first_safe_course(targets, margins):
 
 
 def best_shot(ball_pos, pos, vel, body, control_areas, num_targets=9):
-    """The safest course (`best_course`) of the ball's `shot_courses`: (target, margin)."""
+    """The course agent2d shoots for (`best_course`) of the ball's `shot_courses`: (target,
+    margin)."""
     return best_course(*shot_courses(ball_pos, pos, vel, body, control_areas, num_targets))
 
 

@@ -24,7 +24,10 @@ from surrogate import actions, controllers, defense
 
 
 def _reaches(ball, velocity, reach_step, pos, vel, body, goalie):
-    """maybeGoalieCatch / opponentCanReach, for opponents seen this cycle (pos count 0)."""
+    """maybeGoalieCatch / opponentCanReach, for opponents seen this cycle (pos count 0):
+    (reaches the course, may reach it: its dashes in time and its steps one late at most,
+    the goalie's only inside its penalty area)."""
+    may_reach = False
     for cycle in range(1, reach_step):
         travel = (1.0 - BALL_DECAY**cycle) / (1.0 - BALL_DECAY)
         point = ball + velocity * travel
@@ -35,11 +38,13 @@ def _reaches(ball, velocity, reach_step, pos, vel, body, goalie):
         if goalie and in_area:
             distance -= 0.02 * float(np.linalg.norm(pos - ball))  # seen_dist_noise
         if distance - control - (0.15 if goalie else 0.0) < 0.001:
-            return True
+            return True, True
         dash = distance
         if cycle > 1:
             dash = (dash - control * 0.9) * 0.999 if goalie else dash - control * 0.8
         dashes = cycles_to_reach(dash)
+        if dashes > cycle:
+            continue
         angle = math.atan2(*(point - inertia)[::-1])
         speed = float(np.linalg.norm(vel))
         n_turn = turns(body, speed, angle, distance, control + (0.1 if goalie else 0.0))
@@ -47,26 +52,55 @@ def _reaches(ball, velocity, reach_step, pos, vel, body, goalie):
         # The goalie reaches on time inside its penalty area; anyone else a cycle early.
         early = 0 if goalie and in_area else 1
         if steps <= cycle - early:
-            return True
-    return False
+            return True, True
+        may_reach |= steps <= cycle + 1 and (in_area or not goalie)
+    return False, may_reach
 
 
-def agent2d_safe_courses(ball, targets, pos, vel, body):
-    """Which courses neither the goalie (opponent 0) nor the defender reaches (createShoot)."""
-    safe = []
+def agent2d_courses(ball, targets, pos, vel, body):
+    """For each course: (safe: neither the goalie (opponent 0) nor the defender reaches it
+    (createShoot), the goalie never reaches it, the defender never does)."""
+    rows = []
     for target in targets:
         offset = target - ball
         distance = float(np.linalg.norm(offset))
         velocity = offset / distance * BALL_SPEED
         reach_step = math.ceil(math.log(1 - distance * (1 - BALL_DECAY) / BALL_SPEED, BALL_DECAY))
-        blocked = False
+        blocked, never = False, [True, True]
         for i in range(2):
             to_opponent = pos[i] - ball
             if pos[i][0] < 6.0 or abs(pos[i][1]) > 20.16 or to_opponent @ offset <= 0.0:
                 continue
-            blocked |= _reaches(ball, velocity, reach_step, pos[i], vel[i], body[i], i == 0)
-        safe.append(not blocked)
-    return np.array(safe)
+            reaches, may_reach = _reaches(
+                ball, velocity, reach_step, pos[i], vel[i], body[i], i == 0
+            )
+            blocked |= reaches
+            never[i] = not may_reach
+        rows.append((not blocked, *never))
+    return np.array(rows)
+
+
+def agent2d_safe_courses(ball, targets, pos, vel, body):
+    """Which courses neither the goalie (opponent 0) nor the defender reaches (createShoot)."""
+    return agent2d_courses(ball, targets, pos, vel, body)[:, 0]
+
+
+def agent2d_score(ball, target, goalie, goalie_never, defender_never):
+    """ShootGenerator::evaluateCourses for one course (its one-kick bonus left out)."""
+    score = 1.0 + 100.0 * goalie_never + 100.0 * defender_never
+    angle = math.degrees(
+        abs(
+            math.remainder(
+                math.atan2(*(target - ball)[::-1]) - math.atan2(*(goalie - ball)[::-1]), 2 * math.pi
+            )
+        )
+    )
+    variance = 1.0 if goalie_never else 100.0
+    score *= 1.0 - math.exp(-(angle**2) / (2.0 * variance))
+    if float(np.linalg.norm(target - ball)) > 8.0:
+        y_distance = max(0.0, abs(float(target[1])) - 4.0)
+        score *= math.exp(-(y_distance**2) / (2.0 * (task.GOAL_HALF_WIDTH - 1.5) ** 2))
+    return score
 
 
 def _situations(count, seed=0):
@@ -113,6 +147,50 @@ def test_a_shot_is_safe_where_agent2d_finds_a_course_no_defender_reaches():
     assert chosen_safe / safe_count >= 0.95
 
 
+def test_course_scores_are_agent2d_evaluate_courses():
+    """`course_scores` against the plain formula, course by course, for every kind of course
+    (the goalie, the defender, both or neither never reaching it)."""
+    rng = np.random.default_rng(5)
+    for _ in range(40):
+        ball = np.array([rng.uniform(30.0, 50.0), rng.uniform(-15.0, 15.0)])
+        goalie = np.array([rng.uniform(47.0, 52.5), rng.uniform(-6.0, 6.0)])
+        targets = _targets(ball)
+        never = rng.random((9, 2)) < 0.5
+        scores = controllers.course_scores(
+            jnp.asarray(ball), jnp.asarray(targets), jnp.asarray(goalie), jnp.asarray(never)
+        )
+        expected = [agent2d_score(ball, t, goalie, *n) for t, n in zip(targets, never, strict=True)]
+        np.testing.assert_allclose(scores, expected, rtol=1e-4, atol=1e-4)
+
+
+def test_the_shot_goes_for_the_safe_course_agent2d_scores_highest():
+    """Where agent2d finds a safe course, the surrogate's shot (`best_shot`) goes for the one
+    evaluateCourses scores highest (agent2d's own checks decide which never reach it), not
+    only for the one with the most steps to spare."""
+    ball, pos, vel, body = _situations(300, seed=1)
+    targets, _ = jax.jit(jax.vmap(controllers.best_shot, in_axes=(0, 0, 0, 0, None)))(
+        jnp.asarray(ball),
+        jnp.asarray(pos),
+        jnp.asarray(vel),
+        jnp.asarray(body),
+        defense.REACH_RADII,
+    )
+    agree, situations = 0, 0
+    for i in range(len(ball)):
+        courses = _targets(ball[i])
+        rows = agent2d_courses(ball[i], courses, pos[i], vel[i], body[i])
+        if not rows[:, 0].any():
+            continue
+        scores = [
+            agent2d_score(ball[i], t, pos[i][0], g, d) if safe else -np.inf
+            for t, (safe, g, d) in zip(courses, rows, strict=True)
+        ]
+        situations += 1
+        agree += abs(float(targets[i, 1]) - courses[int(np.argmax(scores)), 1]) < 1e-3
+    assert situations >= 60
+    assert agree / situations >= 0.9
+
+
 @pytest.mark.parametrize(
     "ball, goalie, goalie_body, defender",
     [
@@ -138,7 +216,7 @@ def test_each_course_is_safe_where_agent2d_finds_it_safe_near_the_goalie(
     ball = np.array(ball)
     pos = np.array([goalie, defender])
     vel, body = np.zeros((2, 2)), np.radians([goalie_body, 180.0])
-    _, margins = controllers.shot_courses(
+    _, margins, _ = controllers.shot_courses(
         jnp.asarray(ball),
         jnp.asarray(pos),
         jnp.asarray(vel),
@@ -180,10 +258,13 @@ def test_the_first_safe_course_is_the_lowest_one_with_a_positive_margin():
 
 A = task.Action
 # The agent with the ball 12.5 m from goal: every course unsafe (goalie and defender just
-# ahead), or only the middle ones safe (first safe: y = 0; safest: just above it).
+# ahead), or (the goalie on its line below the middle, the defender away) the lowest course
+# and those from y = 0 up safe: the first safe is the lowest, the best the one above the
+# middle (neither defender ever reaches it, within 4 m of the goal's centre), the one with
+# the most steps to spare the highest.
 AGENT_AT, BALL_AT = (39.4, 0.0), (40.0, 0.0)
 BLOCKED = (AGENT_AT, (5.0, 30.0), (42.5, 0.0), (41.5, 1.5))
-GAP = (AGENT_AT, (5.0, 30.0), (42.0, -1.2), (42.0, 1.2))
+GAP = (AGENT_AT, (5.0, 30.0), (49.0, -2.0), (5.0, -30.0))
 FACING_BALL = (0.0, 0.0, math.pi, math.pi)
 
 
@@ -212,12 +293,14 @@ def test_shoot_with_no_safe_course_kicks_for_the_remembered_course(sim):
         np.testing.assert_allclose(after, memory)
 
 
-def test_a_search_with_a_safe_course_shoots_the_safest_and_remembers_the_first(sim):
-    targets, margins = _courses(GAP)
-    first, best = int(np.argmax(np.asarray(margins) > 0)), int(np.argmax(margins))
-    assert first != best  # the two courses differ here
+def test_a_search_with_a_safe_course_shoots_the_best_and_remembers_the_first(sim):
+    courses = _courses(GAP)
+    targets, margins, scores = courses
+    first = int(np.argmax(np.asarray(margins) > 0))
+    best = int(np.argmax(np.where(np.asarray(margins) > 0, scores, -np.inf)))
+    assert first != best != int(np.argmax(margins))  # the three courses differ here
     state = _state(sim, GAP, (52.5, -5.0))
-    target, memory = actions.shoot_target(A.SHOOT, state, (targets, margins))
+    target, memory = actions.shoot_target(A.SHOOT, state, courses)
     np.testing.assert_allclose(target, targets[best])
     np.testing.assert_allclose(memory, targets[first])
     # The env keeps it: one SHOOT cycle later the state remembers the first safe course.

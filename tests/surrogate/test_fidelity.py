@@ -24,18 +24,17 @@ EPISODES = 400  # surrogate episodes a cell: a standard error of at most 0.025 a
 # Cells the surrogate misses today (issue 13 open; docs/fidelity.md has the figures). Strict:
 # a cell that starts meeting its targets fails here until it is taken off this list.
 KNOWN_MISSES = {  # surrogate vs real
-    ("base", "noop"): "captured .46/.54",
-    ("helios", "noop"): "captured .34/.42, oob .17/.09; 100 cycles/80",
-    ("base", "scripted"): "oob .18/.11",
-    ("helios", "scripted"): "goal .57/.63, oob .16/.07",
-    ("helios", "random"): "captured .44/.51, oob .17/.07; 84 cycles/72",
-    ("base", "passer"): "goal .40/.48, oob .20/.12",
-    ("helios", "passer"): "goal .54/.64, oob .20/.08",
-    ("base", "shooter"): "captured .95/.89",
+    ("base", "noop"): "captured .45/.54",
+    ("helios", "noop"): "captured .33/.42, oob .16/.09; 100 cycles/80",
+    ("helios", "scripted"): "goal .56/.63, oob .15/.07",
+    ("helios", "random"): "oob .16/.07; 84 cycles/72",
+    ("base", "passer"): "goal .41/.48, oob .20/.12",
+    ("helios", "passer"): "goal .54/.64, oob .18/.08",
+    ("base", "shooter"): "captured .94/.89",
     ("helios", "shooter"): "goal .02/.09, captured .94/.87",
-    ("base", "dribbler"): "goal .02/.08, captured .61/.55",
-    ("helios", "dribbler"): "goal .01/.07, captured .66/.54",
-    ("base", "long_dribbler"): "captured .55/.49, oob .42/.48",
+    ("base", "dribbler"): "goal .02/.08, captured .62/.55",
+    ("helios", "dribbler"): "goal .01/.07, captured .65/.54",
+    ("base", "long_dribbler"): "captured .55/.49, oob .41/.48",
     ("helios", "long_dribbler"): "goal .01/.06",
 }
 
