@@ -150,6 +150,16 @@ def apply_kicks(key, command, player_pos, player_body, ball_pos, ball_vel, push=
     )
 
 
+def noise(key, vel, rand):
+    """rcssserver's MPObject::noise, added to every moving object's velocity each cycle (so
+    it carries on in later cycles): a vector of length uniform in [0, `rand` |vel|], its
+    direction uniform."""
+    length_key, angle_key = jax.random.split(key)
+    length = jax.random.uniform(length_key, vel.shape[:-1]) * rand * norm(vel)
+    angle = jax.random.uniform(angle_key, vel.shape[:-1], minval=-jnp.pi, maxval=jnp.pi)
+    return length[..., None] * unit(angle)
+
+
 def move_players(key, command, pos, vel, body, stamina):
     """Turn, dash and move every player one cycle (rcssserver's inertia and noise); returns
     the velocities before decay, which `collide` needs."""
@@ -163,15 +173,16 @@ def move_players(key, command, pos, vel, body, stamina):
     power = jnp.where(backward, -0.5, 1.0) * stamina_used
     accel = limit(unit(body) * (DASH_POWER_RATE * power)[:, None], PLAYER_ACCEL_MAX)
     vel = limit(vel + accel, PLAYER_SPEED_MAX)
-    noise = jax.random.uniform(key, vel.shape, minval=-1.0, maxval=1.0) * PLAYER_RAND
+    vel = vel + noise(key, vel, PLAYER_RAND)
     stamina = jnp.clip(stamina - stamina_used + STAMINA_INC_MAX, 0.0, STAMINA_MAX)
-    return pos + vel + noise * norm(vel)[:, None], vel, body, stamina
+    return pos + vel, vel, body, stamina
 
 
 def move_ball(key, pos, vel):
-    """Move the ball one cycle with rcssserver's noise; returns its new position."""
-    noise = jax.random.uniform(key, vel.shape, minval=-1.0, maxval=1.0) * BALL_RAND * norm(vel)
-    return pos + vel + noise
+    """Move the ball one cycle with rcssserver's noise; returns its new position and its
+    velocity before decay."""
+    vel = vel + noise(key, vel, BALL_RAND)
+    return pos + vel, vel
 
 
 def collide(pos, vel, sizes):
@@ -194,7 +205,7 @@ def move(key, command, pos, vel, body, stamina, ball_pos, ball_vel):
     (pos, vel, body, stamina, ball_pos, ball_vel)."""
     player_key, ball_key = jax.random.split(key)
     pos, vel, body, stamina = move_players(player_key, command, pos, vel, body, stamina)
-    ball_pos = move_ball(ball_key, ball_pos, ball_vel)
+    ball_pos, ball_vel = move_ball(ball_key, ball_pos, ball_vel)
     sizes = jnp.append(jnp.full(pos.shape[0], task.PLAYER_SIZE), task.BALL_SIZE)
     objects, velocities = collide(
         jnp.concatenate([pos, ball_pos[None]]), jnp.concatenate([vel, ball_vel[None]]), sizes

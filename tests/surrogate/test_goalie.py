@@ -35,8 +35,9 @@ def test_a_backward_dash_accelerates_at_the_full_rate_for_twice_the_stamina():
         for power in (100.0, -100.0)
     }
     forward, backward = results[100.0], results[-100.0]
-    np.testing.assert_allclose(forward[1][0], [0.0, 0.6], atol=1e-5)
-    np.testing.assert_allclose(backward[1][0], [0.0, -0.6], atol=1e-5)
+    noise = 0.6 * physics.PLAYER_RAND  # rcssserver's velocity noise, at most 10% of 0.6
+    np.testing.assert_allclose(forward[1][0], [0.0, 0.6], atol=noise)
+    np.testing.assert_allclose(backward[1][0], [0.0, -0.6], atol=noise)
     spent = physics.STAMINA_MAX + physics.STAMINA_INC_MAX - np.array([forward[3], backward[3]])
     np.testing.assert_allclose(spent.ravel(), [100.0, 200.0], atol=1e-3)
 
@@ -124,33 +125,33 @@ def test_the_guarding_goalie_turns_to_face_along_the_goal_line(sim):
         np.testing.assert_allclose(float(physics.wrap_angle(math.pi + turn - want)), 0.0, atol=1e-5)
 
 
-def _shot_outcome(sim, body, side):
-    """The status a NOOP step ends in after a 2.95 m/cycle shot from 17 m that passes `side`
-    metres from the goalie on its line (x 49.8), the goalie facing `body`."""
+def _shot_outcomes(sim, body, side, seeds=8):
+    """The statuses NOOP steps end in after a 2.95 m/cycle shot from 17 m that passes `side`
+    metres from the goalie on its line (x 49.8), the goalie facing `body`; one a noise seed."""
     ball, aim = np.array([35.5, 3.0]), np.array([52.5, -1.0])
     ball_vel = (aim - ball) / np.linalg.norm(aim - ball) * 2.95
     path_y = ball[1] + ball_vel[1] * (49.8 - ball[0]) / ball_vel[0]
     state = sim.make_state(ball, ball_vel, body=(0.0, 0.0, body, 0.0))
-    state = state.replace(pos=state.pos.at[GOALIE].set([49.8, path_y - side]))
-    for _ in range(3):
-        _, states, *_, info = sim.run_step([state], [task.Action.NOOP])
-        status = int(info["status"][0])
-        if status != task.Status.IN_GAME:
-            return status
-        state = jax.tree.map(lambda x: jnp.asarray(x[0]), states)
+    states = [state.replace(pos=state.pos.at[GOALIE].set([49.8, path_y - side]))] * seeds
+    status = np.zeros(seeds, int)
+    for step in range(3):
+        _, after, *_, info = sim.run_step(states, [task.Action.NOOP] * seeds, seed=step)
+        status = np.where(status == 0, info["status"], status)
+        states = [jax.tree.map(lambda x, i=i: jnp.asarray(x[i]), after) for i in range(seeds)]
     return status
 
 
 def test_a_goalie_facing_along_its_line_catches_a_shot_it_must_sidestep_for(sim):
     """Facing along the goal line, toward the ball's path (+90 degrees) or away from it (-90),
-    the goalie dashes at once, forwards or backwards, and catches shots passing up to 6 m to
-    its side; facing the shooter it must turn first and lets the widest in (agent2d's goalie
-    faces along the line: Bhv_GoalieBasicMove)."""
-    sides = (2.0, 4.0, 5.0, 6.0)
+    the goalie dashes at once, forwards or backwards, and catches shots passing up to 5 m to
+    its side; facing the shooter it must turn first and lets those at 5 m in (agent2d's goalie
+    faces along the line: Bhv_GoalieBasicMove). Over 8 seeds of the ball's noise."""
     for body in (math.pi / 2, -math.pi / 2):
-        outcomes = [_shot_outcome(sim, body, side) for side in sides]
-        assert outcomes == [task.Status.CAPTURED_BY_DEFENSE] * len(sides), body
-    assert _shot_outcome(sim, math.pi, 6.0) == task.Status.GOAL
+        for side in (2.0, 4.0, 5.0):
+            caught = _shot_outcomes(sim, body, side) == task.Status.CAPTURED_BY_DEFENSE
+            assert caught.mean() >= 7 / 8, (body, side)
+    facing_shooter = _shot_outcomes(sim, math.pi, 5.0)
+    assert (facing_shooter == task.Status.GOAL).mean() >= 6 / 8
 
 
 def _targets(n, seed):

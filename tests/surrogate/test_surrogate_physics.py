@@ -1,4 +1,5 @@
-"""rcssserver's rules for simultaneous kicks and for players running into each other."""
+"""rcssserver's rules for simultaneous kicks, for players running into each other, and its
+noise on every moving object."""
 
 import jax
 import jax.numpy as jnp
@@ -84,3 +85,54 @@ def test_inertia_final_point_is_where_a_coasting_player_stops():
     for _ in range(60):
         stop, speed = stop + speed, speed * physics.PLAYER_DECAY
     np.testing.assert_allclose(physics.inertia_final_point(pos, vel), stop, atol=1e-6)
+
+
+def test_the_noise_is_a_uniform_length_in_a_uniform_direction():
+    """MPObject::noise: length uniform in [0, rand |vel|], direction uniform."""
+    vel = jnp.tile(jnp.array([2.0, 0.0]), (20000, 1))
+    noise = np.asarray(physics.noise(jax.random.key(0), vel, physics.BALL_RAND))
+    length = np.linalg.norm(noise, axis=1)
+    bound = physics.BALL_RAND * 2.0
+    assert length.max() <= bound + 1e-6
+    np.testing.assert_allclose(length.mean(), bound / 2, rtol=0.02)
+    np.testing.assert_allclose(noise.mean(axis=0), [0.0, 0.0], atol=0.003)
+    np.testing.assert_allclose(np.abs(noise).mean(axis=0), 2 / np.pi * bound / 2, rtol=0.03)
+
+
+def test_a_rolling_ball_drifts_as_rcssserver_moves_it():
+    """The noise goes into the ball's velocity and carries on (MPObject::_inc: vel += noise,
+    pos += vel, vel *= decay): a ball kicked at 2.5 m/cycle is off its line by a spread after
+    8 cycles that a plain loop of that update gives (0.4 m; noise on the position alone would
+    give 0.1 m)."""
+    balls, cycles = 4000, 8
+
+    @jax.jit
+    def roll(key):
+        def cycle(carry, k):
+            pos, vel = carry
+            still = physics.Command(
+                turn=jnp.zeros(4),
+                dash=jnp.zeros(4),
+                kick=jnp.zeros((4, 2)),
+                kicks=jnp.zeros(4, bool),
+            )
+            far = jnp.array([[0.0, 30.0], [5.0, 30.0], [10.0, 30.0], [15.0, 30.0]])
+            out = physics.move(
+                k, still, far, jnp.zeros((4, 2)), jnp.zeros(4), jnp.full(4, 8000.0), pos, vel
+            )
+            return (out[4], out[5]), None
+
+        start = (jnp.array([10.0, 0.0]), jnp.array([2.5, 0.0]))
+        keys = jax.random.split(key, cycles)
+        return jax.lax.scan(cycle, start, keys)[0][0]
+
+    lateral = np.asarray(jax.vmap(roll)(jax.random.split(jax.random.key(1), balls)))[:, 1]
+    rng = np.random.default_rng(0)
+    pos, vel = np.tile([10.0, 0.0], (balls, 1)), np.tile([2.5, 0.0], (balls, 1))
+    for _ in range(cycles):
+        length = rng.uniform(0.0, 1.0, balls) * physics.BALL_RAND * np.linalg.norm(vel, axis=1)
+        angle = rng.uniform(-np.pi, np.pi, balls)
+        vel = vel + length[:, None] * np.stack([np.cos(angle), np.sin(angle)], -1)
+        pos, vel = pos + vel, vel * physics.BALL_DECAY
+    np.testing.assert_allclose(lateral.std(), pos[:, 1].std(), rtol=0.08)
+    assert lateral.std() > 0.3
