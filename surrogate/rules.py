@@ -4,10 +4,10 @@ Start (`HFORef::resetField`): ball uniform in x in [0, 0.2] * half length, y in 
 half width; each attacker at the ball plus 10.5 m * (U(0, 1) + offset), offsets drawn without
 replacement from ten fixed ones; the goalie on the goal line centre; the defender uniform in
 x in [42, 52.5], |y| <= 27.2. End (`HFORef::analyse`), checked in this order: GOAL (the ball
-crosses the goal line inside the mouth), OUT_OF_BOUNDS (ball outside the attacking half),
-CAPTURED_BY_DEFENSE (a defender within kickable distance of the ball for 2 cycles while no
-attacker is, or the goalie at once), OUT_OF_TIME (no player within kickable distance for more
-than `max_untouched` cycles, or the trial longer than `max_cycles`).
+crosses the goal line inside the mouth this cycle), OUT_OF_BOUNDS (the ball outside the
+attacking half last cycle), CAPTURED_BY_DEFENSE (a defender within kickable distance of the ball
+for 2 cycles while no attacker is, or the goalie at once), OUT_OF_TIME (no player within
+kickable distance for more than `max_untouched` cycles, or the trial longer than `max_cycles`).
 """
 
 import jax
@@ -67,12 +67,15 @@ def in_penalty_area(point):
 
 
 def crossed_goal_line(old_ball, new_ball):
-    """The ball crossed the goal line between the posts during this cycle."""
+    """Referee::crossGoalLine: the ball crossed the goal line (its x beyond the line by the
+    ball's size) during this cycle, between the posts; not from behind the line wide of them."""
     line = task.PITCH_HALF_LENGTH + task.BALL_SIZE
+    mouth = task.GOAL_HALF_WIDTH + GOAL_POST_RADIUS
     crosses = (old_ball[0] <= line) & (new_ball[0] > line)
     t = (line - old_ball[0]) / jnp.maximum(new_ball[0] - old_ball[0], 1e-6)
     y_at_line = old_ball[1] + t * (new_ball[1] - old_ball[1])
-    return crosses & (jnp.abs(y_at_line) <= task.GOAL_HALF_WIDTH + GOAL_POST_RADIUS)
+    behind_wide = (jnp.abs(old_ball[1]) > mouth) & (old_ball[0] > task.PITCH_HALF_LENGTH)
+    return crosses & ~behind_wide & (jnp.abs(y_at_line) <= mouth)
 
 
 def in_play_area(ball):
@@ -85,12 +88,19 @@ def in_play_area(ball):
 
 
 def referee(old_ball, new_ball, pos, take_time, untouched, cycle, max_untouched, max_cycles):
-    """This cycle's status and the referee's counters (take_time, untouched)."""
+    """This cycle's status and the referee's counters (take_time, untouched): `old_ball` is
+    where the ball was last cycle, `take_time` and `untouched` the counters after it."""
+    goal = crossed_goal_line(old_ball, new_ball)
+    # HFORef::analyse judges the ball out where it was last cycle: a ball just over the goal
+    # line between the posts (within the ball's size of it) scores the next cycle instead.
+    out = ~in_play_area(old_ball)
     distances = physics.norm(new_ball - pos)
     near = distances <= task.KICKABLE_AREA
-    # HFORef counts the defence's possession only while no attacker is within kickable
-    # distance too (it scans the offense first, and an attacker near resets take_time): a
-    # defender cannot take a ball the agent or its teammate keeps at their feet.
+    # The defence's possession counts only while no attacker is within kickable distance
+    # too. HFORef itself adds a cycle whenever a defender is there, attacker or not, and
+    # checks the count a cycle later; with its rule the surrogate's captured fraction rises
+    # .05-.14 in the passer and dribbler cells (its defenders stand at the ball an attacker
+    # keeps more often than real ones do: 2 of 184 real two-cycle takes, 2026-12-24).
     attack_near = near[AGENT] | near[TEAMMATE]
     defense_near = near[GOALIE] | near[DEFENDER]
     take_time = jnp.where(attack_near, 0, jnp.where(defense_near, take_time + 1, take_time))
@@ -100,8 +110,6 @@ def referee(old_ball, new_ball, pos, take_time, untouched, cycle, max_untouched,
     goalie_catches = near[GOALIE] | (
         (distances[GOALIE] <= GOALIE_CATCH_AREA) & in_penalty_area(new_ball)
     )
-    goal = crossed_goal_line(old_ball, new_ball)
-    out = ~in_play_area(new_ball)
     captured = (take_time >= TURNOVER_CYCLES) | goalie_catches
     timed_out = (untouched > max_untouched) | (cycle >= max_cycles)
     status = jnp.select(

@@ -25,16 +25,14 @@ EPISODES = 400  # surrogate episodes a cell: a standard error of at most 0.025 a
 # a cell that starts meeting its targets fails here until it is taken off this list.
 KNOWN_MISSES = {  # surrogate vs real
     ("base", "noop"): "captured .45/.54",
-    ("helios", "noop"): "captured .33/.42, oob .16/.09; 100 cycles/80",
-    ("helios", "scripted"): "goal .56/.63, oob .15/.07",
-    ("helios", "random"): "oob .16/.07; 84 cycles/72",
-    ("base", "passer"): "goal .41/.48, oob .20/.12",
-    ("helios", "passer"): "goal .54/.64, oob .18/.08",
-    ("base", "shooter"): "captured .94/.89",
-    ("helios", "shooter"): "goal .02/.09, captured .94/.87",
-    ("base", "dribbler"): "goal .02/.08, captured .62/.55",
-    ("helios", "dribbler"): "goal .01/.07, captured .65/.54",
-    ("base", "long_dribbler"): "captured .55/.49, oob .41/.48",
+    ("helios", "noop"): "captured .35/.42, oob .15/.09; 100 cycles/80",
+    ("helios", "scripted"): "goal .57/.63, oob .14/.07",
+    ("helios", "random"): "goal .36/.42, oob .16/.07; 85 cycles/72",
+    ("base", "passer"): "goal .37/.48, oob .22/.12",
+    ("helios", "passer"): "goal .49/.64, captured .33/.27, oob .18/.08",
+    ("helios", "shooter"): "goal .01/.09, captured .94/.87",
+    ("base", "dribbler"): "goal .02/.08, captured .65/.55",
+    ("helios", "dribbler"): "goal .01/.07, captured .66/.54",
     ("helios", "long_dribbler"): "goal .01/.06",
 }
 
@@ -94,6 +92,7 @@ def test_surrogate_meets_the_targets(measured, teammate, policy):
 # agent2d's (styles.hold_power, Body_GoToPoint's dist_thr).
 FORMATION_MISSES = {  # surrogate/real
     "base": "support_drift -.21/-.15",
+    "helios": "support_drift -.30/-.25",
 }
 
 

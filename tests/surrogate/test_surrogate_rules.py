@@ -82,11 +82,19 @@ class GeometryTest(chex.TestCase):
         cases = [
             # old ball, new ball, positions, take_time, untouched, cycle -> status, take_time
             ((52.0, 0.0), (53.0, 0.0), far, 0, 0, 10, S.GOAL, 0),
-            ((52.0, 7.5), (53.0, 7.5), far, 0, 0, 10, S.OUT_OF_BOUNDS, 0),  # past the post
-            ((52.0, -7.5), (53.0, -7.5), far, 0, 0, 10, S.OUT_OF_BOUNDS, 0),
-            ((0.5, 0.0), (-0.5, 0.0), far, 0, 0, 10, S.OUT_OF_BOUNDS, 0),
-            ((30.0, 33.9), (30.0, 34.5), far, 0, 0, 10, S.OUT_OF_BOUNDS, 0),
-            ((30.0, -33.9), (30.0, -34.5), far, 0, 0, 10, S.OUT_OF_BOUNDS, 0),
+            # HFORef judges the ball out where it was last cycle: out the cycle after it left.
+            ((52.0, 7.5), (53.0, 7.5), far, 0, 0, 10, S.IN_GAME, 0),  # past the post
+            ((53.0, 7.5), (53.9, 7.5), far, 0, 0, 10, S.OUT_OF_BOUNDS, 0),
+            ((53.0, -7.5), (53.9, -7.5), far, 0, 0, 10, S.OUT_OF_BOUNDS, 0),
+            ((-0.5, 0.0), (-1.4, 0.0), far, 0, 0, 10, S.OUT_OF_BOUNDS, 0),
+            ((30.0, 34.5), (30.0, 35.0), far, 0, 0, 10, S.OUT_OF_BOUNDS, 0),
+            ((30.0, -34.5), (30.0, -35.0), far, 0, 0, 10, S.OUT_OF_BOUNDS, 0),
+            # Just over the line between the posts (within the ball's size): not yet a goal,
+            # not out; the next cycle it crosses the line by the ball's size and scores.
+            ((52.0, 0.0), (52.55, 0.0), far, 0, 0, 10, S.IN_GAME, 0),
+            ((52.55, 0.0), (53.4, 0.0), far, 0, 0, 10, S.GOAL, 0),
+            # From behind the line wide of the posts, crossing "inside" is no goal.
+            ((52.55, 7.5), (53.4, 6.0), far, 0, 0, 10, S.OUT_OF_BOUNDS, 0),
             ((30.0, 0.0), (30.0, 0.0), near_defender, 0, 0, 10, S.IN_GAME, 1),
             ((30.0, 0.0), (30.0, 0.0), near_defender, 1, 0, 10, S.CAPTURED_BY_DEFENSE, 2),
             # HFORef: an attacker at the ball resets the defence's possession...
@@ -170,38 +178,39 @@ def _scenarios(sim):
         ("goal", s((52.0, 0.0), (1.5, 0.0)), go, a2d, S.GOAL, True, False, 1),
         ("goal near top post", s((52.0, 6.8), (1.5, 0.0)), go, a2d, S.GOAL, True, False, 1),
         ("goal near low post", s((52.0, -6.8), (1.5, 0.0)), go, a2d, S.GOAL, True, False, 1),
-        ("past top post", s((52.0, 7.3), (1.5, 0.0)), go, a2d, S.OUT_OF_BOUNDS, True, False, 1),
-        ("past low post", s((52.0, -7.3), (1.5, 0.0)), go, a2d, S.OUT_OF_BOUNDS, True, False, 1),
+        # Out the cycle after the ball leaves (HFORef judges where it was last cycle).
+        ("past top post", s((52.0, 7.3), (1.5, 0.0)), noop, a2d, S.OUT_OF_BOUNDS, True, False, 2),
+        ("past low post", s((52.0, -7.3), (1.5, 0.0)), noop, a2d, S.OUT_OF_BOUNDS, True, False, 2),
         (
             "over the goal line",
             s((52.0, 20.0), (1.5, 0.0)),
-            go,
+            noop,
             a2d,
             S.OUT_OF_BOUNDS,
             True,
             False,
-            1,
+            2,
         ),
-        ("over halfway", s((0.5, 0.0), (-1.5, 0.0)), go, a2d, S.OUT_OF_BOUNDS, True, False, 1),
+        ("over halfway", s((0.5, 0.0), (-1.5, 0.0)), noop, a2d, S.OUT_OF_BOUNDS, True, False, 2),
         (
             "over +y touchline",
             s((30.0, 33.5), (0.0, 1.5)),
-            go,
+            noop,
             a2d,
             S.OUT_OF_BOUNDS,
             True,
             False,
-            1,
+            2,
         ),
         (
             "over -y touchline",
             s((30.0, -33.5), (0.0, -1.5)),
-            go,
+            noop,
             a2d,
             S.OUT_OF_BOUNDS,
             True,
             False,
-            1,
+            2,
         ),
         # The defender stands on the ball (arrived: it does not move), holding it for 2 cycles.
         (
