@@ -591,8 +591,9 @@ def turn_steps(
     it moves), backwards within 5 m when `back_dash`; the distance is taken `seen_noise`
     metres short, as the caller saw it. Worked with cosines: turn k happens when the angle
     exceeds the margin plus the first k turns, so no arctangent is needed."""
-    cos_angle = physics.dot(offset, physics.unit(body)) / physics.norm(offset)
-    distance = physics.norm(offset) - seen_noise
+    true_distance = physics.norm(offset)
+    cos_angle = physics.dot(offset, physics.unit(body)) / true_distance
+    distance = true_distance - seen_noise
     back = back_dash & (distance < BACK_DASH_DISTANCE) & (cos_angle < 0.0)
     cos_angle = jnp.where(back, -cos_angle, cos_angle)
     # The margin lies in [min_margin, pi/2) when dist_thr < distance; else no turn is needed.
