@@ -157,8 +157,8 @@ def _kick_command(action, state, intercept_cycles, shot_target, running, params)
 
 
 def agent_command(action, state, intercept_points, intercept_cycles, shot_target, params):
-    """(turn, dash, kick velocity, kicks, dribble kick) of the agent for a resolved `action`
-    (traced int); `intercept_points` and `intercept_cycles` every player's
+    """(turn, dash, kick velocity, kicks, dribble kick, dash direction) of the agent for a
+    resolved `action` (traced int); `intercept_points` and `intercept_cycles` every player's
     (`controllers.intercepts`), `shot_target` where SHOOT kicks (`shoot_target`), `params`
     ActionParams. The kick actions' searches run only for the envs of a batch that chose
     one (`gating.where_needed`)."""
@@ -198,5 +198,20 @@ def agent_command(action, state, intercept_points, intercept_cycles, shot_target
     moves = (action >= A.GO_TO_BALL) | running | walks
     target = jnp.where(running, intercept_points[AGENT], targets[action])
     turn, dash = controllers.go_to(me, state.vel[AGENT], state.body[AGENT], target)
+    # HFO's GO_TO_BALL is Body_Intercept; a dribbler runs after its ball its own way
+    # (agent2d's dribble intention).
+    chases = ~running & (action == A.GO_TO_BALL)
+    chase_turn, chase_dash, chase_dir = controllers.intercept_command(
+        me, state.vel[AGENT], state.body[AGENT], state.ball_pos, state.ball_vel, target
+    )
+    turn, dash = jnp.where(chases, chase_turn, turn), jnp.where(chases, chase_dash, dash)
+    dash_dir = jnp.where(chases, chase_dir, 0.0)
     turn, dash = jnp.where(walks, dribble_turn, turn), jnp.where(walks, dribble_dash, dash)
-    return jnp.where(moves, turn, 0.0), jnp.where(moves, dash, 0.0), kick, is_kick, dribbles
+    return (
+        jnp.where(moves, turn, 0.0),
+        jnp.where(moves, dash, 0.0),
+        kick,
+        is_kick,
+        dribbles,
+        dash_dir,
+    )

@@ -564,6 +564,48 @@ def intercepts(pos, ball_pos, ball_vel, speed=0.95 * physics.PLAYER_SPEED_MAX):
     return path[first], cycles[first]
 
 
+# SelfInterceptV13's buffers: a ball is waited for when it comes within the kickable area
+# less 0.15 m and its noise, and met by one dash when within the area less 0.075 m.
+WAIT_BUFFER = 0.15
+ONE_DASH_BUFFER = 0.075
+WAIT_CYCLES = 3
+FACE_POINT_X = 50.5  # Body_Intercept faces (50.5, 0.75 y) while it waits
+# HFO's dash_angle_step is 45 degrees; the directions in order of their rates.
+ONE_DASH_DIRECTIONS = jnp.deg2rad(jnp.array([0.0, 45.0, -45.0, 180.0, 135.0, -135.0, 90.0, -90.0]))
+
+
+def intercept_command(pos, vel, body, ball_pos, ball_vel, point, back_dash=False):
+    """(turn, dash, dash direction) of a player going for the ball, agent2d's Body_Intercept
+    reduced: wait, turning toward the goal, for a ball its inertia meets within WAIT_CYCLES
+    (predictNoDash, a turn-only solution); else one dash that puts the next cycle's ball in
+    its kickable area (predictOneDash: any of the eight dash directions, the one nearest the
+    body that does, with the power that brings the ball nearest); else run to `point`, its
+    intercept point (`intercepts`). Running to the point alone, a player closing on a ball
+    that rolls at it, or across it, steps past it between cycles."""
+    path = ball_path(ball_pos, ball_vel, WAIT_CYCLES)
+    cycles = jnp.arange(1, WAIT_CYCLES + 1)
+    inertia = pos + vel * physics.travel(cycles, physics.PLAYER_DECAY)[:, None]
+    noise = physics.norm(ball_vel) * physics.BALL_RAND
+    waits = jnp.any(physics.norm(path - inertia) <= task.KICKABLE_AREA - WAIT_BUFFER - noise)
+    # One dash: the accelerations in a direction lie on a segment; take its point nearest the
+    # ball's next position.
+    headings = physics.unit(body + ONE_DASH_DIRECTIONS)
+    rates = physics.DASH_POWER_RATE * physics.dash_dir_rate(ONE_DASH_DIRECTIONS)
+    offset = path[0] - (pos + vel)
+    reach = rates * physics.MAX_POWER
+    along = jnp.clip(physics.dot(offset, headings), -reach, reach)
+    misses = physics.norm(offset - along[:, None] * headings)
+    meets = misses <= task.KICKABLE_AREA - ONE_DASH_BUFFER
+    best = jnp.argmax(meets)
+    face_point = jnp.stack([jnp.asarray(FACE_POINT_X), 0.75 * pos[1]])
+    face = physics.wrap_angle(physics.heading(face_point - pos) - body)
+    run_turn, run_dash = go_to(pos, vel, body, point, back_dash=back_dash)
+    one_dash = jnp.any(meets) & ~waits
+    turn = jnp.where(waits, face, jnp.where(one_dash, 0.0, run_turn))
+    dash = jnp.where(waits, 0.0, jnp.where(one_dash, along[best] / rates[best], run_dash))
+    return turn, dash, jnp.where(one_dash, ONE_DASH_DIRECTIONS[best], 0.0)
+
+
 def clamp_to_field(point, margin=1.0):
     """Keep a target inside HFO's attacking half."""
     x = jnp.clip(point[..., 0], margin, task.PITCH_HALF_LENGTH - margin)

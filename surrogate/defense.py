@@ -315,7 +315,8 @@ def block_position(ball_pos, params):
 
 
 def defender_command(state, params, intercept_points, reach_cycles):
-    """The defender's (turn, dash): attack a ball it can reach soon, else hold its block."""
+    """The defender's (turn, dash, dash direction): attack a ball it can reach soon
+    (`controllers.intercept_command`), else hold its block."""
     ball = state.ball_pos
     attackers_reach = jnp.minimum(reach_cycles[AGENT], reach_cycles[TEAMMATE])
     attacks = (reach_cycles[DEFENDER] <= params.press_cycles) | (
@@ -323,8 +324,16 @@ def defender_command(state, params, intercept_points, reach_cycles):
         & (reach_cycles[DEFENDER] < attackers_reach + params.chase_slack)
     )
     target = jnp.where(attacks, intercept_points[DEFENDER], block_position(ball, params))
-    me = state.pos[DEFENDER]
-    return controllers.go_to(me, state.vel[DEFENDER], state.body[DEFENDER], target)
+    me, vel, body = state.pos[DEFENDER], state.vel[DEFENDER], state.body[DEFENDER]
+    turn, dash = controllers.go_to(me, vel, body, target)
+    chase_turn, chase_dash, chase_dir = controllers.intercept_command(
+        me, vel, body, ball, state.ball_vel, target
+    )
+    return (
+        jnp.where(attacks, chase_turn, turn),
+        jnp.where(attacks, chase_dash, dash),
+        jnp.where(attacks, chase_dir, 0.0),
+    )
 
 
 def _clip_to_pitch(start, end):

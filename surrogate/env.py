@@ -136,6 +136,7 @@ def _simulate_cycle(key, state, agent_action, params):
         dash=jnp.where(still, 0.0, jnp.stack([agent[1], mate[1], goalie[1], defender[1]])),
         kick=jnp.stack([agent[2], mate[2], zero_kick, zero_kick]),
         kicks=jnp.stack([agent[3], mate[3], False, False]),
+        dash_dir=jnp.stack([agent[5], mate[6], jnp.zeros(()), defender[2]]),
     )
     ball_vel = physics.apply_kicks(
         kick_key, command, state.pos, state.body, state.ball_pos, state.ball_vel, push

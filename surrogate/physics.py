@@ -1,9 +1,10 @@
 """One 100 ms simulation cycle, close to rcssserver's defaults (player type 0, no wind).
 
-Each player sends one command per cycle, as in rcssserver: a turn, a dash along its body, or a
-kick. A `Command` holds all three; the controllers fill in one and leave the others at zero.
-Kicks are given as the ball velocity wanted; `apply_kicks` turns that into a power-limited
-acceleration with rcssserver's kick effectiveness and noise.
+Each player sends one command per cycle, as in rcssserver: a turn, a dash (along its body or
+at an angle to it, slower off the body), or a kick. A `Command` holds all three; the
+controllers fill in one and leave the others at zero. Kicks are given as the ball velocity
+wanted; `apply_kicks` turns that into a power-limited acceleration with rcssserver's kick
+effectiveness and noise.
 """
 
 import jax
@@ -28,6 +29,8 @@ INERTIA_MOMENT = 5.0
 MAX_MOMENT = jnp.pi
 STAMINA_MAX = 8000.0
 STAMINA_INC_MAX = 45.0
+SIDE_DASH_RATE = 0.4  # HFO's server: dashes at 90 degrees off the body accelerate at 0.4...
+BACK_DASH_RATE = 0.6  # ...and at 180 degrees at 0.6 of a forward dash's rate
 
 
 @struct.dataclass
@@ -35,9 +38,10 @@ class Command:
     """One cycle's command per player (leading axis: players)."""
 
     turn: jax.Array  # wanted body turn, radians (limited by inertia)
-    dash: jax.Array  # dash power in [-100, 100] along the body (negative: backwards)
+    dash: jax.Array  # dash power in [-100, 100] (negative: backwards)
     kick: jax.Array  # (.., 2) wanted ball velocity after the kick, m/cycle
     kicks: jax.Array  # bool: this player kicks (only effective when kickable)
+    dash_dir: jax.Array = 0.0  # the dash's direction off the body, radians
 
 
 def travel(cycles, decay=BALL_DECAY):
@@ -160,6 +164,18 @@ def noise(key, vel, rand):
     return length[..., None] * unit(angle)
 
 
+def dash_dir_rate(direction):
+    """The share of a dash's acceleration at `direction` off the body (rcssserver's
+    Player::dash: 1 ahead, SIDE_DASH_RATE at 90 degrees, BACK_DASH_RATE behind, linear
+    between)."""
+    off = jnp.abs(wrap_angle(direction)) / (jnp.pi / 2)
+    return jnp.where(
+        off > 1.0,
+        BACK_DASH_RATE - (BACK_DASH_RATE - SIDE_DASH_RATE) * (2.0 - off),
+        SIDE_DASH_RATE + (1.0 - SIDE_DASH_RATE) * (1.0 - off),
+    )
+
+
 def move_players(key, command, pos, vel, body, stamina):
     """Turn, dash and move every player one cycle (rcssserver's inertia and noise); returns
     the velocities before decay, which `collide` needs."""
@@ -171,7 +187,8 @@ def move_players(key, command, pos, vel, body, stamina):
     backward = command.dash < 0.0
     stamina_used = jnp.minimum(jnp.where(backward, -2.0, 1.0) * command.dash, stamina)
     power = jnp.where(backward, -0.5, 1.0) * stamina_used
-    accel = limit(unit(body) * (DASH_POWER_RATE * power)[:, None], PLAYER_ACCEL_MAX)
+    rate = DASH_POWER_RATE * dash_dir_rate(command.dash_dir)
+    accel = limit(unit(body + command.dash_dir) * (rate * power)[:, None], PLAYER_ACCEL_MAX)
     vel = limit(vel + accel, PLAYER_SPEED_MAX)
     vel = vel + noise(key, vel, PLAYER_RAND)
     stamina = jnp.clip(stamina - stamina_used + STAMINA_INC_MAX, 0.0, STAMINA_MAX)

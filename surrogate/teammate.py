@@ -129,7 +129,7 @@ def _with_ball_command(state, style, shot, self_pass, dribbler, defence):
 
 def teammate_command(state, style, intercept_points, reach_cycles, shot):
     """This cycle's (turn, dash, kick velocity, kicks, shoots, the cycles it runs after a
-    dribble kick made now, 0 for none) for the teammate;
+    dribble kick made now (0 for none), dash direction) for the teammate;
     `shot` is this cycle's `controllers.best_shot` (target, margin). A shot once begun is finished
     (`state.mate_shooting`); it passes when `state.mate_draw`, one uniform draw per
     possession, is below the style's pass tendency. The with-ball decision runs only for the
@@ -172,6 +172,13 @@ def teammate_command(state, style, intercept_points, reach_cycles, shot):
         jnp.maximum(ARRIVED_SHARE * ball_distance, ARRIVED_MIN),
     )
     turn, dash = controllers.go_to(*dribbler, target, power, arrived=arrived)
+    chase_turn, chase_dash, chase_dir = controllers.intercept_command(
+        *dribbler, ball, state.ball_vel, intercept_points[TEAMMATE]
+    )
+    # After its dribble kick it runs after the ball its own way (agent2d's dribble intention).
+    intercepts = chases & ~running
+    turn = jnp.where(intercepts, chase_turn, turn)
+    dash = jnp.where(intercepts, chase_dash, dash)
     return (
         jnp.where(has_ball, 0.0, turn),
         jnp.where(has_ball, 0.0, dash),
@@ -179,4 +186,5 @@ def teammate_command(state, style, intercept_points, reach_cycles, shot):
         has_ball,
         shoots,
         jnp.where(has_ball & ~shoots & ~passes & dribbles, run_cycles, 0),
+        jnp.where(intercepts & ~has_ball, chase_dir, 0.0),
     )
