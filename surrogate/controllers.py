@@ -24,6 +24,7 @@ DRIBBLE_DASH_SHARES = jnp.array([0.5, 0.75, 1.0])
 FIELD_VALUE_RADIUS = 40.0  # agent2d's field evaluator counts goal distance inside this
 DRIBBLE_PACE = 0.7  # metres per cycle the ball rolls ahead of a dribbler...
 DRIBBLE_RUN_CYCLES = 3  # ...who runs after it this long before kicking again (agent2d's 2-4 dashes)
+DRIBBLE_PITCH_MARGIN = 0.5  # IntentionNormalDribble ends for a ball next this near the line
 # Where agent2d's kick table may park the ball between kicks (rcsc KickTable's near and far
 # rings: 8 and 12 directions at 0.595 m and 0.875 m from the kicker).
 KICK_STATES = jnp.concatenate(
@@ -73,6 +74,20 @@ PASS_MAX_DISTANCE = 0.8 * physics.BALL_SPEED_MAX / (1.0 - physics.BALL_DECAY)
 PASS_RECEIVER_TURN_ANGLE = jnp.deg2rad(30.0)
 PASS_HORIZON = 20
 PASS_EXTRA_STEPS = 3  # slower passes tried after the fastest: 2 more for a direct pass, 3 leading
+
+
+def dribble_runs_end(pos, ball_pos, ball_vel):
+    """Whether the agent's and the teammate's runs after their dribble kicks end this cycle
+    (IntentionNormalDribble::finished): another player (a teammate or an opponent) has the
+    ball in reach, or the ball's next position lies within 0.5 m of the pitch's edge or past
+    it. `pos` is (agent, teammate, goalie, defender)."""
+    kickable = physics.norm(ball_pos - pos) <= task.KICKABLE_AREA
+    ball_next = jnp.abs(ball_pos + ball_vel)
+    out = (ball_next[0] > task.PITCH_HALF_LENGTH - DRIBBLE_PITCH_MARGIN) | (
+        ball_next[1] > task.PITCH_HALF_WIDTH - DRIBBLE_PITCH_MARGIN
+    )
+    opponent = jnp.any(kickable[2:])
+    return jnp.stack([out | opponent | kickable[1], out | opponent | kickable[0]])
 
 
 def go_to(

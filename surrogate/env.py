@@ -108,6 +108,8 @@ def observe(state):
 def _simulate_cycle(key, state, agent_action, params):
     """One cycle: every player's command, kicks, movement, then the referee."""
     kick_key, move_key, draw_key, tackle_key = jax.random.split(key, 4)
+    ends = controllers.dribble_runs_end(state.pos, state.ball_pos, state.ball_vel)
+    state = state.replace(dribbling=jnp.where(ends, 0, state.dribbling))
     defenders = jnp.array([GOALIE, DEFENDER])
     points, cycles = controllers.intercepts(state.pos, state.ball_pos, state.ball_vel)
     # The best shot depends only on the ball and the defenders: one search serves both shooters,
@@ -141,10 +143,13 @@ def _simulate_cycle(key, state, agent_action, params):
     ball_vel = physics.apply_kicks(
         kick_key, command, state.pos, state.body, state.ball_pos, state.ball_vel, push
     )
+    # The agent's run goes on only while it keeps asking for DRIBBLE (an intention not
+    # executed last cycle is finished).
+    keeps_dribbling = jnp.stack([agent_action == task.Action.SHORT_DRIBBLE, True])
     dribbling = jnp.where(
         jnp.stack([agent[4], mate[5] > 0]),
         jnp.stack([jnp.asarray(controllers.DRIBBLE_RUN_CYCLES), mate[5]]),
-        jnp.maximum(state.dribbling - 1, 0),
+        jnp.where(keeps_dribbling, jnp.maximum(state.dribbling - 1, 0), 0),
     )
     frozen = jnp.where(
         tackling & ~(foul & tackled), defense.TACKLE_CYCLES, jnp.maximum(state.frozen - 1, 0)

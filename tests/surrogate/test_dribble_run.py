@@ -60,6 +60,42 @@ def test_a_dribble_kick_starts_the_run_in_the_env(sim):
     assert after.dribbling[0, TEAMMATE] == 0
 
 
+def test_the_run_ends_when_the_agent_asks_for_something_else(sim):
+    """IntentionNormalDribble is finished when it was not executed last cycle: after its
+    dribble kick, an agent that asks for PASS (or any other action) has no run left, one that
+    keeps asking for DRIBBLE runs on."""
+    _, after, *_ = sim.run_step(
+        [_state(sim, POSITIONS, (2, 0)), _state(sim, POSITIONS, (2, 0))],
+        [A.PASS, A.SHORT_DRIBBLE],
+    )
+    assert after.dribbling[0, AGENT] == 0
+    assert after.dribbling[1, AGENT] == 1
+
+
+def _runs_end_reference(pos, ball_pos, ball_vel):
+    """IntentionNormalDribble::finished's world checks, written out: a kickable teammate or
+    opponent, or the next ball within 0.5 m of the pitch's edge."""
+    kickable = [np.linalg.norm(ball_pos - p) <= task.KICKABLE_AREA for p in pos]
+    nxt = ball_pos + ball_vel
+    out = abs(nxt[0]) > task.PITCH_HALF_LENGTH - 0.5 or abs(nxt[1]) > task.PITCH_HALF_WIDTH - 0.5
+    opponent = kickable[2] or kickable[3]
+    return [out or opponent or kickable[1], out or opponent or kickable[0]]
+
+
+def test_the_runs_end_as_intention_normal_dribble_says():
+    rng = np.random.default_rng(5)
+    ends = jax.jit(jax.vmap(controllers.dribble_runs_end))
+    ball = rng.uniform([40.0, 25.0], [53.0, 34.5], (500, 2))
+    pos = ball[:, None] + rng.uniform(-2.0, 2.0, (500, 4, 2))
+    vel = rng.uniform(-1.0, 1.0, (500, 2))
+    got = np.asarray(ends(pos, ball, vel))
+    expected = np.array(
+        [_runs_end_reference(p, b, v) for p, b, v in zip(pos, ball, vel, strict=True)]
+    )
+    np.testing.assert_array_equal(got, expected)
+    assert 0.1 < expected.mean() < 0.9
+
+
 def test_hfo_dribble_dribbles_even_with_a_safe_shot(sim):
     """HFO's DRIBBLE: the action chain's dribble replaces the shot its doPreprocess may have
     kicked for (rcsc keeps the last body command); SHOOT shoots."""
