@@ -202,7 +202,7 @@ def agent_command(action, state, intercept_points, intercept_cycles, shot_target
     # (agent2d's dribble intention).
     chases = ~running & (action == A.GO_TO_BALL)
     chase_turn, chase_dash, chase_dir = controllers.intercept_command(
-        me, state.vel[AGENT], state.body[AGENT], state.ball_pos, state.ball_vel, target
+        me, state.vel[AGENT], state.body[AGENT], state.ball_pos, state.ball_vel, (turn, dash)
     )
     turn, dash = jnp.where(chases, chase_turn, turn), jnp.where(chases, chase_dash, dash)
     dash_dir = jnp.where(chases, chase_dir, 0.0)

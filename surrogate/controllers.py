@@ -589,14 +589,15 @@ FACE_POINT_X = 50.5  # Body_Intercept faces (50.5, 0.75 y) while it waits
 ONE_DASH_DIRECTIONS = jnp.deg2rad(jnp.array([0.0, 45.0, -45.0, 180.0, 135.0, -135.0, 90.0, -90.0]))
 
 
-def intercept_command(pos, vel, body, ball_pos, ball_vel, point, back_dash=False):
+def intercept_command(pos, vel, body, ball_pos, ball_vel, run):
     """(turn, dash, dash direction) of a player going for the ball, agent2d's Body_Intercept
     reduced: wait, turning toward the goal, for a ball its inertia meets within WAIT_CYCLES
     (predictNoDash, a turn-only solution); else one dash that puts the next cycle's ball in
     its kickable area (predictOneDash: any of the eight dash directions, the one nearest the
-    body that does, with the power that brings the ball nearest); else run to `point`, its
-    intercept point (`intercepts`). Running to the point alone, a player closing on a ball
-    that rolls at it, or across it, steps past it between cycles."""
+    body that does, with the power that brings the ball nearest); else `run`, the caller's
+    (turn, dash) to its intercept point (`go_to` to `intercepts`' point). Running to the point
+    alone, a player closing on a ball that rolls at it, or across it, steps past it between
+    cycles."""
     path = ball_path(ball_pos, ball_vel, WAIT_CYCLES)
     cycles = jnp.arange(1, WAIT_CYCLES + 1)
     inertia = pos + vel * physics.travel(cycles, physics.PLAYER_DECAY)[:, None]
@@ -614,7 +615,7 @@ def intercept_command(pos, vel, body, ball_pos, ball_vel, point, back_dash=False
     best = jnp.argmax(meets)
     face_point = jnp.stack([jnp.asarray(FACE_POINT_X), 0.75 * pos[1]])
     face = physics.wrap_angle(physics.heading(face_point - pos) - body)
-    run_turn, run_dash = go_to(pos, vel, body, point, back_dash=back_dash)
+    run_turn, run_dash = run
     one_dash = jnp.any(meets) & ~waits
     turn = jnp.where(waits, face, jnp.where(one_dash, 0.0, run_turn))
     dash = jnp.where(waits, 0.0, jnp.where(one_dash, along[best] / rates[best], run_dash))

@@ -327,7 +327,7 @@ def defender_command(state, params, intercept_points, reach_cycles):
     me, vel, body = state.pos[DEFENDER], state.vel[DEFENDER], state.body[DEFENDER]
     turn, dash = controllers.go_to(me, vel, body, target)
     chase_turn, chase_dash, chase_dir = controllers.intercept_command(
-        me, vel, body, ball, state.ball_vel, target
+        me, vel, body, ball, state.ball_vel, (turn, dash)
     )
     return (
         jnp.where(attacks, chase_turn, turn),

@@ -173,7 +173,7 @@ def teammate_command(state, style, intercept_points, reach_cycles, shot):
     )
     turn, dash = controllers.go_to(*dribbler, target, power, arrived=arrived)
     chase_turn, chase_dash, chase_dir = controllers.intercept_command(
-        *dribbler, ball, state.ball_vel, intercept_points[TEAMMATE]
+        *dribbler, ball, state.ball_vel, (turn, dash)
     )
     # After its dribble kick it runs after the ball its own way (agent2d's dribble intention).
     intercepts = chases & ~running
@@ -186,5 +186,5 @@ def teammate_command(state, style, intercept_points, reach_cycles, shot):
         has_ball,
         shoots,
         jnp.where(has_ball & ~shoots & ~passes & dribbles, run_cycles, 0),
-        jnp.where(intercepts & ~has_ball, chase_dir, 0.0),
+        jnp.where(intercepts, chase_dir, 0.0),
     )

@@ -88,11 +88,13 @@ def test_one_dash_is_taken_when_one_dash_meets_the_ball_and_it_does():
     turns to run to its point (here 30 m behind it)."""
     pos, vel, body, ball_pos, ball_vel = _scenes(400, seed=3)
     behind = pos - 30.0 * np.stack([np.cos(body), np.sin(body)], axis=1)
+
+    def command(pos, vel, body, ball_pos, ball_vel, point):
+        run = controllers.go_to(pos, vel, body, point)
+        return controllers.intercept_command(pos, vel, body, ball_pos, ball_vel, run)
+
     turn, dash, direction = map(
-        np.asarray,
-        jax.jit(jax.vmap(controllers.intercept_command))(
-            pos, vel, body, ball_pos, ball_vel, behind
-        ),
+        np.asarray, jax.jit(jax.vmap(command))(pos, vel, body, ball_pos, ball_vel, behind)
     )
     directions = np.radians([0.0, 45.0, -45.0, 180.0, 135.0, -135.0, 90.0, -90.0])
     powers = np.linspace(-physics.MAX_POWER, physics.MAX_POWER, 201)
@@ -152,13 +154,12 @@ def _gets_the_ball(key, pos, vel, body, ball_pos, ball_vel, intercepting, cycles
     got = jnp.zeros((), bool)
     for _ in range(cycles):
         point = controllers.intercepts(pos, ball_pos, ball_vel)[0][0]
+        turn, dash = controllers.go_to(pos[0], vel[0], body[0], point)
+        direction = jnp.zeros(())
         if intercepting:
             turn, dash, direction = controllers.intercept_command(
-                pos[0], vel[0], body[0], ball_pos, ball_vel, point
+                pos[0], vel[0], body[0], ball_pos, ball_vel, (turn, dash)
             )
-        else:
-            turn, dash = controllers.go_to(pos[0], vel[0], body[0], point)
-            direction = jnp.zeros(())
         command = physics.Command(
             turn=jnp.stack([turn, 0.0]),
             dash=jnp.stack([dash, 0.0]),
