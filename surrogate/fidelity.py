@@ -189,6 +189,24 @@ def formation_report(reference, sources):
     return "\n".join(lines) + "\n"
 
 
+def context_report(reference, sources):
+    """Markdown: how often each teammate is in each of the team view's contexts
+    (`team_view.CONTEXTS`, pooled over its cells) and its mean speed there (metres a step),
+    in real HFO and in each of `sources` ({label: {(teammate, policy): row}})."""
+    lines = [
+        "| teammate | source | " + " | ".join(team_view.CONTEXTS) + " |",
+        "|---" * (len(team_view.CONTEXTS) + 2) + "|",
+    ]
+    for teammate, label, sums in pooled_views(reference, sources, "team_view"):
+        contexts = team_view.summarize(sums)["contexts"]
+        shares = [
+            f"{contexts[c]['share']:.2f} ({contexts[c]['speed']['mean']:.2f})"
+            for c in team_view.CONTEXTS
+        ]
+        lines.append(f"| {teammate} | {label} | " + " | ".join(shares) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def defense_report(reference, sources):
     """Markdown: where the goalie and the defender stand (`defense_view.formation`, pooled
     over each teammate's cells) with the ball at `defense_view.READ_AT`, in real HFO and in
@@ -365,6 +383,16 @@ def page(reference, fit, policies=None, current=None, identified=()):
         "team models see most of the time (the fit matches it over the fitted cells).",
         "",
         formation_report(reference, {} if current is None else {"surrogate now": current}),
+        "",
+        "## What the team model sees",
+        "",
+        "Share of in-trial steps in each context of `team_view` (the agent has the ball; else "
+        f"the teammate within {team_view.CONTEXT_EDGES[0]:.0f} m of it, within "
+        f"{team_view.CONTEXT_EDGES[1]:.0f} m, farther), pooled over every cell, with the "
+        "teammate's mean speed there in metres a step: where the team models' recorded states "
+        "lie.",
+        "",
+        context_report(reference, {} if current is None else {"surrogate now": current}),
         "",
         "## Where the defence stands",
         "",

@@ -187,6 +187,34 @@ def _log_factors(models, states, next_states):
     )
 
 
+@jax.jit
+def _nearest_rows(models, states):
+    """(pairs, models): the row of each pair's nearest recorded state in every stacked model,
+    in batches of pairs as `_log_factors`."""
+    return jax.lax.map(
+        lambda state: jax.vmap(team_model.nearest, in_axes=(0, None))(models, state),
+        states,
+        batch_size=64,
+    )
+
+
+def prediction_errors(models, states, next_states):
+    """Where each stacked team model's prediction of the teammate's next position goes wrong,
+    in mean metres over the pairs, (models, 2): the teammate's position in the nearest
+    recorded state against the pair's (the model recorded other states), and the recorded
+    step's displacement against the pair's (the teammate moves otherwise). Their vector sum
+    is the error `beliefs.log_factors` scores."""
+    rows = np.asarray(_nearest_rows(models, states))
+    by_model = np.arange(rows.shape[1])[None]
+    recorded = np.asarray(task.teammate_position(np.asarray(models.states)[by_model, rows]))
+    recorded_next = np.asarray(task.teammate_position(models.next_states[by_model, rows]))
+    position = np.asarray(task.teammate_position(states))[:, None]
+    step = np.asarray(task.teammate_position(next_states))[:, None] - position
+    where = np.linalg.norm(recorded - position, axis=-1)
+    moves = np.linalg.norm((recorded_next - recorded) - step, axis=-1)
+    return np.stack([where.mean(axis=0), moves.mean(axis=0)], axis=-1)
+
+
 def run_margins(factors, counterpart, episodes, games=GAMES):
     """Per run of `games` episodes, from its pairs' log factors (pairs, ..., styles): the
     counterpart style's summed factor minus the best rival's, per pair (nats). It is the run's
@@ -295,10 +323,10 @@ def ceiling(
     how far the styles are from it): per policy, each real teammate's model is fitted on
     `size` of its pairs from every other run of `games` episodes and identifies the runs it
     never saw (then the halves swap). {(teammate, policy): {"identified": picks among the
-    real teammates, "factors": {model: mean log factor a held-out pair, nats}}}, the models
-    being the real teammates' own and the five styles' (the first draw of `models`, as
-    `style_models` gives them; by default `team_models` on `key`, of `envs_per_style` x
-    `steps`)."""
+    real teammates, "factors": {model: mean log factor a held-out pair, nats}, "errors":
+    {model: its `prediction_errors` there, metres}}}, the models being the real teammates'
+    own and the five styles' (the first draw of `models`, as `style_models` gives them; by
+    default `team_models` on `key`, of `envs_per_style` x `steps`)."""
     policies = list(dict.fromkeys(p for _, p in cells))
     if models is None:
         models = style_models(key, policies, 1, envs_per_style, steps)
@@ -309,6 +337,7 @@ def ceiling(
         names, styled_models = models[policy][0]
         picks = {mate: [] for mate in mates}
         factors = {mate: [] for mate in mates}  # (pairs, real models + styles) a half
+        errors = {mate: [] for mate in mates}  # `prediction_errors` a half, times its pairs
         run = {mate: runs(cells[(mate, policy)][2], games) for mate in mates}
         for half in (0, 1):
             real = []
@@ -327,12 +356,23 @@ def ceiling(
                     in_run = run[mate][test] == r
                     picks[mate].append(mates[int(np.argmax(own[in_run].sum(axis=0)))])
                 factors[mate].append(np.concatenate([own, styled], axis=1).astype(np.float64))
+                errors[mate].append(
+                    np.concatenate(
+                        [
+                            prediction_errors(m, states[test], next_states[test])
+                            for m in (real_models, styled_models)
+                        ]
+                    )
+                    * np.sum(test)
+                )
         labels = ["real " + m for m in mates] + names
         for mate in mates:
             means = np.concatenate(factors[mate]).mean(axis=0)
+            mean_errors = np.sum(errors[mate], axis=0) / len(np.concatenate(factors[mate]))
             result[(mate, policy)] = {
                 "identified": picks[mate],
                 "factors": dict(zip(labels, means.tolist(), strict=True)),
+                "errors": dict(zip(labels, mean_errors.tolist(), strict=True)),
                 "model_pairs": int(real[mates.index(mate)].size),
             }
     return result
@@ -353,6 +393,20 @@ def ceiling_report(result):
         lines.append(
             f"| {teammate} | {policy} | {len(picks)} | {share} | " + " | ".join(factors) + " |"
         )
+    return "\n".join(lines)
+
+
+def error_report(result):
+    """Markdown: per real cell, each model's `prediction_errors` on the held-out pairs
+    (metres): where its nearest recorded teammate stood / how its recorded step differs."""
+    models = list(next(iter(result.values()))["errors"])
+    lines = [
+        "| real teammate | policy | " + " | ".join(models) + " |",
+        "|---" * (len(models) + 2) + "|",
+    ]
+    for (teammate, policy), row in result.items():
+        errors = [f"{where:.1f} / {moves:.2f}" for where, moves in row["errors"].values()]
+        lines.append(f"| {teammate} | {policy} | " + " | ".join(errors) + " |")
     return "\n".join(lines)
 
 
@@ -420,6 +474,14 @@ def section(meta, result, ceilings=None):
             "where the recorded states lie, in all 12 features.",
             "",
             ceiling_report(ceilings),
+            "",
+            "Where the error comes from, in metres (`identification.prediction_errors`): the "
+            "teammate's position in the nearest recorded state against the real one / the "
+            "recorded step against the real step. Where the first dominates, a model is told "
+            "apart by where its recorded states lie (in all 12 features) more than by how its "
+            "teammate moves from a matched state.",
+            "",
+            error_report(ceilings),
             "",
         ]
         if ceilings

@@ -144,6 +144,11 @@ def test_page_is_generated_from_the_data_files(measured, identified):
         (teammate, "scripted"): {
             "identified": [teammate] * 3,
             "factors": {"real base": -0.0614, "real helios": -0.0726, "agent2d": -0.0734},
+            "errors": {
+                "real base": [3.39, 0.58],
+                "real helios": [4.1, 0.7],
+                "agent2d": [5.13, 0.71],
+            },
             "model_pairs": 6400,
         }
         for teammate in fidelity.COUNTERPARTS
@@ -152,6 +157,12 @@ def test_page_is_generated_from_the_data_files(measured, identified):
     text = fidelity.page(REFERENCE, fit, policies, current, section)
     assert "| base | scripted | 3 | 3 of 3 | -61.4 | -72.6 | -73.4 |" in text
     assert "fitted on 6,400 pairs from every other run" in text
+    assert "| base | scripted | 3.4 / 0.58 | 4.1 / 0.70 | 5.1 / 0.71 |" in text
+    for teammate, label, sums in fidelity.pooled_views(REFERENCE, {}, "team_view"):
+        contexts = team_view.summarize(sums)["contexts"]
+        share = contexts["teammate_at_ball"]["share"]
+        assert f"| {teammate} | {label} | " in text.split("## What the team model sees")[1]
+        assert f"{share:.2f} ({contexts['teammate_at_ball']['speed']['mean']:.2f})" in text
     assert REFERENCE["meta"]["command"] in text and fit["meta"]["command"] in text
     assert meta["command"] in text
     for (teammate, policy), row in identified.items():

@@ -57,6 +57,28 @@ def test_run_margins_are_the_final_log_belief_ratios_of_a_plain_loop():
         assert margins[run] == pytest.approx(want, abs=2e-6)
 
 
+def test_prediction_errors_split_a_brute_force_nearest_neighbour():
+    """`prediction_errors` against a plain loop: for each model and pair, the brute-force
+    nearest recorded state, its teammate position's distance from the pair's and its
+    recorded step's from the pair's step, in metres, averaged over the pairs."""
+    rng = np.random.default_rng(2)
+    recorded = [rng.uniform(-1, 1, (2, n, task.NUM_FEATURES)) for n in (30, 50, 40)]
+    models = team_model.stack([team_model.fit(*pairs) for pairs in recorded])
+    states, next_states = rng.uniform(-1, 1, (2, 70, task.NUM_FEATURES)).astype(np.float32)
+    errors = identification.prediction_errors(models, states, next_states)
+    position = np.asarray(task.teammate_position(states))
+    step = np.asarray(task.teammate_position(next_states)) - position
+    for m, (model_states, model_next) in enumerate(recorded):
+        where, moves = [], []
+        for i, state in enumerate(states):
+            nearest = np.argmin(np.sum((model_states - state) ** 2, axis=1))
+            there = np.asarray(task.teammate_position(model_states[nearest]))
+            went = np.asarray(task.teammate_position(model_next[nearest])) - there
+            where.append(np.linalg.norm(there - position[i]))
+            moves.append(np.linalg.norm(went - step[i]))
+        np.testing.assert_allclose(errors[m], [np.mean(where), np.mean(moves)], rtol=1e-4)
+
+
 def test_identify_needs_one_whole_run():
     models = team_model.stack([team_model.fit(np.zeros((2, 12)), np.zeros((2, 12)))])
     with pytest.raises(ValueError, match="2 episodes hold no run of 25 games"):
@@ -254,3 +276,13 @@ def test_ceiling_identifies_each_run_with_models_that_never_saw_it():
         factors = np.asarray(identification._log_factors(styled, states, next_states))
         for i, name in enumerate(names):
             assert row["factors"][name] == pytest.approx(factors[:, i].mean(), abs=1e-5)
+        # Every state recurs in the other half's runs: the nearest recorded teammate stands
+        # where the pair's does, and only the other teammate's drift (0.04 of x's span of 2,
+        # in metres) is an error of its step.
+        drift = 0.04 * (task.X_RANGE[1] - task.X_RANGE[0]) / 2
+        other = "real " + ("helios" if mate == "base" else "base")
+        np.testing.assert_allclose(row["errors"]["real " + mate], [0.0, 0.0], atol=1e-4)
+        np.testing.assert_allclose(row["errors"][other], [0.0, drift], atol=1e-3)
+        errors = identification.prediction_errors(styled, states, next_states)
+        for i, name in enumerate(names):
+            np.testing.assert_allclose(row["errors"][name], errors[i], rtol=1e-5)
