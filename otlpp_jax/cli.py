@@ -65,6 +65,19 @@ def _fit(args):
         raise SystemExit(
             f"--start must be one of {', '.join(fit.START_SOURCES)}, got {args.start!r}"
         )
+    settings = {}
+    for setting in args.set:
+        name, equals, value = setting.partition("=")
+        try:
+            settings[name] = float(value)
+        except ValueError:
+            equals = ""
+        if not equals:
+            raise SystemExit(f"--set takes GROUP.FIELD=VALUE with a number, got {setting!r}")
+    try:
+        fit.start_values(args.start, settings)
+    except ValueError as error:
+        raise SystemExit(f"--set: {error}") from error
     if args.identification_weight is None:
         args.identification_weight = fit.IDENTIFICATION_WEIGHT
     args.sigma = fit.SIGMA if args.sigma is None else args.sigma
@@ -114,6 +127,7 @@ def _fit(args):
         args.identification_weight,
         args.sigma,
         args.learning_rate,
+        settings,
     )
 
 
@@ -259,6 +273,14 @@ def main(argv=None):
         default="designed",
         help="where the search begins: designed (the styles as designed) or shipped (the "
         "committed fit)",
+    )
+    fitting.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="GROUP.FIELD=VALUE",
+        help="begin with this fitted field at this value (repeatable), e.g. "
+        "agent2d.self_pass_distance=25; the scan and the search move it from there",
     )
     fitting.set_defaults(run=_fit)
 

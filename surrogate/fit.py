@@ -157,13 +157,23 @@ def shipped():
 START_SOURCES = ("designed", "shipped")  # where a fit's search may begin (`start_values`)
 
 
-def start_values(source):
+def start_values(source, settings=None):
     """The unit values a fit begins from: the designed values, or the shipped fit's (a search
     from the designed values of 10 generations of 8 ended far worse on the held-out cells
-    than fit14, 2026-12-18)."""
+    than fit14, 2026-12-18), with `settings` ({"group.field": value}, `otlpp fit --set`) in
+    place: a start the scan and the search move from, not a value the fit keeps unless its
+    check accepts it. ValueError naming an unknown start or field, or a value off its box."""
     if source not in START_SOURCES:
         raise ValueError(f"unknown start {source!r}; valid: {', '.join(START_SOURCES)}")
-    return designed_values() if source == "designed" else shipped()[0]
+    values = designed_values() if source == "designed" else shipped()[0]
+    for name, value in (settings or {}).items():
+        if name not in field_names():
+            raise ValueError(f"unknown field {name}; valid: {', '.join(field_names())}")
+        low, high = bounds(*name.split("."))
+        if not low <= value <= high:
+            raise ValueError(f"{name}={value} is outside its box [{low}, {high}]")
+        values[field_names().index(name)] = (value - low) / (high - low)
+    return values
 
 
 def physical(unit_values):
@@ -713,16 +723,17 @@ def run(
     identification_weight=IDENTIFICATION_WEIGHT,
     sigma=SIGMA,
     learning_rate=LEARNING_RATE,
+    start_settings=None,
 ):
-    """`otlpp fit`: from `start` (`start_values`), the formations, a coarse scan of
-    `scan_fields` (`scan`), the search from there (`held_fields` kept where they start; its
-    step set by `sigma` and `learning_rate`), the
-    formations again at the search's values; check before and after on `check_episodes`
-    fresh episodes per cell (held-out cells too) split over `check_seeds` seeds, write the fit
-    file (naming `command`, the command line that made it), and print the table."""
+    """`otlpp fit`: from `start` with `start_settings` (`start_values`), the formations, a
+    coarse scan of `scan_fields` (`scan`), the search from there (`held_fields` kept where
+    they start; its step set by `sigma` and `learning_rate`), the formations again at the
+    search's values; check before and after on `check_episodes` fresh episodes per cell
+    (held-out cells too) split over `check_seeds` seeds, write the fit file (naming
+    `command`, the command line that made it), and print the table."""
     reference = fidelity.load_reference(reference_path)
     key = jax.random.key(seed + 2)
-    begin = start_values(start)
+    begin = start_values(start, start_settings)
     formations, formation_history = fit_formations(
         reference, begin, episodes, formation_iterations, key
     )
@@ -795,6 +806,7 @@ def run(
             "search": {
                 "method": "antithetic evolution strategies (Adam steps)",
                 "start": start,
+                "start_settings": dict(start_settings or {}),
                 "generations": generations,
                 "population": population,
                 "episodes_per_cell": episodes,

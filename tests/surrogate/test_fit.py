@@ -170,6 +170,13 @@ def test_committed_fit_is_what_the_surrogate_plays():
         (["--scan", "helios.shot_safety", "--scan-points", "1"], "--scan-points must be >= 2"),
         (["--check-seeds", "0"], "--check-seeds must be positive, got 0"),
         (["--start", "fit14"], "--start must be one of designed, shipped, got 'fit14'"),
+        (["--set", "helios.self_pass_distance"], "--set takes GROUP.FIELD=VALUE with a number"),
+        (["--set", "helios.self_pass_distance=far"], "got 'helios.self_pass_distance=far'"),
+        (["--set", "helios.hold_power=40"], "--set: unknown field helios.hold_power; valid: "),
+        (
+            ["--set", "helios.self_pass_distance=30"],
+            "--set: helios.self_pass_distance=30.0 is outside its box [0.0, 25.0]",
+        ),
         (["--check-episodes", "3", "--check-seeds", "4"], "--check-seeds 4 is more than"),
         (["--hold", "defence"], "--hold: unknown field or group defence; valid: agent2d, "),
         (["--hold", "aut"], "--hold: unknown field or group aut"),
@@ -511,10 +518,20 @@ def test_the_search_may_start_from_the_shipped_fit(tmp_path, monkeypatch):
     seen = []
     monkeypatch.setattr(fit, "run", lambda *args: seen.append(args))
     out = ["fit", "--out", str(tmp_path / "fit.json")]
-    cli.main([*out, "--start", "shipped"])
+    cli.main([*out, "--start", "shipped", "--set", "agent2d.self_pass_distance=12.5"])
     cli.main([*out, "--identification-weight", "0", "--sigma", "0.02", "--learning-rate", "0.01"])
-    assert seen[0][-4:] == ("shipped", fit.IDENTIFICATION_WEIGHT, fit.SIGMA, fit.LEARNING_RATE)
-    assert seen[1][-4:] == ("designed", 0.0, 0.02, 0.01)
+    assert seen[0][-5:] == (
+        "shipped",
+        fit.IDENTIFICATION_WEIGHT,
+        fit.SIGMA,
+        fit.LEARNING_RATE,
+        {"agent2d.self_pass_distance": 12.5},
+    )
+    assert seen[1][-5:] == ("designed", 0.0, 0.02, 0.01, {})
+    settled = fit.start_values("shipped", {"agent2d.self_pass_distance": 12.5})
+    index = fit.field_names().index("agent2d.self_pass_distance")
+    assert settled[index] == pytest.approx(0.5)  # the middle of its box [0, 25]
+    np.testing.assert_array_equal(np.delete(settled, index), np.delete(fit.shipped()[0], index))
     np.testing.assert_array_equal(fit.start_values("shipped"), fit.shipped()[0])
     np.testing.assert_array_equal(fit.start_values("designed"), fit.designed_values())
     assert not np.array_equal(fit.start_values("shipped"), fit.designed_values())
