@@ -218,7 +218,10 @@ def main(argv=None):
     fitting.add_argument("--out", default=None, help="the fit file (the committed one)")
     fitting.add_argument("--generations", type=int, default=16, help="of the search (0: none)")
     fitting.add_argument(
-        "--formation-iterations", type=int, default=3, help="of the formations' fixed point"
+        "--formation-iterations",
+        type=int,
+        default=3,
+        help="of the formations' fixed point (0: the start's formations, unmeasured)",
     )
     fitting.add_argument("--population", type=int, default=24)
     fitting.add_argument("--episodes", type=int, default=128, help="per cell and candidate")

@@ -185,6 +185,15 @@ def physical(unit_values):
     return result
 
 
+def start_formations(start, reference, unit_values, episodes, iterations, key):
+    """(formations, history) a fit plays: `fit_formations`' fixed point of `iterations`
+    rounds at `unit_values`, or with none the formations of `start` unmeasured (the shipped
+    fit's, or the designed ones: {}), so a scan can move other fields alone."""
+    if iterations == 0:
+        return (shipped()[1] if start == "shipped" else {}), []
+    return fit_formations(reference, unit_values, episodes, iterations, key)
+
+
 def env_params(candidates, teammate, formations=None):
     """EnvParams of every candidate (leading axis) with `teammate`'s counterpart style;
     `formations` ({style: {field: value}}, `fit_formations`) replace the designed formation."""
@@ -734,8 +743,8 @@ def run(
     reference = fidelity.load_reference(reference_path)
     key = jax.random.key(seed + 2)
     begin = start_values(start, start_settings)
-    formations, formation_history = fit_formations(
-        reference, begin, episodes, formation_iterations, key
+    formations, formation_history = start_formations(
+        start, reference, begin, episodes, formation_iterations, key
     )
     scan_key = jax.random.fold_in(key, 2)
     scanned, scan_history = scan(
@@ -760,8 +769,8 @@ def run(
         learning_rate=learning_rate,
     )
     if generations or scan_fields:
-        formations, more = fit_formations(
-            reference, best, episodes, formation_iterations, jax.random.fold_in(key, 1)
+        formations, more = start_formations(
+            start, reference, best, episodes, formation_iterations, jax.random.fold_in(key, 1)
         )
         formation_history += more
     check_key = jax.random.key(seed + 1)

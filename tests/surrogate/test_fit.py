@@ -508,6 +508,24 @@ def test_the_cell_loss_counts_the_defence_only_where_the_reference_has_it():
     )
 
 
+def test_no_formation_iterations_keep_the_starts_formations_unplayed(monkeypatch):
+    """With 0 iterations the fit plays the formations it starts from (the shipped fit's, or
+    the designed ones), without measuring; with some, the fixed point's."""
+
+    def forbidden(*args, **kwargs):
+        raise AssertionError("measured formations for 0 iterations")
+
+    monkeypatch.setattr(fit, "fit_formations", forbidden)
+    assert fit.start_formations("shipped", None, None, 64, 0, None) == (fit.shipped()[1], [])
+    assert fit.start_formations("designed", None, None, 64, 0, None) == ({}, [])
+    assert (
+        fit.shipped()[1]["agent2d"]["support_depth"]
+        != styles.DESIGNED_STYLES["agent2d"].support_depth
+    )
+    monkeypatch.setattr(fit, "fit_formations", lambda *args: ({"fixed": args[3]}, ["point"]))
+    assert fit.start_formations("shipped", None, None, 64, 2, None) == ({"fixed": 2}, ["point"])
+
+
 def test_the_search_may_start_from_the_shipped_fit(tmp_path, monkeypatch):
     """`otlpp fit --start shipped` hands the start to `fit.run`, whose values are the shipped
     fit's (`start_values`), the identification weight and the search's step (SIGMA,
