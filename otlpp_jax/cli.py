@@ -67,13 +67,13 @@ def _fit(args):
         )
     settings = {}
     for setting in args.set:
-        name, equals, value = setting.partition("=")
+        name, _, value = setting.partition("=")
         try:
             settings[name] = float(value)
         except ValueError:
-            equals = ""
-        if not equals:
-            raise SystemExit(f"--set takes GROUP.FIELD=VALUE with a number, got {setting!r}")
+            raise SystemExit(
+                f"--set takes GROUP.FIELD=VALUE with a number, got {setting!r}"
+            ) from None
     try:
         fit.start_values(args.start, settings)
     except ValueError as error:

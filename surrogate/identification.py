@@ -200,19 +200,21 @@ def _nearest_rows(models, states):
 
 def prediction_errors(models, states, next_states):
     """Where each stacked team model's prediction of the teammate's next position goes wrong,
-    in mean metres over the pairs, (models, 2): the teammate's position in the nearest
-    recorded state against the pair's (the model recorded other states), and the recorded
-    step's displacement against the pair's (the teammate moves otherwise). Their vector sum
-    is the error `beliefs.log_factors` scores."""
+    in metres, (pairs, models, 2): the teammate's position in the nearest recorded state
+    against the pair's (the model recorded other states), and the recorded step's
+    displacement against the pair's (the teammate moves otherwise). Their vector sum is the
+    error `beliefs.log_factors` scores."""
     rows = np.asarray(_nearest_rows(models, states))
     by_model = np.arange(rows.shape[1])[None]
-    recorded = np.asarray(task.teammate_position(np.asarray(models.states)[by_model, rows]))
-    recorded_next = np.asarray(task.teammate_position(models.next_states[by_model, rows]))
+    recorded, recorded_next = (
+        np.asarray(task.teammate_position(np.asarray(x)[by_model, rows]))
+        for x in (models.states, models.next_states)
+    )
     position = np.asarray(task.teammate_position(states))[:, None]
     step = np.asarray(task.teammate_position(next_states))[:, None] - position
     where = np.linalg.norm(recorded - position, axis=-1)
     moves = np.linalg.norm((recorded_next - recorded) - step, axis=-1)
-    return np.stack([where.mean(axis=0), moves.mean(axis=0)], axis=-1)
+    return np.stack([where, moves], axis=-1)
 
 
 def run_margins(factors, counterpart, episodes, games=GAMES):
@@ -324,7 +326,7 @@ def ceiling(
     `size` of its pairs from every other run of `games` episodes and identifies the runs it
     never saw (then the halves swap). {(teammate, policy): {"identified": picks among the
     real teammates, "factors": {model: mean log factor a held-out pair, nats}, "errors":
-    {model: its `prediction_errors` there, metres}}}, the models being the real teammates'
+    {model: its mean `prediction_errors` there, metres}}}, the models being the real teammates'
     own and the five styles' (the first draw of `models`, as `style_models` gives them; by
     default `team_models` on `key`, of `envs_per_style` x `steps`)."""
     policies = list(dict.fromkeys(p for _, p in cells))
@@ -337,7 +339,7 @@ def ceiling(
         names, styled_models = models[policy][0]
         picks = {mate: [] for mate in mates}
         factors = {mate: [] for mate in mates}  # (pairs, real models + styles) a half
-        errors = {mate: [] for mate in mates}  # `prediction_errors` a half, times its pairs
+        errors = {mate: [] for mate in mates}  # (pairs, real models + styles, 2) a half
         run = {mate: runs(cells[(mate, policy)][2], games) for mate in mates}
         for half in (0, 1):
             real = []
@@ -361,14 +363,14 @@ def ceiling(
                         [
                             prediction_errors(m, states[test], next_states[test])
                             for m in (real_models, styled_models)
-                        ]
+                        ],
+                        axis=1,
                     )
-                    * np.sum(test)
                 )
         labels = ["real " + m for m in mates] + names
         for mate in mates:
             means = np.concatenate(factors[mate]).mean(axis=0)
-            mean_errors = np.sum(errors[mate], axis=0) / len(np.concatenate(factors[mate]))
+            mean_errors = np.concatenate(errors[mate]).mean(axis=0)
             result[(mate, policy)] = {
                 "identified": picks[mate],
                 "factors": dict(zip(labels, means.tolist(), strict=True)),

@@ -65,7 +65,7 @@ def test_prediction_errors_split_a_brute_force_nearest_neighbour():
     recorded = [rng.uniform(-1, 1, (2, n, task.NUM_FEATURES)) for n in (30, 50, 40)]
     models = team_model.stack([team_model.fit(*pairs) for pairs in recorded])
     states, next_states = rng.uniform(-1, 1, (2, 70, task.NUM_FEATURES)).astype(np.float32)
-    errors = identification.prediction_errors(models, states, next_states)
+    errors = identification.prediction_errors(models, states, next_states).mean(axis=0)
     position = np.asarray(task.teammate_position(states))
     step = np.asarray(task.teammate_position(next_states)) - position
     for m, (model_states, model_next) in enumerate(recorded):
@@ -283,6 +283,6 @@ def test_ceiling_identifies_each_run_with_models_that_never_saw_it():
         other = "real " + ("helios" if mate == "base" else "base")
         np.testing.assert_allclose(row["errors"]["real " + mate], [0.0, 0.0], atol=1e-4)
         np.testing.assert_allclose(row["errors"][other], [0.0, drift], atol=1e-3)
-        errors = identification.prediction_errors(styled, states, next_states)
+        errors = identification.prediction_errors(styled, states, next_states).mean(axis=0)
         for i, name in enumerate(names):
             np.testing.assert_allclose(row["errors"][name], errors[i], rtol=1e-5)
