@@ -42,16 +42,19 @@ FITTED_ACTIONS = ActionParams().replace(**fitted.values().get("actions", {}))
 
 
 def shoot_target(action, state, courses):
-    """(where HFO's SHOOT kicks this cycle, the agent's `shot_memory` after it), from this
-    cycle's `controllers.shot_courses`. With a safe course SHOOT kicks for the best one; with
-    none, for the first safe course of the last search that found one: Agent::doSmartKick
-    dereferences min_element of an empty course list, which reads the vector's stale first
-    element. The agent's process, and so the memory, lasts across trials. On real base x
-    chaser's unsafe shots the kick crosses the line a median 0.9 m from the remembered course
-    and 2.5 m from the safest one (75 shots, 2026-12-18)."""
-    targets, margins, _ = courses
-    best, _ = controllers.best_course(*courses)
-    first_safe, any_safe = controllers.first_safe_course(targets, margins)
+    """(the course HFO's SHOOT kicks for this cycle, the agent's `shot_memory` after it; each
+    (target x, target y, first speed)), from this cycle's `controllers.shot_courses`. With a
+    safe course SHOOT kicks for the best one; with none, for the first safe course of the
+    last search that found one: Agent::doSmartKick dereferences min_element of an empty
+    course list, which reads the vector's stale first element. The agent's process, and so
+    the memory, lasts across trials. On real base x chaser's unsafe shots the kick crosses
+    the line a median 0.9 m from the remembered course and 2.5 m from the safest one (75
+    shots, 2026-12-18)."""
+    targets, speeds, margins, _ = courses
+    best_target, best_speed, _ = controllers.best_course(*courses)
+    best = jnp.append(best_target, best_speed)
+    first_target, first_speed, any_safe = controllers.first_safe_course(targets, speeds, margins)
+    first_safe = jnp.append(first_target, first_speed)
     me = state.pos[AGENT]
     kickable = physics.norm(state.ball_pos - me) <= task.KICKABLE_AREA
     near_goal = physics.norm(jnp.array(task.GOAL_CENTRE) - me) <= SHOT_SEARCH_DISTANCE
@@ -60,7 +63,7 @@ def shoot_target(action, state, courses):
     return jnp.where(any_safe, best, memory), memory
 
 
-def _kick_command(action, state, intercept_cycles, shot_target, running, params):
+def _kick_command(action, state, intercept_cycles, shot_course, running, params):
     """(kick velocity, kicks, dribble kick, walks with the ball, walking turn, walking dash)
     of a kick action (SHOOT to PASS, the ball in reach; `task.resolve_action` replaced the
     others): the searches behind HFO's SHOOT, DRIBBLE, DRIBBLE_TO and PASS. `running`: the
@@ -72,7 +75,7 @@ def _kick_command(action, state, intercept_cycles, shot_target, running, params)
     # HFO's DRIBBLE never shoots: its doPreprocess may kick for a shot (or a force kick), but
     # the short dribble of its action chain comes after and replaces that command (rcsc's
     # ActionEffector keeps the last body command).
-    shot = physics.unit(physics.heading(shot_target - ball)) * physics.BALL_SPEED_MAX
+    shot = physics.unit(physics.heading(shot_course[:2] - ball)) * shot_course[2]
     defenders = jnp.array(OPPONENTS)
     dribbler = (me, state.vel[AGENT], state.body[AGENT])
     defence = (opponents, state.vel[defenders], state.body[defenders])
@@ -156,10 +159,10 @@ def _kick_command(action, state, intercept_cycles, shot_target, running, params)
     return kick, is_kick, dribbles, walks, dribble_turn, dribble_dash
 
 
-def agent_command(action, state, intercept_points, intercept_cycles, shot_target, params):
+def agent_command(action, state, intercept_points, intercept_cycles, shot_course, params):
     """(turn, dash, kick velocity, kicks, dribble kick, dash direction) of the agent for a
     resolved `action` (traced int); `intercept_points` and `intercept_cycles` every player's
-    (`controllers.intercepts`), `shot_target` where SHOOT kicks (`shoot_target`), `params`
+    (`controllers.intercepts`), `shot_course` the course SHOOT kicks for (`shoot_target`), `params`
     ActionParams. The kick actions' searches run only for the envs of a batch that chose
     one (`gating.where_needed`)."""
     pos = state.pos
@@ -174,7 +177,7 @@ def agent_command(action, state, intercept_points, intercept_cycles, shot_target
         action,
         state,
         intercept_cycles,
-        shot_target,
+        shot_course,
         running,
         params,
     )

@@ -58,6 +58,10 @@ CATCH_BUFFER = 0.15
 SEEN_DISTANCE_NOISE = 0.02  # maybeGoalieCatch: 2% of the goalie's distance from the shooter
 SHOT_WATCH_MIN_X = task.PITCH_HALF_LENGTH - rules.PENALTY_AREA_LENGTH - 30.0
 NO_DEFENDER_MARGIN = 100.0  # the margin of a course no defender is watched on
+# ShootGenerator raises a course's first speed 0.3 m/cycle at a time up to full speed and
+# keeps the first no defender reaches; the last two speeds find a safe course wherever its
+# whole search does on real base x noop's kicks near the goal (2026-12-24).
+SHOT_SPEEDS = (physics.BALL_SPEED_MAX - 0.3, physics.BALL_SPEED_MAX)
 # agent2d's strict pass check (StrictCheckPassGenerator), reduced: leading passes to 8
 # directions at 2.2 and 4.4 m from the receiver (it tries 24 x 4 at 1.1 m steps); the ball
 # speeds the receiver controls (kickable area + 1.8 or 1.5 of a dash, at most a full-speed
@@ -689,63 +693,80 @@ def reach_steps(pos, vel, body, point, cycle, control, dist_thr, seen_noise=0.0)
 
 
 def shot_courses(ball_pos, pos, vel, body, control_areas, num_targets=9, horizon=16):
-    """agent2d's ShootGenerator courses (targets on the goal line from its lowest y up, at full
-    speed), each one's margin and its score. The margin: the fewest steps (`reach_steps`) any
-    defender has to spare reaching the ball's path before it crosses the line; positive when
-    neither reaches it, as agent2d requires of a shot. `pos`, `vel`, `body` and
+    """agent2d's ShootGenerator courses: targets on the goal line from its lowest y up, each
+    inset from its post by 0.6 m + 4.2% of the post's distance (at most 1.5 m), kicked at
+    the slowest of SHOT_SPEEDS no defender reaches, else at the speed it is safest at; each
+    one's speed, margin and score. The margin: the fewest steps (`reach_steps`) any defender
+    has to spare reaching the ball's path, tick by tick, before it crosses the line; positive
+    when neither reaches it, as agent2d requires of a shot. `pos`, `vel`, `body` and
     `control_areas` (catch area, kickable area) are the goalie's and the defender's, in that
     order: the goalie must reach the path in time (at once within its catch area + 0.15 m), a
     field player a cycle early; defenders behind the course, wider than the penalty area or
-    more than 30 m before it are not counted. The score: `course_scores` (nine courses;
-    agent2d tries 25 speeds and courses, the surrogate full speed only). Returns (targets,
-    margins, scores)."""
-    inset = jnp.minimum(1.5, 0.6 + 0.042 * physics.norm(jnp.array(task.GOAL_CENTRE) - ball_pos))
-    ys = jnp.linspace(-1.0, 1.0, num_targets) * (task.GOAL_HALF_WIDTH - inset)
+    more than 30 m before it are not counted. The score: `course_scores` (agent2d tries 25
+    targets; nine agree with it on every real shot of base x noop, 2026-12-24). Returns
+    (targets, speeds, margins, scores)."""
+    posts = jnp.array([[1.0, -1.0], [1.0, 1.0]]) * jnp.array(
+        [task.PITCH_HALF_LENGTH, task.GOAL_HALF_WIDTH]
+    )
+    inset = jnp.minimum(1.5, 0.6 + 0.042 * physics.norm(posts - ball_pos))
+    low, high = posts[0, 1] + inset[0], posts[1, 1] - inset[1]
+    ys = low + jnp.linspace(0.0, 1.0, num_targets) * (high - low)
     targets = jnp.stack([jnp.full_like(ys, task.PITCH_HALF_LENGTH), ys], axis=-1)
     offsets = targets - ball_pos
-    line_distance = physics.norm(offsets)
+    line_distance = physics.norm(offsets)[:, None]  # (targets, speeds)
     cycles = jnp.arange(1, horizon + 1)
-    travelled = physics.BALL_SPEED_MAX * physics.travel(cycles)
-    directions = offsets / line_distance[:, None]
-    path = ball_pos + directions[:, None] * travelled[None, :, None]  # (targets, cycles, 2)
-    before_line = travelled[None, :] < line_distance[:, None]
+    speeds = jnp.asarray(SHOT_SPEEDS)
+    travelled = speeds[:, None] * physics.travel(cycles)  # (speeds, cycles)
+    directions = offsets / line_distance
+    # (targets, speeds, cycles, 2)
+    path = ball_pos + directions[:, None, None] * travelled[None, :, :, None]
+    before_line = travelled[None] < line_distance[..., None]
     is_goalie = jnp.array([True, False])
     share = jnp.where(is_goalie, GOALIE_CONTROL_SHARE, FIELD_CONTROL_SHARE)
     # maybeGoalieCatch: the goalie's catchable area where the path is in the penalty area (its
     # distance there less 2% of its distance from the shooter, agent2d's seen-distance noise).
-    boxed = is_goalie & rules.in_penalty_area(path)[..., None]  # (targets, cycles, 2)
+    boxed = is_goalie & rules.in_penalty_area(path)[..., None]  # (targets, speeds, cycles, 2)
     areas = jnp.where(boxed, CATCHABLE_AREA, control_areas)
     seen_noise = jnp.where(boxed, SEEN_DISTANCE_NOISE * physics.norm(pos - ball_pos), 0.0)
-    control = jnp.where(cycles[None, :, None] > 1, share * areas, 0.0)
+    control = jnp.where(cycles[:, None] > 1, share * areas, 0.0)
     steps, distance = reach_steps(
-        pos[None, None],
-        vel[None, None],
-        body[None, None],
-        path[:, :, None],
-        cycles[None, :, None],
+        pos,
+        vel,
+        body,
+        path[..., None, :],
+        cycles[:, None],
         control,
         areas + jnp.where(is_goalie, 0.1, 0.0),
         seen_noise,
     )
     caught = distance - areas - jnp.where(is_goalie, CATCH_BUFFER, 0.0) < 0.001
-    spare = jnp.where(caught, -1.0, steps) - cycles[None, :, None] + jnp.where(is_goalie, 0.0, 1.0)
+    spare = jnp.where(caught, -1.0, steps) - cycles[:, None] + jnp.where(is_goalie, 0.0, 1.0)
     ahead = physics.dot((pos - ball_pos)[None], directions[:, None]) > 0.0  # (targets, 2)
     watched = (pos[:, 0] >= SHOT_WATCH_MIN_X) & (
         jnp.abs(pos[:, 1]) <= rules.PENALTY_AREA_HALF_WIDTH
     )
-    counted = before_line[..., None] & (ahead & watched)[:, None, :]
-    margins = jnp.min(jnp.where(counted, spare, jnp.inf), axis=(1, 2))
+    counted = before_line[..., None] & (ahead & watched)[:, None, None, :]
+    margins = jnp.min(jnp.where(counted, spare, jnp.inf), axis=(2, 3))  # (targets, speeds)
     # agent2d's "may reach": its dashes in time and its steps at most one late (the goalie's
     # only where the path is in the penalty area).
     dashes = dash_steps(jnp.maximum(distance - control, 0.0))
     may_reach = (
         counted
         & (boxed | ~is_goalie)
-        & (dashes <= cycles[None, :, None])
-        & (steps <= cycles[None, :, None] + 1)
+        & (dashes <= cycles[:, None])
+        & (steps <= cycles[:, None] + 1)
     )
-    never_reach = ~jnp.any(may_reach, axis=1)  # (targets, 2)
-    return targets, margins, course_scores(ball_pos, targets, pos[0], never_reach)
+    never_reach = ~jnp.any(may_reach, axis=2)  # (targets, speeds, 2)
+    # agent2d raises the speed until a course is safe; with none, the safest speed.
+    safe = margins > 0.0
+    chosen = jnp.where(jnp.any(safe, axis=1), jnp.argmax(safe, axis=1), jnp.argmax(margins, axis=1))
+    pick = jnp.arange(num_targets), chosen
+    return (
+        targets,
+        speeds[chosen],
+        margins[pick],
+        course_scores(ball_pos, targets, pos[0], never_reach[pick]),
+    )
 
 
 def course_scores(ball_pos, targets, goalie_pos, never_reach):
@@ -769,26 +790,27 @@ def course_scores(ball_pos, targets, goalie_pos, never_reach):
     return score * goalie_rate * y_rate
 
 
-def best_course(targets, margins, scores):
+def best_course(targets, speeds, margins, scores):
     """Of `shot_courses`, the one agent2d shoots for: the safe course it scores highest, or
-    with none safe the one with the largest margin: (target, margin)."""
+    with none safe the one with the largest margin: (target, speed, margin)."""
     safe = margins > 0.0
     best = jnp.where(
         jnp.any(safe), jnp.argmax(jnp.where(safe, scores, -jnp.inf)), jnp.argmax(margins)
     )
-    return targets[best], jnp.minimum(margins[best], NO_DEFENDER_MARGIN)
+    return targets[best], speeds[best], jnp.minimum(margins[best], NO_DEFENDER_MARGIN)
 
 
-def first_safe_course(targets, margins):
+def first_safe_course(targets, speeds, margins):
     """Of `shot_courses`, the first safe one from the lowest y up (agent2d's ShootGenerator
-    keeps its safe courses in that order), and whether there is one."""
+    keeps its safe courses in that order): (target, speed, whether there is one)."""
     safe = margins > 0.0
-    return targets[jnp.argmax(safe)], jnp.any(safe)
+    first = jnp.argmax(safe)
+    return targets[first], speeds[first], jnp.any(safe)
 
 
 def best_shot(ball_pos, pos, vel, body, control_areas, num_targets=9):
     """The course agent2d shoots for (`best_course`) of the ball's `shot_courses`: (target,
-    margin)."""
+    speed, margin)."""
     return best_course(*shot_courses(ball_pos, pos, vel, body, control_areas, num_targets))
 
 

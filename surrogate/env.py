@@ -67,7 +67,7 @@ class EnvState:
     mate_shooting: jax.Array  # it began a shot
     # The agent's last safe shot course (`actions.shoot_target`); kept across trials, as the
     # agent's process is.
-    shot_memory: jax.Array  # (2,)
+    shot_memory: jax.Array  # (3,): its target and first speed
 
 
 def _check_key(key):
@@ -124,8 +124,8 @@ def _simulate_cycle(key, state, agent_action, params):
         defense.REACH_RADII,
     )
     shot = controllers.best_course(*courses)
-    shot_target, shot_memory = actions.shoot_target(agent_action, state, courses)
-    agent = actions.agent_command(agent_action, state, points, cycles, shot_target, params.agent)
+    shot_course, shot_memory = actions.shoot_target(agent_action, state, courses)
+    agent = actions.agent_command(agent_action, state, points, cycles, shot_course, params.agent)
     mate = teammate.teammate_command(state, params.style, points, cycles, shot)
     goalie = defense.goalie_command(state, params.defense, points, cycles)
     defender = defense.defender_command(state, params.defense, points, cycles)
@@ -229,7 +229,7 @@ class HalfField2v2:
             last_action_ok=jnp.ones((), bool),
             mate_draw=jax.random.uniform(draw_key),
             mate_shooting=jnp.zeros((), bool),
-            shot_memory=jnp.array(task.GOAL_CENTRE, jnp.float32),
+            shot_memory=jnp.array([*task.GOAL_CENTRE, physics.BALL_SPEED_MAX], jnp.float32),
         )
         return observe(state)[0], state
 

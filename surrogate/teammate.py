@@ -10,7 +10,6 @@ from otlpp_jax import task
 from surrogate import controllers, features, gating, physics
 from surrogate.features import AGENT, OPPONENTS, TEAMMATE
 
-SHOT_SPEED = physics.BALL_SPEED_MAX
 FIELD_MARGIN = 3.0
 # agent2d chases any ball it reaches this soon, and none a defender reaches this much sooner
 CHASE_CYCLES = 3
@@ -70,7 +69,7 @@ def _with_ball_command(state, style, shot, self_pass, dribbler, defence):
     pos, ball = state.pos, state.ball_pos
     me, agent = pos[TEAMMATE], pos[AGENT]
     opponents = defence[0]
-    shot_target, shot_margin = shot
+    shot_target, shot_speed, shot_margin = shot
     goal_distance = physics.norm(jnp.array(task.GOAL_CENTRE) - me)
     shoots = state.mate_shooting | (
         (goal_distance < style.shoot_range) & (shot_margin >= style.shot_safety)
@@ -110,7 +109,7 @@ def _with_ball_command(state, style, shot, self_pass, dribbler, defence):
     wanted = jnp.select(
         [shoots, passes, dribbles],
         [
-            physics.unit(physics.heading(shot_target - ball)) * SHOT_SPEED,
+            physics.unit(physics.heading(shot_target - ball)) * shot_speed,
             physics.unit(physics.heading(pass_target - ball)) * pass_speed,
             jnp.where(runs, self_pass_vel, controllers.dribble_kick(ball, dribble_target)),
         ],
@@ -129,8 +128,8 @@ def _with_ball_command(state, style, shot, self_pass, dribbler, defence):
 
 def teammate_command(state, style, intercept_points, reach_cycles, shot):
     """This cycle's (turn, dash, kick velocity, kicks, shoots, the cycles it runs after a
-    dribble kick made now (0 for none), dash direction) for the teammate;
-    `shot` is this cycle's `controllers.best_shot` (target, margin). A shot once begun is finished
+    dribble kick made now (0 for none), dash direction) for the teammate; `shot` is this
+    cycle's `controllers.best_shot` (target, speed, margin). A shot once begun is finished
     (`state.mate_shooting`); it passes when `state.mate_draw`, one uniform draw per
     possession, is below the style's pass tendency. The with-ball decision runs only for the
     envs of a batch whose teammate has the ball (`gating.where_needed`)."""

@@ -117,7 +117,7 @@ def make_state(
     untouched=0,
     take_time=0,
     mate_draw=0.5,
-    shot_memory=(52.5, 0.0),
+    shot_memory=(52.5, 0.0, 3.0),
 ):
     """One EnvState with the dtypes of `env.reset`'s (players still, full stamina)."""
     return surrogate.EnvState(

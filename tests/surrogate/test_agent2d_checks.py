@@ -168,10 +168,10 @@ def test_hfo_dribble_holds_the_ball_when_every_dribble_is_unsafe(sim):
     ball, positions = (30.6, 0.0), ((30.0, 0.0), (5.0, 30.0), (31.2, -1.8), (32.0, 0.8))
     state = sim.make_state(ball, pos=positions)
     points = jnp.tile(jnp.asarray(ball), (4, 1))
-    shot_target = jnp.array([52.5, 0.0])
+    shot_course = jnp.array([52.5, 0.0, 3.0])
     reach = jnp.array([0, 20, 20, 20], jnp.int32)
     out = actions.agent_command(
-        A.SHORT_DRIBBLE, state, points, reach, shot_target, actions.ActionParams()
+        A.SHORT_DRIBBLE, state, points, reach, shot_course, actions.ActionParams()
     )
     assert bool(out[3]) and not bool(out[4])  # a kick, but not a dribble kick (no run after)
     parked = jnp.asarray(ball) + out[2]  # where the kick wants the ball next cycle

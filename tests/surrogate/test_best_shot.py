@@ -1,7 +1,9 @@
 """The shot check (`controllers.best_shot`) against a plain-loop port of agent2d's: whether a
 defender reaches a shot before it crosses the goal line (ShootGenerator::createShoot,
 maybeGoalieCatch and opponentCanReach, FieldAnalyzer::predict_player_turn_cycle, rcsc's
-dash distance table), on the same nine courses at full speed."""
+dash distance table), on the same nine courses at the surrogate's two speeds; and on
+shots near the goal, against agent2d's whole search (25 courses, its speeds from 1.5 m/cycle
+up)."""
 
 import math
 
@@ -57,32 +59,57 @@ def _reaches(ball, velocity, reach_step, pos, vel, body, goalie):
     return False, may_reach
 
 
-def agent2d_courses(ball, targets, pos, vel, body):
-    """For each course: (safe: neither the goalie (opponent 0) nor the defender reaches it
-    (createShoot), the goalie never reaches it, the defender never does)."""
+def _course(ball, target, speed, pos, vel, body):
+    """createShoot for one course at one first speed: (safe, the goalie never reaches it,
+    the defender never does)."""
+    offset = target - ball
+    distance = float(np.linalg.norm(offset))
+    velocity = offset / distance * speed
+    reach_step = math.ceil(math.log(1 - distance * (1 - BALL_DECAY) / speed, BALL_DECAY))
+    blocked, never = False, [True, True]
+    for i in range(2):
+        to_opponent = pos[i] - ball
+        if pos[i][0] < 6.0 or abs(pos[i][1]) > 20.16 or to_opponent @ offset <= 0.0:
+            continue
+        reaches, may_reach = _reaches(ball, velocity, reach_step, pos[i], vel[i], body[i], i == 0)
+        blocked |= reaches
+        never[i] = not may_reach
+    return (not blocked, *never)
+
+
+def agent2d_courses(ball, targets, pos, vel, body, speeds=controllers.SHOT_SPEEDS):
+    """For each course, at the first of `speeds` that is safe (or the last): (safe: neither
+    the goalie (opponent 0) nor the defender reaches it (createShoot), the goalie never
+    reaches it, the defender never does, the speed)."""
     rows = []
     for target in targets:
-        offset = target - ball
-        distance = float(np.linalg.norm(offset))
-        velocity = offset / distance * BALL_SPEED
-        reach_step = math.ceil(math.log(1 - distance * (1 - BALL_DECAY) / BALL_SPEED, BALL_DECAY))
-        blocked, never = False, [True, True]
-        for i in range(2):
-            to_opponent = pos[i] - ball
-            if pos[i][0] < 6.0 or abs(pos[i][1]) > 20.16 or to_opponent @ offset <= 0.0:
-                continue
-            reaches, may_reach = _reaches(
-                ball, velocity, reach_step, pos[i], vel[i], body[i], i == 0
-            )
-            blocked |= reaches
-            never[i] = not may_reach
-        rows.append((not blocked, *never))
+        for speed in speeds:
+            row = _course(ball, target, speed, pos, vel, body)
+            if row[0]:
+                break
+        rows.append((*row, speed))
     return np.array(rows)
+
+
+def agent2d_search_finds_a_shot(ball, pos, vel, body):
+    """ShootGenerator::generate's whole search: 25 courses between the inset posts, each from
+    (distance + 5) x (1 - ball decay), at least 1.5 m/cycle, up by 0.3 to full speed."""
+    for target in _targets(ball, 25):
+        distance = float(np.linalg.norm(target - ball))
+        speed = max((distance + 5.0) * (1.0 - BALL_DECAY), 1.5)
+        while True:
+            speed = min(speed, BALL_SPEED)
+            if _course(ball, target, speed, pos, vel, body)[0]:
+                return True
+            if speed >= BALL_SPEED - 1e-6:
+                break
+            speed += 0.3
+    return False
 
 
 def agent2d_safe_courses(ball, targets, pos, vel, body):
     """Which courses neither the goalie (opponent 0) nor the defender reaches (createShoot)."""
-    return agent2d_courses(ball, targets, pos, vel, body)[:, 0]
+    return agent2d_courses(ball, targets, pos, vel, body)[:, 0].astype(bool)
 
 
 def agent2d_score(ball, target, goalie, goalie_never, defender_never):
@@ -114,16 +141,21 @@ def _situations(count, seed=0):
     return ball, pos, vel, body
 
 
-def _targets(ball):
-    """best_shot's nine courses for a ball (its inset from the posts)."""
-    inset = min(1.5, 0.6 + 0.042 * float(np.linalg.norm(np.array(task.GOAL_CENTRE) - ball)))
-    ys = np.linspace(-1.0, 1.0, 9) * (task.GOAL_HALF_WIDTH - inset)
-    return np.stack([np.full(9, task.PITCH_HALF_LENGTH), ys], -1)
+def _targets(ball, count=9):
+    """ShootGenerator's courses for a ball: `count` targets on the goal line between the
+    posts, each post inset by 0.6 m + 4.2% of its distance from the ball (at most 1.5 m)."""
+    low, high = -task.GOAL_HALF_WIDTH, task.GOAL_HALF_WIDTH
+    for sign in (1.0, -1.0):
+        post = np.array([task.PITCH_HALF_LENGTH, -sign * task.GOAL_HALF_WIDTH])
+        inset = min(1.5, 0.6 + 0.042 * float(np.linalg.norm(post - ball)))
+        low, high = (low + inset, high) if sign > 0 else (low, high - inset)
+    ys = np.linspace(low, high, count)
+    return np.stack([np.full(count, task.PITCH_HALF_LENGTH), ys], -1)
 
 
 def test_a_shot_is_safe_where_agent2d_finds_a_course_no_defender_reaches():
     ball, pos, vel, body = _situations(300)
-    targets, margins = jax.jit(jax.vmap(controllers.best_shot, in_axes=(0, 0, 0, 0, None)))(
+    targets, _, margins = jax.jit(jax.vmap(controllers.best_shot, in_axes=(0, 0, 0, 0, None)))(
         jnp.asarray(ball),
         jnp.asarray(pos),
         jnp.asarray(vel),
@@ -168,7 +200,7 @@ def test_the_shot_goes_for_the_safe_course_agent2d_scores_highest():
     evaluateCourses scores highest (agent2d's own checks decide which never reach it), not
     only for the one with the most steps to spare."""
     ball, pos, vel, body = _situations(300, seed=1)
-    targets, _ = jax.jit(jax.vmap(controllers.best_shot, in_axes=(0, 0, 0, 0, None)))(
+    targets, speeds, _ = jax.jit(jax.vmap(controllers.best_shot, in_axes=(0, 0, 0, 0, None)))(
         jnp.asarray(ball),
         jnp.asarray(pos),
         jnp.asarray(vel),
@@ -183,10 +215,13 @@ def test_the_shot_goes_for_the_safe_course_agent2d_scores_highest():
             continue
         scores = [
             agent2d_score(ball[i], t, pos[i][0], g, d) if safe else -np.inf
-            for t, (safe, g, d) in zip(courses, rows, strict=True)
+            for t, (safe, g, d, _) in zip(courses, rows, strict=True)
         ]
         situations += 1
-        agree += abs(float(targets[i, 1]) - courses[int(np.argmax(scores)), 1]) < 1e-3
+        best = int(np.argmax(scores))
+        agree += (abs(float(targets[i, 1]) - courses[best, 1]) < 1e-3) & (
+            abs(float(speeds[i]) - rows[best, 3]) < 1e-3
+        )
     assert situations >= 60
     assert agree / situations >= 0.9
 
@@ -216,7 +251,7 @@ def test_each_course_is_safe_where_agent2d_finds_it_safe_near_the_goalie(
     ball = np.array(ball)
     pos = np.array([goalie, defender])
     vel, body = np.zeros((2, 2)), np.radians([goalie_body, 180.0])
-    _, margins, _ = controllers.shot_courses(
+    _, _, margins, _ = controllers.shot_courses(
         jnp.asarray(ball),
         jnp.asarray(pos),
         jnp.asarray(vel),
@@ -233,27 +268,32 @@ def test_the_margin_counts_a_turn_for_a_goalie_facing_away_from_the_course():
     facing_ball = jnp.arctan2(10.0 - 4.0, 40.0 - 50.0)
     facing_far_post = -jnp.pi / 2  # along the goal line, where the best course crosses it
     still = jnp.zeros((2, 2))
-    _, turning = controllers.best_shot(
+    *_, turning = controllers.best_shot(
         ball, pos, still, jnp.array([facing_ball, 0.0]), defense.REACH_RADII
     )
-    _, ready = controllers.best_shot(
+    *_, ready = controllers.best_shot(
         ball, pos, still, jnp.array([facing_far_post, 0.0]), defense.REACH_RADII
     )
-    assert float(turning) - float(ready) > 1.0
+    # Its turn leaves a safe course (at the slower speed); facing along the line, none.
+    assert float(turning) > 0.0 > float(ready)
 
 
 def test_the_first_safe_course_is_the_lowest_one_with_a_positive_margin():
     """`first_safe_course` against a plain loop over the courses (lowest y first)."""
     rng = np.random.default_rng(3)
     targets = jnp.asarray(_targets(np.array([40.0, 0.0])))
+    speeds = jnp.asarray(rng.choice(controllers.SHOT_SPEEDS, 9))
     for margins in rng.choice(
         [-2.0, -1.0, 0.0, 1.0, 2.0], size=(200, 9), p=[0.3, 0.2, 0.2, 0.2, 0.1]
     ):
-        target, any_safe = controllers.first_safe_course(targets, jnp.asarray(margins))
+        target, speed, any_safe = controllers.first_safe_course(
+            targets, speeds, jnp.asarray(margins)
+        )
         safe = [i for i in range(9) if margins[i] > 0]
         assert bool(any_safe) == bool(safe)
         if safe:
             np.testing.assert_allclose(target, targets[safe[0]])
+            assert float(speed) == float(speeds[safe[0]])
 
 
 A = task.Action
@@ -285,7 +325,7 @@ def _state(sim, positions, memory):
 def test_shoot_with_no_safe_course_kicks_for_the_remembered_course(sim):
     """HFO's SHOOT with no safe course reads a stale course (Agent::doSmartKick), and a
     search that finds none leaves the memory as it was."""
-    for memory in ((52.5, -5.0), (52.5, 5.0)):
+    for memory in ((52.5, -5.0, 2.7), (52.5, 5.0, 3.0)):
         target, after = actions.shoot_target(
             A.SHOOT, _state(sim, BLOCKED, memory), _courses(BLOCKED)
         )
@@ -295,23 +335,23 @@ def test_shoot_with_no_safe_course_kicks_for_the_remembered_course(sim):
 
 def test_a_search_with_a_safe_course_shoots_the_best_and_remembers_the_first(sim):
     courses = _courses(GAP)
-    targets, margins, scores = courses
+    targets, speeds, margins, scores = courses
     first = int(np.argmax(np.asarray(margins) > 0))
     best = int(np.argmax(np.where(np.asarray(margins) > 0, scores, -np.inf)))
     assert first != best != int(np.argmax(margins))  # the three courses differ here
-    state = _state(sim, GAP, (52.5, -5.0))
-    target, memory = actions.shoot_target(A.SHOOT, state, courses)
-    np.testing.assert_allclose(target, targets[best])
-    np.testing.assert_allclose(memory, targets[first])
+    state = _state(sim, GAP, (52.5, -5.0, 3.0))
+    course, memory = actions.shoot_target(A.SHOOT, state, courses)
+    np.testing.assert_allclose(course, (*targets[best], speeds[best]))
+    np.testing.assert_allclose(memory, (*targets[first], speeds[first]))
     # The env keeps it: one SHOOT cycle later the state remembers the first safe course.
     after = sim.run_step([state], [A.SHOOT])[1]
-    np.testing.assert_allclose(after.shot_memory[0], targets[first], atol=1e-5)
+    np.testing.assert_allclose(after.shot_memory[0], (*targets[first], speeds[first]), atol=1e-5)
 
 
 def test_the_env_shoots_for_the_remembered_course(sim):
     """With no safe course the ball leaves on the remembered course's side: the same
     episodes (same keys) differ only in the memory; three SHOOTs (the smart kick's kicks)."""
-    states = [_state(sim, BLOCKED, m) for m in ((52.5, -5.0), (52.5, 5.0))]
+    states = [_state(sim, BLOCKED, m) for m in ((52.5, -5.0, 3.0), (52.5, 5.0, 3.0))]
     for step in range(3):
         keys = jnp.stack([jax.random.key(step)] * 2)
         after = sim.run_step(states, [A.SHOOT] * 2, keys=keys)[1]
@@ -322,7 +362,41 @@ def test_the_env_shoots_for_the_remembered_course(sim):
 def test_the_shot_memory_lasts_across_trials(sim):
     """The agent's process outlives a trial, and so does its stale course."""
     ending = sim.make_state(BALL_AT, cycle=sim.style_params("agent2d").max_cycles - 1)
-    ending = ending.replace(shot_memory=jnp.asarray((52.5, -5.0)))
+    ending = ending.replace(shot_memory=jnp.asarray((52.5, -5.0, 2.7)))
     after = sim.run_step([ending], [A.NOOP])[1]
     assert int(after.cycle[0]) == 0  # the trial ended and a new one began
-    np.testing.assert_allclose(after.shot_memory[0], (52.5, -5.0))
+    np.testing.assert_allclose(after.shot_memory[0], (52.5, -5.0, 2.7))
+
+
+def _near_goal_situations(count, seed):
+    """The ball 2-9 m from the goal line and 8-16 m wide, the goalie by its near post, the
+    defender anywhere near: where real agent2d teammates shoot past the goalie from tight
+    angles (base x noop, 2026-12-24: 69 shots from x > 44, 58% goals)."""
+    rng = np.random.default_rng(seed)
+    side = rng.choice([-1.0, 1.0], count)
+    ball = np.stack([rng.uniform(43.5, 50.5, count), side * rng.uniform(8.0, 16.0, count)], -1)
+    goalie = np.stack([rng.uniform(50.0, 51.6, count), side * rng.uniform(5.5, 7.2, count)], -1)
+    defender = np.stack([rng.uniform(40.0, 50.0, count), rng.uniform(-10.0, 10.0, count)], -1)
+    pos = np.stack([goalie, defender], 1)
+    vel = rng.uniform(-0.1, 0.1, (count, 2, 2))
+    body = rng.uniform(-np.pi, np.pi, (count, 2))
+    return ball, pos, vel, body
+
+
+def test_near_the_goal_a_shot_is_safe_where_agent2d_whole_search_finds_one():
+    """Past a goalie at its near post a course is safe only between the ball's ticks: at
+    the posts' own insets, and often only a little below full speed. The surrogate's nine
+    courses at two speeds find a shot where agent2d's 25 courses at all its speeds do."""
+    ball, pos, vel, body = _near_goal_situations(200, seed=4)
+    *_, margins = jax.jit(jax.vmap(controllers.best_shot, in_axes=(0, 0, 0, 0, None)))(
+        jnp.asarray(ball),
+        jnp.asarray(pos),
+        jnp.asarray(vel),
+        jnp.asarray(body),
+        defense.REACH_RADII,
+    )
+    found = np.array(
+        [agent2d_search_finds_a_shot(ball[i], pos[i], vel[i], body[i]) for i in range(len(ball))]
+    )
+    assert 0.2 < found.mean() < 0.9
+    assert np.mean((np.asarray(margins) > 0) == found) >= 0.93

@@ -16,7 +16,8 @@ A = task.Action
 BALL = (20.0, 0.0)
 POSITIONS = ((19.4, 0.0), (5.0, 30.0), (52.0, 0.0), (45.0, 30.0))
 MATE_POSITIONS = ((5.0, 30.0), (19.4, 0.0), (52.0, 0.0), (45.0, 30.0))
-SHOT = (jnp.array([52.5, 0.0]), jnp.float32(-5.0))  # no safe shot: the dribble does not shoot
+SHOT = (jnp.array([52.5, 0.0]), jnp.float32(3.0), jnp.float32(-5.0))  # no safe shot: no shooting
+COURSE = jnp.array([*SHOT[0], SHOT[1]])  # where SHOOT would kick: target x, y, first speed
 REACH = jnp.array([0, 20, 20, 20], jnp.int32)  # intercept cycles: the defenders far from the ball
 
 
@@ -29,11 +30,11 @@ def test_the_agent_kicks_then_runs_after_the_ball(sim):
     points = jnp.tile(jnp.asarray(BALL), (4, 1))
     params, action = actions.ActionParams(), A.SHORT_DRIBBLE
     fresh = actions.agent_command(
-        action, _state(sim, POSITIONS, (0, 0)), points, REACH, SHOT[0], params
+        action, _state(sim, POSITIONS, (0, 0)), points, REACH, COURSE, params
     )
     assert bool(fresh[3]) and bool(fresh[4])  # kicks, and it is a dribble kick
     running = actions.agent_command(
-        action, _state(sim, POSITIONS, (2, 0)), points, REACH, SHOT[0], params
+        action, _state(sim, POSITIONS, (2, 0)), points, REACH, COURSE, params
     )
     assert not bool(running[3]) and not bool(running[4])  # no kick while it runs
     assert float(running[1]) > 0.0  # it dashes after the ball instead
@@ -102,7 +103,7 @@ def test_hfo_dribble_dribbles_even_with_a_safe_shot(sim):
     ball, positions = (40.0, 0.0), ((39.4, 0.0), (5.0, 30.0), (52.0, 0.0), (45.0, 30.0))
     state = sim.make_state(ball, pos=positions)
     points = jnp.tile(jnp.asarray(ball), (4, 1))
-    safe_shot = jnp.array([52.5, 3.0])
+    safe_shot = jnp.array([52.5, 3.0, 3.0])  # a course: target x, y and first speed
     params = actions.ActionParams()
     dribble = actions.agent_command(A.SHORT_DRIBBLE, state, points, REACH, safe_shot, params)
     assert bool(dribble[4]) and float(jnp.linalg.norm(dribble[2])) < 1.5
@@ -122,16 +123,16 @@ def test_dribble_to_dashes_while_the_ball_stays_at_its_feet_and_kicks_when_it_wo
         state.replace(ball_pos=jnp.array([20.45, 0.0])),
         points,
         REACH,
-        SHOT[0],
+        COURSE,
         params,
     )
     assert not bool(ahead[3]) and float(ahead[1]) > 0.0
-    close = actions.agent_command(A.LONG_DRIBBLE, state, points, REACH, SHOT[0], params)
+    close = actions.agent_command(A.LONG_DRIBBLE, state, points, REACH, COURSE, params)
     assert bool(close[3])
     aside = _state(sim, POSITIONS, (0, 0)).replace(
         ball_pos=jnp.array([19.4, 0.9]), vel=jnp.zeros((4, 2)).at[AGENT].set(jnp.array([0.5, 0.0]))
     )
-    kicked = actions.agent_command(A.LONG_DRIBBLE, aside, points, REACH, SHOT[0], params)
+    kicked = actions.agent_command(A.LONG_DRIBBLE, aside, points, REACH, COURSE, params)
     assert bool(kicked[3]) and not bool(kicked[4])  # a kick, and no run counted down after it
 
 

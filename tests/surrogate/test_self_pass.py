@@ -194,7 +194,7 @@ def test_the_teammate_kicks_a_self_pass_into_open_field_and_runs_onto_it(sim):
     ball = (15.6, 5.0)
     state = sim.make_state(ball, pos=((5.0, 30.0), (15.0, 5.0), (50.0, 0.0), (35.0, -20.0)))
     points, cycles = controllers.intercepts(state.pos, state.ball_pos, state.ball_vel)
-    shot = (jnp.array([52.5, 0.0]), jnp.float32(-5.0))
+    shot = (jnp.array([52.5, 0.0]), jnp.float32(3.0), jnp.float32(-5.0))
     command = teammate.teammate_command(state, style, points, cycles, shot)
     run_cycles = int(command[5])
     assert bool(command[3]) and run_cycles > controllers.DRIBBLE_RUN_CYCLES
