@@ -24,6 +24,11 @@ GOALIE_MAX_Y = task.GOAL_HALF_WIDTH - 0.5
 # 5); it turns to the line first unless an attacker is within 7 m of a ball within 20 m and
 # it is more than 1 m off its y or an attacker can kick the ball.
 GOALIE_X_MARGIN = 0.5
+# getBasicDashPower's zones (the attackers' frame): the ball short of x 30, on a wing beyond
+# 20 m short of the penalty area line, or beyond 15 m on the goalie's side inside its depth.
+GOALIE_FAR_BALL_X = task.PITCH_HALF_LENGTH - 22.5
+GOALIE_WING_Y = 20.0
+GOALIE_WIDE_BALL_Y = 15.0
 GOALIE_Y_MARGIN_MIN = 0.5
 GOALIE_Y_MARGIN_SHARE = 0.08
 GOALIE_LINE_TOLERANCE = jnp.deg2rad(7.0)
@@ -226,6 +231,47 @@ def chases_ball(state, params, intercept_points, reach_cycles):
     return jnp.where(in_danger, danger_chase, shot | box_chase)
 
 
+def basic_dash_power(me, target, ball, ball_vel, stamina, attackers_reach):
+    """Bhv_GoalieBasicMove::getBasicDashPower, the power the guarding goalie moves at: full
+    more than 3 m off its target's x; else by the ball, in the attackers' frame: short of
+    x 30 its recovery rate (half below 90% stamina); short of the penalty area line its rate
+    on a wing beyond 20 m, half while the ball runs back, full with an attacker on it within
+    3 cycles, else 0.6 (its rate x 0.7 below 70% stamina); in the penalty area's depth full
+    unless the ball is wide on its own side (beyond 15 m), then its rate."""
+    rate = physics.STAMINA_INC_MAX
+    in_box_depth = jnp.select(
+        [(jnp.abs(ball[1]) < GOALIE_WIDE_BALL_Y) | (ball[1] * me[1] < 0.0)],
+        [physics.MAX_POWER],
+        rate,
+    )
+    midfield = jnp.select(
+        [
+            jnp.abs(ball[1]) > GOALIE_WING_Y,
+            ball_vel[0] < -1.0,
+            attackers_reach <= 3,
+            stamina < 0.7 * physics.STAMINA_MAX,
+        ],
+        [rate, 0.5 * rate, physics.MAX_POWER, 0.7 * rate],
+        0.6 * physics.MAX_POWER,
+    )
+    far = jnp.where(stamina < 0.9 * physics.STAMINA_MAX, 0.5 * rate, rate)
+    by_ball = jnp.select(
+        [ball[0] < GOALIE_FAR_BALL_X, ball[0] < task.PITCH_HALF_LENGTH - rules.PENALTY_AREA_LENGTH],
+        [far, midfield],
+        in_box_depth,
+    )
+    return jnp.where(jnp.abs(me[0] - target[0]) > 3.0, physics.MAX_POWER, by_ball)
+
+
+def walk_to(me, vel, body, target, power, dist_thr):
+    """Bhv_GoToPointLookBall, reduced: no dash once the goalie's momentum alone leaves it
+    within `dist_thr` of `target` (its inertia final point), else Body_GoToPoint at `power`
+    (backwards to a point within 5 m behind it)."""
+    there = physics.norm(physics.inertia_final_point(me, vel) - target) < dist_thr
+    turn, dash = controllers.go_to(me, vel, body, target, power, back_dash=True, arrived=dist_thr)
+    return jnp.where(there, 0.0, turn), jnp.where(there, 0.0, dash)
+
+
 def goalie_command(state, params, intercept_points, reach_cycles):
     """The goalie's (turn, dash), agent2d's RoleGoalie reduced. It comes out for a ball it
     reaches first in its penalty area (Bhv_GoalieChaseBall), sliding along its body to the
@@ -253,9 +299,8 @@ def goalie_command(state, params, intercept_points, reach_cycles):
     near = jnp.maximum(GOALIE_Y_MARGIN_MIN, GOALIE_Y_MARGIN_SHARE * ball_distance)
     off_axis = jnp.abs(physics.heading(jnp.array(task.GOAL_CENTRE) - ball))  # from the goal's axis
     deep_cross = (jnp.abs(target[1]) >= DEEP_CROSS_Y) & (off_axis >= DEEP_CROSS_ANGLE)
-    settled = physics.norm(physics.inertia_final_point(me, vel) - target) <= jnp.maximum(
-        GOALIE_Y_MARGIN_MIN, DEEP_CROSS_MARGIN_SHARE * ball_distance
-    )
+    cross_margin = jnp.maximum(GOALIE_Y_MARGIN_MIN, DEEP_CROSS_MARGIN_SHARE * ball_distance)
+    settled = physics.norm(physics.inertia_final_point(me, vel) - target) <= cross_margin
     cross_body = jnp.where(ball[1] < 0.0, jnp.pi - CROSS_BODY_ANGLE, CROSS_BODY_ANGLE - jnp.pi)
     y_gap = target[1] - me[1]
     at_y = jnp.abs(y_gap) < near
@@ -269,12 +314,17 @@ def goalie_command(state, params, intercept_points, reach_cycles):
         ball_distance <= GOALIE_WATCH_DISTANCE
     )
     settled_y = (jnp.abs(y_gap) < GOALIE_SETTLED_Y) & ~attacker_kicks
-    sidestep = jnp.clip(
-        y_gap * jnp.sign(jnp.sin(body)) / physics.DASH_POWER_RATE,
-        -physics.MAX_POWER,
-        physics.MAX_POWER,
+    # Every guarding move at getBasicDashPower; doGoToMovePoint's sidestep no more than
+    # reaches the target's y, its walk and doCorrectX's and doPrepareDeepCross's stop where
+    # momentum takes the goalie within their thresholds (Bhv_GoToPointLookBall).
+    power = basic_dash_power(
+        me, target, ball, state.ball_vel, state.stamina[GOALIE], attackers_reach
     )
-    walk = controllers.go_to(me, vel, body, target, back_dash=True)
+    sidestep = (
+        jnp.sign(jnp.sin(body))
+        * jnp.minimum(jnp.abs(y_gap) / physics.DASH_POWER_RATE, power)
+        * jnp.sign(y_gap)
+    )
     corrects_x = (jnp.abs(target[0] - me[0]) >= GOALIE_X_MARGIN) & (
         (~attacker_kicks & (attackers_reach >= GOALIE_CORRECT_X_CYCLES))
         | (ball_distance > GOALIE_CORRECT_X_DISTANCE)
@@ -294,12 +344,12 @@ def goalie_command(state, params, intercept_points, reach_cycles):
     commands = [
         (0.0, along_power),
         chase,
-        walk,
+        walk_to(me, vel, body, target, power, cross_margin),
         (physics.wrap_angle(cross_body - body), 0.0),
-        walk,
+        walk_to(me, vel, body, target, power, GOALIE_X_MARGIN),
         (line_turn, 0.0),
         (0.0, sidestep),
-        walk,
+        walk_to(me, vel, body, target, power, near),
         (line_turn, 0.0),
     ]
     turn = jnp.select(conditions, [c[0] for c in commands], 0.0)

@@ -314,3 +314,109 @@ def test_the_goalie_comes_out_when_agent2ds_chase_situation_says_so(sim):
     danger = (ball[:, 0] + ball_vel[:, 0] > 44.5) & (np.abs(ball[:, 1] + ball_vel[:, 1]) < 10.01)
     assert 0.1 < np.mean(chases) < 0.9 and 0.05 < np.mean(danger) < 0.9
     np.testing.assert_array_equal(chases, np.array(expected))
+
+
+def _agent2d_basic_dash_power(goalie, target, ball, ball_vel, stamina, opponent_min):
+    """Bhv_GoalieBasicMove::getBasicDashPower in agent2d's own frame (its goal at x -52.5):
+    the points are mirrored on the way in; stamina_inc_max 45, recovery 1."""
+    goalie, target, ball, ball_vel = (
+        np.array([-p[0], -p[1]]) for p in (goalie, target, ball, ball_vel)
+    )
+    inc = 45.0
+    if abs(goalie[0] - target[0]) > 3.0:
+        return 100.0
+    if ball[0] > -30.0:
+        return inc * 0.5 if stamina < 8000.0 * 0.9 else inc
+    if ball[0] > -36.0:
+        if abs(ball[1]) > 20.0:
+            return inc
+        if ball_vel[0] > 1.0:
+            return inc * 0.5
+        if opponent_min <= 3:
+            return 100.0
+        if stamina < 8000.0 * 0.7:
+            return inc * 0.7
+        return 60.0
+    if abs(ball[1]) < 15.0 or ball[1] * goalie[1] < 0.0:
+        return 100.0
+    return inc
+
+
+def test_the_guarding_goalie_moves_at_agent2ds_basic_dash_power():
+    """`defense.basic_dash_power` against a plain loop over getBasicDashPower, in scenes
+    covering each of its answers."""
+    rng = np.random.default_rng(7)
+    count = 400
+    goalie = np.stack([rng.uniform(48.0, 52.0, count), rng.uniform(-7.0, 7.0, count)], -1)
+    target = goalie + rng.uniform(-4.0, 4.0, (count, 2)) * np.array([1.0, 0.5])
+    ball = np.stack([rng.uniform(20.0, 52.0, count), rng.uniform(-30.0, 30.0, count)], -1)
+    ball_vel = rng.uniform(-2.0, 2.0, (count, 2))
+    stamina = rng.choice([8000.0, 6000.0, 4000.0], count)
+    reach = rng.integers(0, 8, count)
+    got = jax.vmap(defense.basic_dash_power)(
+        *map(jnp.asarray, (goalie, target, ball, ball_vel, stamina, reach))
+    )
+    want = [
+        _agent2d_basic_dash_power(*row)
+        for row in zip(goalie, target, ball, ball_vel, stamina, reach, strict=True)
+    ]
+    assert len(set(want)) == 5  # full, 0.6 of it, its rate, and its rate x 0.5 and 0.7
+    np.testing.assert_allclose(np.asarray(got), want, rtol=1e-6)
+
+
+def test_the_goalie_stops_dashing_once_its_momentum_leaves_it_within_its_threshold():
+    """Bhv_GoToPointLookBall: no dash once the inertia final point lies within the threshold,
+    though the next position is still short of it (Body_GoToPoint alone would dash on)."""
+    target = jnp.array([51.5, -7.011])
+    body = jnp.float32(-math.pi / 2)
+    coasting = (jnp.array([51.4, -5.9]), jnp.array([0.0, -0.4]))  # comes to rest 0.45 m short
+    assert float(physics.norm(coasting[0] + coasting[1] - target)) > 0.5
+    np.testing.assert_allclose(defense.walk_to(*coasting, body, target, 100.0, 0.5), (0.0, 0.0))
+    assert float(controllers.go_to(*coasting, body, target, back_dash=True)[1]) > 0.0
+    still = (jnp.array([51.4, -5.0]), jnp.zeros(2))
+    np.testing.assert_allclose(
+        defense.walk_to(*still, body, target, 45.0, 0.5),
+        controllers.go_to(*still, body, target, 45.0, back_dash=True),
+    )
+
+
+def test_the_goalie_waits_short_of_its_post_for_a_ball_held_at_the_byline(sim):
+    """Real base's goalie, while the teammate holds the ball at the byline 13-17 m wide,
+    stands a median 0.45 m inside its post's danger point (y 6.56 of 7.01; 196 cycles of
+    base x noop, 2026-12-24): it walks there at its basic dash power and stops where its
+    momentum leaves it within its threshold, not on the point."""
+    params = sim.style_params("agent2d").defense
+    ball, post = jnp.array([49.0, -15.0]), jnp.array([51.5, -7.011])
+    state = sim.make_state(ball, body=(0.0, 0.0, -math.pi / 2, 0.0))
+    state = state.replace(
+        pos=state.pos.at[AGENT]
+        .set(ball - jnp.array([0.5, 0.0]))
+        .at[GOALIE]
+        .set(jnp.array([50.3, -3.5]))
+    )
+    for _ in range(40):
+        points, cycles = controllers.intercepts(state.pos, state.ball_pos, state.ball_vel)
+        turn, dash = defense.goalie_command(state, params, points, cycles)
+        command = physics.Command(
+            turn=jnp.zeros(4).at[GOALIE].set(turn),
+            dash=jnp.zeros(4).at[GOALIE].set(dash),
+            kick=jnp.zeros((4, 2)),
+            kicks=jnp.zeros(4, bool),
+        )
+        pos, vel, body, stamina = physics.move_players(
+            jax.random.key(0),
+            command,
+            state.pos,
+            state.vel,
+            state.body,
+            state.stamina,
+        )
+        vel = vel * physics.PLAYER_DECAY
+        state = state.replace(
+            pos=state.pos.at[GOALIE].set(pos[GOALIE]),
+            vel=state.vel.at[GOALIE].set(vel[GOALIE]),
+            body=state.body.at[GOALIE].set(body[GOALIE]),
+        )
+    gap = float(physics.norm(state.pos[GOALIE] - post))
+    assert 0.3 < gap < 1.0, state.pos[GOALIE]
+    assert abs(float(state.pos[GOALIE, 1])) < task.GOAL_HALF_WIDTH
