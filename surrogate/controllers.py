@@ -58,9 +58,10 @@ CATCH_BUFFER = 0.15
 SEEN_DISTANCE_NOISE = 0.02  # maybeGoalieCatch: 2% of the goalie's distance from the shooter
 SHOT_WATCH_MIN_X = task.PITCH_HALF_LENGTH - rules.PENALTY_AREA_LENGTH - 30.0
 NO_DEFENDER_MARGIN = 100.0  # the margin of a course no defender is watched on
-# ShootGenerator raises a course's first speed 0.3 m/cycle at a time up to full speed and
-# keeps the first no defender reaches; the last two speeds find a safe course wherever its
-# whole search does on real base x noop's kicks near the goal (2026-12-24).
+# ShootGenerator raises a course's first speed 0.3 m/cycle at a time up to full speed (from
+# about its one-kick speed), keeping every safe one until one no defender may reach; the last
+# two speeds find a safe course wherever its whole search does on real base x noop's kicks
+# near the goal (2026-12-24).
 SHOT_SPEEDS = (physics.BALL_SPEED_MAX - 0.3, physics.BALL_SPEED_MAX)
 # agent2d's strict pass check (StrictCheckPassGenerator), reduced: leading passes to 8
 # directions at 2.2 and 4.4 m from the receiver (it tries 24 x 4 at 1.1 m steps); the ball
@@ -693,18 +694,19 @@ def reach_steps(pos, vel, body, point, cycle, control, dist_thr, seen_noise=0.0)
 
 
 def shot_courses(ball_pos, pos, vel, body, control_areas, num_targets=9, horizon=16):
-    """agent2d's ShootGenerator courses: targets on the goal line from its lowest y up, each
-    inset from its post by 0.6 m + 4.2% of the post's distance (at most 1.5 m), kicked at
-    the slowest of SHOT_SPEEDS no defender reaches, else at the speed it is safest at; each
-    one's speed, margin and score. The margin: the fewest steps (`reach_steps`) any defender
+    """agent2d's ShootGenerator courses: `num_targets` targets on the goal line from its
+    lowest y up, between the posts each inset by 0.6 m + 4.2% of its distance (at most
+    1.5 m), each kicked at every one of SHOT_SPEEDS (courses by target, then speed); each
+    course's margin and score. The margin: the fewest steps (`reach_steps`) any defender
     has to spare reaching the ball's path, tick by tick, before it crosses the line; positive
     when neither reaches it, as agent2d requires of a shot. `pos`, `vel`, `body` and
     `control_areas` (catch area, kickable area) are the goalie's and the defender's, in that
     order: the goalie must reach the path in time (at once within its catch area + 0.15 m), a
     field player a cycle early; defenders behind the course, wider than the penalty area or
-    more than 30 m before it are not counted. The score: `course_scores` (agent2d tries 25
-    targets; nine agree with it on every real shot of base x noop, 2026-12-24). Returns
-    (targets, speeds, margins, scores)."""
+    more than 30 m before it are not counted. The score: `course_scores`, or -inf for a
+    course agent2d does not list (a faster one past a safe course no defender may reach);
+    agent2d tries 25 targets, nine agree with it on every real shot of base x noop
+    (2026-12-24). Returns (targets, speeds, margins, scores), a row per course."""
     posts = jnp.array([[1.0, -1.0], [1.0, 1.0]]) * jnp.array(
         [task.PITCH_HALF_LENGTH, task.GOAL_HALF_WIDTH]
     )
@@ -757,15 +759,22 @@ def shot_courses(ball_pos, pos, vel, body, control_areas, num_targets=9, horizon
         & (steps <= cycles[:, None] + 1)
     )
     never_reach = ~jnp.any(may_reach, axis=2)  # (targets, speeds, 2)
-    # agent2d raises the speed until a course is safe; with none, the safest speed.
+    # agent2d raises each target's speed 0.3 at a time and lists every safe one, until a course
+    # neither defender ever reaches (SEARCH_UNTIL_MAX_SPEED_AT_SAME_POINT); a course past that
+    # one is not listed (no score). Courses in its order: by target, then speed.
     safe = margins > 0.0
-    chosen = jnp.where(jnp.any(safe, axis=1), jnp.argmax(safe, axis=1), jnp.argmax(margins, axis=1))
-    pick = jnp.arange(num_targets), chosen
+    clear = safe & jnp.all(never_reach, axis=-1)
+    listed = jnp.concatenate(
+        [jnp.ones_like(clear[:, :1]), ~jnp.cumsum(clear, axis=1)[:, :-1].astype(bool)], axis=1
+    )
+    scores = course_scores(
+        ball_pos, jnp.repeat(targets, len(SHOT_SPEEDS), axis=0), pos[0], never_reach.reshape(-1, 2)
+    )
     return (
-        targets,
-        speeds[chosen],
-        margins[pick],
-        course_scores(ball_pos, targets, pos[0], never_reach[pick]),
+        jnp.repeat(targets, len(SHOT_SPEEDS), axis=0),
+        jnp.tile(speeds, num_targets),
+        margins.reshape(-1),
+        jnp.where(listed.reshape(-1), scores, -jnp.inf),
     )
 
 
@@ -774,7 +783,7 @@ def course_scores(ball_pos, targets, goalie_pos, never_reach):
     and 100 when no field player does (`never_reach`: (courses, 2)), times how far the course
     passes from the goalie's direction (a normal bell of 1 degree when it never reaches, else
     10) and, from beyond 8 m, how near the target lies to 4 m of the goal's centre. Its 50
-    for a course one kick fast enough is left out (the surrogate shoots at full speed)."""
+    for a course one kick fast enough is left out (the kicker is not searched here)."""
     score = 1.0 + 100.0 * jnp.sum(never_reach, axis=-1)
     course_angle = physics.heading(targets - ball_pos)
     goalie_angle = physics.heading(goalie_pos - ball_pos)

@@ -22,7 +22,7 @@ from agent2d_port import (
 )
 
 from otlpp_jax import task
-from surrogate import actions, controllers, defense
+from surrogate import actions, controllers, defense, physics
 
 
 def _reaches(ball, velocity, reach_step, pos, vel, body, goalie):
@@ -78,16 +78,17 @@ def _course(ball, target, speed, pos, vel, body):
 
 
 def agent2d_courses(ball, targets, pos, vel, body, speeds=controllers.SHOT_SPEEDS):
-    """For each course, at the first of `speeds` that is safe (or the last): (safe: neither
-    the goalie (opponent 0) nor the defender reaches it (createShoot), the goalie never
-    reaches it, the defender never does, the speed)."""
+    """Each target at each of `speeds`, by target then speed (SEARCH_UNTIL_MAX_SPEED_AT_SAME
+    _POINT): rows of (target y, speed, safe: neither the goalie (opponent 0) nor the defender
+    reaches it (createShoot), the goalie never reaches it, the defender never does, listed:
+    no slower safe course of the target was one neither may reach)."""
     rows = []
     for target in targets:
+        listed = True
         for speed in speeds:
-            row = _course(ball, target, speed, pos, vel, body)
-            if row[0]:
-                break
-        rows.append((*row, speed))
+            safe, goalie_never, defender_never = _course(ball, target, speed, pos, vel, body)
+            rows.append((target[1], speed, safe, goalie_never, defender_never, listed))
+            listed &= not (safe and goalie_never and defender_never)
     return np.array(rows)
 
 
@@ -108,8 +109,9 @@ def agent2d_search_finds_a_shot(ball, pos, vel, body):
 
 
 def agent2d_safe_courses(ball, targets, pos, vel, body):
-    """Which courses neither the goalie (opponent 0) nor the defender reaches (createShoot)."""
-    return agent2d_courses(ball, targets, pos, vel, body)[:, 0].astype(bool)
+    """Which courses (by target, then speed) neither the goalie (opponent 0) nor the
+    defender reaches (createShoot)."""
+    return agent2d_courses(ball, targets, pos, vel, body)[:, 2].astype(bool)
 
 
 def agent2d_score(ball, target, goalie, goalie_never, defender_never):
@@ -155,7 +157,7 @@ def _targets(ball, count=9):
 
 def test_a_shot_is_safe_where_agent2d_finds_a_course_no_defender_reaches():
     ball, pos, vel, body = _situations(300)
-    targets, _, margins = jax.jit(jax.vmap(controllers.best_shot, in_axes=(0, 0, 0, 0, None)))(
+    targets, speeds, margins = jax.jit(jax.vmap(controllers.best_shot, in_axes=(0, 0, 0, 0, None)))(
         jnp.asarray(ball),
         jnp.asarray(pos),
         jnp.asarray(vel),
@@ -164,12 +166,17 @@ def test_a_shot_is_safe_where_agent2d_finds_a_course_no_defender_reaches():
     )
     agree, chosen_safe, safe_count = 0, 0, 0
     for i in range(len(ball)):
-        courses = _targets(ball[i])
-        safe = agent2d_safe_courses(ball[i], courses, pos[i], vel[i], body[i])
+        rows = agent2d_courses(ball[i], _targets(ball[i]), pos[i], vel[i], body[i])
+        safe = rows[:, 2].astype(bool)
         agree += bool(margins[i] > 0) == bool(safe.any())
         if margins[i] > 0:
             safe_count += 1
-            chosen = int(np.argmin(np.abs(courses[:, 1] - float(targets[i, 1]))))
+            chosen = int(
+                np.argmin(
+                    np.abs(rows[:, 0] - float(targets[i, 1]))
+                    + np.abs(rows[:, 1] - float(speeds[i]))
+                )
+            )
             chosen_safe += bool(safe[chosen])
     # Both kinds of situation occur, and the two checks agree on nearly all of them (the
     # surrogate counts dashes as a continuous time and gives the goalie its catch area
@@ -197,8 +204,9 @@ def test_course_scores_are_agent2d_evaluate_courses():
 
 def test_the_shot_goes_for_the_safe_course_agent2d_scores_highest():
     """Where agent2d finds a safe course, the surrogate's shot (`best_shot`) goes for the one
-    evaluateCourses scores highest (agent2d's own checks decide which never reach it), not
-    only for the one with the most steps to spare."""
+    evaluateCourses scores highest of those it lists (agent2d's own checks decide which never
+    reach it; every safe speed up to one neither defender may reach), not only for the one
+    with the most steps to spare."""
     ball, pos, vel, body = _situations(300, seed=1)
     targets, speeds, _ = jax.jit(jax.vmap(controllers.best_shot, in_axes=(0, 0, 0, 0, None)))(
         jnp.asarray(ball),
@@ -209,18 +217,19 @@ def test_the_shot_goes_for_the_safe_course_agent2d_scores_highest():
     )
     agree, situations = 0, 0
     for i in range(len(ball)):
-        courses = _targets(ball[i])
-        rows = agent2d_courses(ball[i], courses, pos[i], vel[i], body[i])
-        if not rows[:, 0].any():
+        rows = agent2d_courses(ball[i], _targets(ball[i]), pos[i], vel[i], body[i])
+        if not rows[:, 2].any():
             continue
         scores = [
-            agent2d_score(ball[i], t, pos[i][0], g, d) if safe else -np.inf
-            for t, (safe, g, d, _) in zip(courses, rows, strict=True)
+            agent2d_score(ball[i], np.array([task.PITCH_HALF_LENGTH, y]), pos[i][0], g, d)
+            if safe and listed
+            else -np.inf
+            for y, _, safe, g, d, listed in rows
         ]
         situations += 1
         best = int(np.argmax(scores))
-        agree += (abs(float(targets[i, 1]) - courses[best, 1]) < 1e-3) & (
-            abs(float(speeds[i]) - rows[best, 3]) < 1e-3
+        agree += (abs(float(targets[i, 1]) - rows[best, 0]) < 1e-3) & (
+            abs(float(speeds[i]) - rows[best, 1]) < 1e-3
         )
     assert situations >= 60
     assert agree / situations >= 0.9
@@ -274,7 +283,7 @@ def test_the_margin_counts_a_turn_for_a_goalie_facing_away_from_the_course():
     *_, ready = controllers.best_shot(
         ball, pos, still, jnp.array([facing_far_post, 0.0]), defense.REACH_RADII
     )
-    # Its turn leaves a safe course (at the slower speed); facing along the line, none.
+    # Its turn leaves a safe course; facing along the line, none.
     assert float(turning) > 0.0 > float(ready)
 
 
@@ -338,7 +347,8 @@ def test_a_search_with_a_safe_course_shoots_the_best_and_remembers_the_first(sim
     targets, speeds, margins, scores = courses
     first = int(np.argmax(np.asarray(margins) > 0))
     best = int(np.argmax(np.where(np.asarray(margins) > 0, scores, -np.inf)))
-    assert first != best != int(np.argmax(margins))  # the three courses differ here
+    safest = int(np.argmax(margins))
+    assert len({first, best, safest}) == 3  # the three courses differ here
     state = _state(sim, GAP, (52.5, -5.0, 3.0))
     course, memory = actions.shoot_target(A.SHOOT, state, courses)
     np.testing.assert_allclose(course, (*targets[best], speeds[best]))
@@ -357,6 +367,19 @@ def test_the_env_shoots_for_the_remembered_course(sim):
         after = sim.run_step(states, [A.SHOOT] * 2, keys=keys)[1]
         states = [jax.tree.map(lambda x, i=i: jnp.asarray(x[i]), after) for i in range(2)]
     assert after.ball_vel[0, 1] < after.ball_vel[1, 1] - 0.2
+
+
+def test_shoot_kicks_at_its_courses_speed(sim):
+    """SHOOT asks its kick for the course's first speed: a ball already rolling toward the
+    goal takes one kick, to 2.7 or 3.0 m/cycle as the course says."""
+    state = _state(sim, BLOCKED, (52.5, -5.0, 3.0)).replace(ball_vel=jnp.array([1.5, 0.0]))
+    points, cycles = controllers.intercepts(state.pos, state.ball_pos, state.ball_vel)
+    speeds = []
+    for speed in controllers.SHOT_SPEEDS:
+        course = jnp.array([52.5, -5.0, speed])
+        kick = actions.agent_command(A.SHOOT, state, points, cycles, course, actions.ActionParams())
+        speeds.append(float(physics.norm(kick[2])))
+    np.testing.assert_allclose(speeds, controllers.SHOT_SPEEDS, rtol=1e-4)
 
 
 def test_the_shot_memory_lasts_across_trials(sim):

@@ -386,7 +386,7 @@ def test_the_goalie_waits_short_of_its_post_for_a_ball_held_at_the_byline(sim):
     base x noop, 2026-12-24): it walks there at its basic dash power and stops where its
     momentum leaves it within its threshold, not on the point."""
     params = sim.style_params("agent2d").defense
-    ball, post = jnp.array([49.0, -15.0]), jnp.array([51.5, -7.011])
+    ball = jnp.array([49.0, -15.0])
     state = sim.make_state(ball, body=(0.0, 0.0, -math.pi / 2, 0.0))
     state = state.replace(
         pos=state.pos.at[AGENT]
@@ -417,6 +417,9 @@ def test_the_goalie_waits_short_of_its_post_for_a_ball_held_at_the_byline(sim):
             vel=state.vel.at[GOALIE].set(vel[GOALIE]),
             body=state.body.at[GOALIE].set(body[GOALIE]),
         )
+    _, cycles = controllers.intercepts(state.pos, state.ball_pos, state.ball_vel)
+    post = defense.goalie_target(state.ball_pos, state.ball_vel, params, cycles, True)
+    np.testing.assert_allclose(post, (51.5, -7.011), atol=1e-3)  # its near post's danger point
     gap = float(physics.norm(state.pos[GOALIE] - post))
     assert 0.3 < gap < 1.0, state.pos[GOALIE]
     assert abs(float(state.pos[GOALIE, 1])) < task.GOAL_HALF_WIDTH
