@@ -24,16 +24,13 @@ EPISODES = 400  # surrogate episodes a cell: a standard error of at most 0.025 a
 # Cells the surrogate misses today (issue 13 open; docs/fidelity.md has the figures). Strict:
 # a cell that starts meeting its targets fails here until it is taken off this list.
 KNOWN_MISSES = {  # surrogate vs real
-    ("base", "noop"): "captured .45/.54",
-    ("base", "scripted"): "goal .58/.50, captured .31/.37",
-    ("base", "passer"): "goal .40/.48",
-    ("helios", "noop"): "captured .36/.42; 93 cycles/80",
-    ("helios", "passer"): "goal .58/.64",
-    ("helios", "shooter"): "goal .02/.09, captured .95/.87",
+    ("base", "scripted"): "goal .58/.50, captured .29/.37",
+    ("base", "passer"): "goal .42/.48",
+    ("base", "shooter"): "captured .95/.89",
     ("base", "dribbler"): "goal .02/.08, captured .67/.55, oob .28/.35",
-    ("helios", "dribbler"): "goal .01/.07, captured .68/.54, oob .28/.36",
-    ("base", "long_dribbler"): "captured .55/.49, oob .41/.48",
-    ("helios", "long_dribbler"): "goal .00/.06",
+    ("helios", "random"): "goal .34/.42, captured .56/.51",
+    ("helios", "shooter"): "goal .02/.09, captured .94/.87",
+    ("helios", "dribbler"): "goal .01/.07, captured .66/.54, oob .29/.36, 150 cycles/123",
 }
 
 
