@@ -19,7 +19,9 @@ FITTED_PAIR = frozenset(fidelity.COUNTERPARTS.values())
 def _descriptor(run, style_of_env, num_styles):
     """Per style, where the teammate goes (metres): its offset from the ball while the agent
     has the ball (support depth, width away from the ball's side), its offset from the ball
-    over all play, and where it takes the ball when it has it (|y|, x)."""
+    over all play, and where it takes the ball when it has it (the medians of |y| and x: a
+    style that now and then carries the ball to the byline moved the mean of x 4-5 m between
+    seeds, aut's 21.6-26.9 over four)."""
     state = run["state"]
     live = ~(run["terminated"] | run["truncated"])  # state and features are the same world
     mate, ball = state.pos[:, :, 1], state.ball_pos
@@ -39,7 +41,7 @@ def _descriptor(run, style_of_env, num_styles):
                 [
                     support.mean(0),
                     anywhere.mean(0),
-                    [np.abs(carried[:, 1]).mean(), carried[:, 0].mean()],
+                    np.median(np.stack([np.abs(carried[:, 1]), carried[:, 0]], -1), axis=0),
                 ]
             )
         )
