@@ -707,8 +707,11 @@ def shot_courses(ball_pos, pos, vel, body, control_areas, num_targets=9, horizon
     course agent2d does not list (a faster one past a safe course no defender may reach);
     agent2d tries 25 targets, nine agree with it on every real shot of base x noop
     (2026-12-24). Returns (targets, speeds, margins, scores), a row per course."""
-    posts = jnp.array([[1.0, -1.0], [1.0, 1.0]]) * jnp.array(
-        [task.PITCH_HALF_LENGTH, task.GOAL_HALF_WIDTH]
+    posts = jnp.array(
+        [
+            [task.PITCH_HALF_LENGTH, -task.GOAL_HALF_WIDTH],
+            [task.PITCH_HALF_LENGTH, task.GOAL_HALF_WIDTH],
+        ]
     )
     inset = jnp.minimum(1.5, 0.6 + 0.042 * physics.norm(posts - ball_pos))
     low, high = posts[0, 1] + inset[0], posts[1, 1] - inset[1]
@@ -767,11 +770,10 @@ def shot_courses(ball_pos, pos, vel, body, control_areas, num_targets=9, horizon
     listed = jnp.concatenate(
         [jnp.ones_like(clear[:, :1]), ~jnp.cumsum(clear, axis=1)[:, :-1].astype(bool)], axis=1
     )
-    scores = course_scores(
-        ball_pos, jnp.repeat(targets, len(SHOT_SPEEDS), axis=0), pos[0], never_reach.reshape(-1, 2)
-    )
+    course_targets = jnp.repeat(targets, len(SHOT_SPEEDS), axis=0)
+    scores = course_scores(ball_pos, course_targets, pos[0], never_reach.reshape(-1, 2))
     return (
-        jnp.repeat(targets, len(SHOT_SPEEDS), axis=0),
+        course_targets,
         jnp.tile(speeds, num_targets),
         margins.reshape(-1),
         jnp.where(listed.reshape(-1), scores, -jnp.inf),

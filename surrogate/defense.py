@@ -239,10 +239,8 @@ def basic_dash_power(me, target, ball, ball_vel, stamina, attackers_reach):
     3 cycles, else 0.6 (its rate x 0.7 below 70% stamina); in the penalty area's depth full
     unless the ball is wide on its own side (beyond 15 m), then its rate."""
     rate = physics.STAMINA_INC_MAX
-    in_box_depth = jnp.select(
-        [(jnp.abs(ball[1]) < GOALIE_WIDE_BALL_Y) | (ball[1] * me[1] < 0.0)],
-        [physics.MAX_POWER],
-        rate,
+    in_box_depth = jnp.where(
+        (jnp.abs(ball[1]) < GOALIE_WIDE_BALL_Y) | (ball[1] * me[1] < 0.0), physics.MAX_POWER, rate
     )
     midfield = jnp.select(
         [
@@ -320,11 +318,7 @@ def goalie_command(state, params, intercept_points, reach_cycles):
     power = basic_dash_power(
         me, target, ball, state.ball_vel, state.stamina[GOALIE], attackers_reach
     )
-    sidestep = (
-        jnp.sign(jnp.sin(body))
-        * jnp.minimum(jnp.abs(y_gap) / physics.DASH_POWER_RATE, power)
-        * jnp.sign(y_gap)
-    )
+    sidestep = jnp.clip(y_gap * jnp.sign(jnp.sin(body)) / physics.DASH_POWER_RATE, -power, power)
     corrects_x = (jnp.abs(target[0] - me[0]) >= GOALIE_X_MARGIN) & (
         (~attacker_kicks & (attackers_reach >= GOALIE_CORRECT_X_CYCLES))
         | (ball_distance > GOALIE_CORRECT_X_DISTANCE)

@@ -146,11 +146,13 @@ def _situations(count, seed=0):
 def _targets(ball, count=9):
     """ShootGenerator's courses for a ball: `count` targets on the goal line between the
     posts, each post inset by 0.6 m + 4.2% of its distance from the ball (at most 1.5 m)."""
-    low, high = -task.GOAL_HALF_WIDTH, task.GOAL_HALF_WIDTH
-    for sign in (1.0, -1.0):
-        post = np.array([task.PITCH_HALF_LENGTH, -sign * task.GOAL_HALF_WIDTH])
-        inset = min(1.5, 0.6 + 0.042 * float(np.linalg.norm(post - ball)))
-        low, high = (low + inset, high) if sign > 0 else (low, high - inset)
+
+    def inset(post_y):
+        post = np.array([task.PITCH_HALF_LENGTH, post_y])
+        return min(1.5, 0.6 + 0.042 * float(np.linalg.norm(post - ball)))
+
+    low = -task.GOAL_HALF_WIDTH + inset(-task.GOAL_HALF_WIDTH)
+    high = task.GOAL_HALF_WIDTH - inset(task.GOAL_HALF_WIDTH)
     ys = np.linspace(low, high, count)
     return np.stack([np.full(count, task.PITCH_HALF_LENGTH), ys], -1)
 
