@@ -81,18 +81,25 @@ PASS_HORIZON = 20
 PASS_EXTRA_STEPS = 3  # slower passes tried after the fastest: 2 more for a direct pass, 3 leading
 
 
-def dribble_runs_end(pos, ball_pos, ball_vel):
+def dribble_runs_end(pos, vel, body, ball_pos, ball_vel):
     """Whether the agent's and the teammate's runs after their dribble kicks end this cycle
     (IntentionNormalDribble::finished): another player (a teammate or an opponent) has the
     ball in reach, or the ball's next position lies within 0.5 m of the pitch's edge or past
-    it. `pos` is (agent, teammate, goalie, defender)."""
+    it; or the runner's own next full dash along its body would run into the ball (its
+    doDash's collision check clears the intention, so the runner kicks or intercepts instead:
+    real base and helios do not collide with the ball they run onto). `pos`, `vel` and `body`
+    are (agent, teammate, goalie, defender)'s."""
     kickable = physics.norm(ball_pos - pos) <= task.KICKABLE_AREA
-    ball_next = jnp.abs(ball_pos + ball_vel)
-    out = (ball_next[0] > task.PITCH_HALF_LENGTH - DRIBBLE_PITCH_MARGIN) | (
-        ball_next[1] > task.PITCH_HALF_WIDTH - DRIBBLE_PITCH_MARGIN
+    ball_next = ball_pos + ball_vel
+    out = (jnp.abs(ball_next[0]) > task.PITCH_HALF_LENGTH - DRIBBLE_PITCH_MARGIN) | (
+        jnp.abs(ball_next[1]) > task.PITCH_HALF_WIDTH - DRIBBLE_PITCH_MARGIN
     )
     opponent = jnp.any(kickable[2:])
-    return jnp.stack([out | opponent | kickable[1], out | opponent | kickable[0]])
+    dashed = (
+        pos[:2] + vel[:2] + physics.DASH_POWER_RATE * physics.MAX_POWER * physics.unit(body[:2])
+    )
+    collides = physics.norm(ball_next - dashed) < task.PLAYER_SIZE + task.BALL_SIZE
+    return out | opponent | jnp.stack([kickable[1], kickable[0]]) | collides
 
 
 def go_to(

@@ -108,7 +108,9 @@ def observe(state):
 def _simulate_cycle(key, state, agent_action, params):
     """One cycle: every player's command, kicks, movement, then the referee."""
     kick_key, move_key, draw_key, tackle_key = jax.random.split(key, 4)
-    ends = controllers.dribble_runs_end(state.pos, state.ball_pos, state.ball_vel)
+    ends = controllers.dribble_runs_end(
+        state.pos, state.vel, state.body, state.ball_pos, state.ball_vel
+    )
     state = state.replace(dribbling=jnp.where(ends, 0, state.dribbling))
     defenders = jnp.array([GOALIE, DEFENDER])
     points, cycles = controllers.intercepts(state.pos, state.ball_pos, state.ball_vel)

@@ -21,8 +21,8 @@ COURSE = jnp.array([*SHOT[0], SHOT[1]])  # where SHOOT would kick: target x, y, 
 REACH = jnp.array([0, 20, 20, 20], jnp.int32)  # intercept cycles: the defenders far from the ball
 
 
-def _state(sim, positions, dribbling):
-    state = sim.make_state(BALL, pos=positions)
+def _state(sim, positions, dribbling, ball=BALL):
+    state = sim.make_state(ball, pos=positions)
     return state.replace(dribbling=jnp.asarray(dribbling, jnp.int32))
 
 
@@ -64,37 +64,53 @@ def test_a_dribble_kick_starts_the_run_in_the_env(sim):
 def test_the_run_ends_when_the_agent_asks_for_something_else(sim):
     """IntentionNormalDribble is finished when it was not executed last cycle: after its
     dribble kick, an agent that asks for PASS (or any other action) has no run left, one that
-    keeps asking for DRIBBLE runs on."""
+    keeps asking for DRIBBLE runs on (the ball 1.05 m ahead, in reach: a dash does not run
+    into it)."""
+    ahead = (20.45, 0.0)
     _, after, *_ = sim.run_step(
-        [_state(sim, POSITIONS, (2, 0)), _state(sim, POSITIONS, (2, 0))],
+        [_state(sim, POSITIONS, (2, 0), ahead), _state(sim, POSITIONS, (2, 0), ahead)],
         [A.PASS, A.SHORT_DRIBBLE],
     )
     assert after.dribbling[0, AGENT] == 0
     assert after.dribbling[1, AGENT] == 1
 
 
-def _runs_end_reference(pos, ball_pos, ball_vel):
-    """IntentionNormalDribble::finished's world checks, written out: a kickable teammate or
-    opponent, or the next ball within 0.5 m of the pitch's edge."""
+def _runs_end_reference(pos, vel, body, ball_pos, ball_vel, collisions=True):
+    """IntentionNormalDribble::finished's world checks and (with `collisions`) doDash's
+    collision check, written out: a kickable teammate or opponent, the next ball within 0.5 m
+    of the pitch's edge, or the runner's full dash (power 100, dash power rate 0.006) along
+    its body bringing it within player size + ball size (0.385 m) of the next ball."""
     kickable = [np.linalg.norm(ball_pos - p) <= task.KICKABLE_AREA for p in pos]
     nxt = ball_pos + ball_vel
     out = abs(nxt[0]) > task.PITCH_HALF_LENGTH - 0.5 or abs(nxt[1]) > task.PITCH_HALF_WIDTH - 0.5
     opponent = kickable[2] or kickable[3]
-    return [out or opponent or kickable[1], out or opponent or kickable[0]]
+    ends = []
+    for runner, other in ((0, 1), (1, 0)):
+        dashed = (
+            pos[runner] + vel[runner] + 0.6 * np.array([np.cos(body[runner]), np.sin(body[runner])])
+        )
+        collides = collisions and np.linalg.norm(nxt - dashed) < 0.385
+        ends.append(out or opponent or kickable[other] or collides)
+    return ends
 
 
 def test_the_runs_end_as_intention_normal_dribble_says():
     rng = np.random.default_rng(5)
     ends = jax.jit(jax.vmap(controllers.dribble_runs_end))
-    ball = rng.uniform([40.0, 25.0], [53.0, 34.5], (500, 2))
-    pos = ball[:, None] + rng.uniform(-2.0, 2.0, (500, 4, 2))
-    vel = rng.uniform(-1.0, 1.0, (500, 2))
-    got = np.asarray(ends(pos, ball, vel))
-    expected = np.array(
-        [_runs_end_reference(p, b, v) for p, b, v in zip(pos, ball, vel, strict=True)]
-    )
+    cases = 2000
+    ball = rng.uniform([40.0, 25.0], [53.0, 34.5], (cases, 2))
+    pos = ball[:, None] + rng.uniform(-2.0, 2.0, (cases, 4, 2))
+    vel = rng.uniform(-0.6, 0.6, (cases, 4, 2))
+    body = rng.uniform(-np.pi, np.pi, (cases, 4))
+    ball_vel = rng.uniform(-1.0, 1.0, (cases, 2))
+    got = np.asarray(ends(pos, vel, body, ball, ball_vel))
+    inputs = list(zip(pos, vel, body, ball, ball_vel, strict=True))
+    expected = np.array([_runs_end_reference(*case) for case in inputs])
     np.testing.assert_array_equal(got, expected)
     assert 0.1 < expected.mean() < 0.9
+    # The collision check ends runs the world checks alone leave going.
+    world_only = np.array([_runs_end_reference(*case, collisions=False) for case in inputs])
+    assert np.sum(expected & ~world_only) >= 20
 
 
 def test_hfo_dribble_dribbles_even_with_a_safe_shot(sim):

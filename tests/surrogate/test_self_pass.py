@@ -4,6 +4,7 @@ kicks one into open field and runs all the way onto it."""
 
 import math
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -214,3 +215,36 @@ def test_no_self_pass_is_received_past_end_x():
     bounded = controllers.self_pass(dribbler, ball_pos, ball_vel, defence, 25.0, 24.0)
     assert bool(free[3]) and float(free[0][0]) > 24.0
     assert bool(bounded[3]) and float(bounded[0][0]) <= 24.0
+
+
+def test_the_teammate_reaches_its_self_pass_without_running_into_the_ball(sim):
+    """IntentionNormalDribble's doDash: a dash that would run into the ball ends the run, so
+    the teammate takes the ball it ran onto with a kick. In rcssserver a collision sends the
+    ball back at -0.1 of its speed (real base and helios: about 0.01 a trial)."""
+    style = styles.DESIGNED_STYLES["agent2d"].replace(
+        pass_tendency=0.0, shoot_range=0.0, self_pass_distance=25.0
+    )
+    params = sim.style_params("agent2d").replace(style=style)
+    states = [
+        sim.make_state(
+            (15.6, y), pos=((5.0, 30.0), (15.0, y), (50.0, 0.0), (35.0, -20.0)), body=(0, b, 0, 0)
+        )
+        for y in (-8.0, -3.0, 0.0, 5.0)
+        for b in (-0.3, 0.0, 0.3)
+    ]
+    collisions, kicks_after_run = 0, 0
+    for step in range(30):
+        before = states
+        _, after, *_ = sim.run_step(states, [task.Action.NOOP] * len(states), params=params)
+        for i, old in enumerate(before):
+            ball_vel, new_vel = np.asarray(old.ball_vel), after.ball_vel[i]
+            near = np.linalg.norm(after.ball_pos[i] - after.pos[i, TEAMMATE]) < 1.2
+            # A collision: the ball's velocity times -0.1, then the ball's decay (0.94).
+            reversed_ = np.linalg.norm(new_vel + 0.094 * ball_vel) < 0.03
+            bounced = near and reversed_ and np.linalg.norm(ball_vel) > 0.2
+            collisions += bool(bounced)
+            sped_up = np.linalg.norm(new_vel) > np.linalg.norm(ball_vel) + 0.3
+            kicks_after_run += bool(step > 5 and sped_up)
+        states = [jax.tree.map(lambda x, i=i: jnp.asarray(x[i]), after) for i in range(len(states))]
+    assert collisions == 0
+    assert kicks_after_run >= len(states)  # every teammate reached its ball and kicked on
