@@ -107,7 +107,7 @@ def observe(state):
 
 def _simulate_cycle(key, state, agent_action, params):
     """One cycle: every player's command, kicks, movement, then the referee."""
-    kick_key, move_key, draw_key, tackle_key = jax.random.split(key, 4)
+    kick_key, move_key, draw_key, tackle_key, catch_key = jax.random.split(key, 5)
     ends = controllers.dribble_runs_end(
         state.pos, state.vel, state.body, state.ball_pos, state.ball_vel
     )
@@ -160,6 +160,7 @@ def _simulate_cycle(key, state, agent_action, params):
         move_key, command, state.pos, state.vel, state.body, state.stamina, state.ball_pos, ball_vel
     )
     cycle = state.cycle + 1
+    catch_undone = rules.catch_undone(catch_key, state.pos, state.ball_pos, command.kicks)
     status, take_time, untouched = rules.referee(
         state.ball_pos,
         ball_pos,
@@ -169,6 +170,7 @@ def _simulate_cycle(key, state, agent_action, params):
         cycle,
         params.max_untouched,
         params.max_cycles,
+        catch_undone,
     )
     state = state.replace(
         pos=pos,

@@ -26,6 +26,13 @@ START_OFFSETS = jnp.array(
 OFFSET_SCALE = 0.1 * 2 * task.PITCH_HALF_LENGTH
 TURNOVER_CYCLES = 2
 GOALIE_CATCH_AREA = 1.25  # agent2d catches inside catchable_area - 0.05; the catch then ends it
+# rcssserver handles commands as they arrive and lets a player kick in goalie_catch_ball
+# mode: an attacker's kick handled after the catch in the same cycle takes the ball back out
+# of the goalie's hands, and HFORef (which judges only in play on, by who is within kickable
+# distance) sees no capture. Real game logs (base and helios x noop, scripted and dribbler,
+# 300 episodes a cell, 2026-12-24): of 77 catches beyond kickable distance in a cycle an
+# attacker kicked, 51 ended no trial; of 81 with no attacker's kick that cycle, 70 did.
+KICK_AFTER_CATCH = 51 / 77
 GOAL_POST_RADIUS = 0.06
 PENALTY_AREA_LENGTH = 16.5
 PENALTY_AREA_HALF_WIDTH = 20.16
@@ -87,9 +94,20 @@ def in_play_area(ball):
     )
 
 
-def referee(old_ball, new_ball, pos, take_time, untouched, cycle, max_untouched, max_cycles):
+def catch_undone(key, pos, ball_pos, kicks):
+    """Whether an attacker's kick this cycle (`kicks`, per player, with the ball within its
+    kickable distance at `pos`) came after the goalie's catch: KICK_AFTER_CATCH of them do."""
+    kicked = jnp.any(kicks[:2] & (physics.norm(ball_pos - pos[:2]) <= task.KICKABLE_AREA))
+    return kicked & (jax.random.uniform(key) < KICK_AFTER_CATCH)
+
+
+def referee(
+    old_ball, new_ball, pos, take_time, untouched, cycle, max_untouched, max_cycles, catch_undone
+):
     """This cycle's status and the referee's counters (take_time, untouched): `old_ball` is
-    where the ball was last cycle, `take_time` and `untouched` the counters after it."""
+    where the ball was last cycle, `take_time` and `untouched` the counters after it;
+    `catch_undone`: an attacker's kick this cycle came after the goalie's catch
+    (KICK_AFTER_CATCH)."""
     goal = crossed_goal_line(old_ball, new_ball)
     # HFORef::analyse judges the ball out where it was last cycle: a ball just over the goal
     # line between the posts (within the ball's size of it) scores the next cycle instead.
@@ -106,9 +124,9 @@ def referee(old_ball, new_ball, pos, take_time, untouched, cycle, max_untouched,
     take_time = jnp.where(attack_near, 0, jnp.where(defense_near, take_time + 1, take_time))
     untouched = jnp.where(jnp.any(near), 0, untouched + 1)
     # HFORef ends the trial as soon as the goalie is within kickable distance; inside its box
-    # it also catches a little farther out.
+    # it also catches a little farther out, unless an attacker's kick takes the ball back.
     goalie_catches = near[GOALIE] | (
-        (distances[GOALIE] <= GOALIE_CATCH_AREA) & in_penalty_area(new_ball)
+        (distances[GOALIE] <= GOALIE_CATCH_AREA) & in_penalty_area(new_ball) & ~catch_undone
     )
     captured = (take_time >= TURNOVER_CYCLES) | goalie_catches
     timed_out = (untouched > max_untouched) | (cycle >= max_cycles)
