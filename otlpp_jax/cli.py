@@ -61,10 +61,6 @@ def _fit(args):
             f"--check-seeds {args.check_seeds} is more than --check-episodes "
             f"{args.check_episodes}: each seed needs at least one episode"
         )
-    if args.start not in fit.START_SOURCES:
-        raise SystemExit(
-            f"--start must be one of {', '.join(fit.START_SOURCES)}, got {args.start!r}"
-        )
     settings = {}
     for setting in args.set:
         name, _, value = setting.partition("=")
@@ -74,6 +70,10 @@ def _fit(args):
             raise SystemExit(
                 f"--set takes GROUP.FIELD=VALUE with a number, got {setting!r}"
             ) from None
+    try:
+        fit.start_groups(args.start)
+    except ValueError as error:
+        raise SystemExit(f"--start: {error}") from error
     try:
         fit.start_values(args.start, settings)
     except ValueError as error:
@@ -274,8 +274,8 @@ def main(argv=None):
     fitting.add_argument(
         "--start",
         default="designed",
-        help="where the search begins: designed (the styles as designed) or shipped (the "
-        "committed fit)",
+        help="where the search begins: designed (the styles as designed), shipped (the "
+        "committed fit) or the path of a fit file (`--out`'s, accepted or not: its candidate)",
     )
     fitting.add_argument(
         "--set",

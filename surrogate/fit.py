@@ -142,30 +142,59 @@ def designed_values():
     return unit_values({})
 
 
-def shipped():
-    """(unit values, formations) of the fit the surrogate plays now (`fitted.values`): what a
-    new fit must beat before it replaces it."""
-    groups = fitted.values()
-    formations = {
+def formations_of(groups):
+    """{group: {field: value}} of the formation fields (FORMATION_GROUPS, STYLE_SIDE) in
+    `groups`, a fit's {group: {field: value}}."""
+    return {
         group: {f: groups[group][f] for f in (*fields.values(), *STYLE_SIDE) if f in groups[group]}
         for group, fields in FORMATION_GROUPS.items()
         if group in groups
     }
-    return unit_values(groups), formations
 
 
-START_SOURCES = ("designed", "shipped")  # where a fit's search may begin (`start_values`)
+def shipped():
+    """(unit values, formations) of the fit the surrogate plays now (`fitted.values`): what a
+    new fit must beat before it replaces it."""
+    groups = fitted.values()
+    return unit_values(groups), formations_of(groups)
+
+
+# Where a fit's search may begin (`start_groups`): these, or the path of a fit file.
+START_SOURCES = ("designed", "shipped")
+
+
+def start_groups(source):
+    """{group: {field: value}} a fit begins from: the designed values ({}), the shipped fit's,
+    or the candidate of a fit file `otlpp fit --out` wrote, accepted or not (a rejected search
+    goes on from where it ended). ValueError naming a start that is none of these."""
+    if source == "designed":
+        return {}
+    if source == "shipped":
+        return fitted.values()
+    path = Path(source)
+    if not path.is_file():
+        raise ValueError(
+            f"unknown start {source!r}; valid: {', '.join(START_SOURCES)} or the path of a "
+            "fit file (`otlpp fit --out`)"
+        )
+    try:
+        candidate = json.loads(path.read_text())["candidate"]
+    except (json.JSONDecodeError, KeyError, TypeError) as error:
+        raise ValueError(f"{path} is not a fit file of `otlpp fit --out` (no candidate)") from error
+    unknown = sorted(set(candidate) - set(GROUPS))
+    if unknown:
+        raise ValueError(f"{path}: unknown groups {unknown}; valid: {', '.join(GROUPS)}")
+    return candidate
 
 
 def start_values(source, settings=None):
-    """The unit values a fit begins from: the designed values, or the shipped fit's (a search
-    from the designed values of 10 generations of 8 ended far worse on the held-out cells
-    than fit14, 2026-12-18), with `settings` ({"group.field": value}, `otlpp fit --set`) in
-    place: a start the scan and the search move from, not a value the fit keeps unless its
-    check accepts it. ValueError naming an unknown start or field, or a value off its box."""
-    if source not in START_SOURCES:
-        raise ValueError(f"unknown start {source!r}; valid: {', '.join(START_SOURCES)}")
-    values = designed_values() if source == "designed" else shipped()[0]
+    """The unit values a fit begins from (`start_groups`: the designed values, the shipped
+    fit's, or a fit file's candidate; a search from the designed values of 10 generations of
+    8 ended far worse on the held-out cells than fit14, 2026-12-18), with `settings`
+    ({"group.field": value}, `otlpp fit --set`) in place: a start the scan and the search move
+    from, not a value the fit keeps unless its check accepts it. ValueError naming an unknown
+    start or field, or a value off its box."""
+    values = unit_values(start_groups(source))
     for name, value in (settings or {}).items():
         if name not in field_names():
             raise ValueError(f"unknown field {name}; valid: {', '.join(field_names())}")
@@ -188,9 +217,9 @@ def physical(unit_values):
 def start_formations(start, reference, unit_values, episodes, iterations, key):
     """(formations, history) a fit plays: `fit_formations`' fixed point of `iterations`
     rounds at `unit_values`, or with none the formations of `start` unmeasured (the shipped
-    fit's, or the designed ones: {}), so a scan can move other fields alone."""
+    fit's, a fit file's, or the designed ones: {}), so a scan can move other fields alone."""
     if iterations == 0:
-        return (shipped()[1] if start == "shipped" else {}), []
+        return formations_of(start_groups(start)), []
     return fit_formations(reference, unit_values, episodes, iterations, key)
 
 

@@ -169,7 +169,7 @@ def test_committed_fit_is_what_the_surrogate_plays():
         (["--scan", "helios.shot_range"], "--scan: unknown field helios.shot_range; valid: "),
         (["--scan", "helios.shot_safety", "--scan-points", "1"], "--scan-points must be >= 2"),
         (["--check-seeds", "0"], "--check-seeds must be positive, got 0"),
-        (["--start", "fit14"], "--start must be one of designed, shipped, got 'fit14'"),
+        (["--start", "fit14"], "--start: unknown start 'fit14'; valid: designed, shipped or"),
         (["--set", "helios.self_pass_distance"], "--set takes GROUP.FIELD=VALUE with a number"),
         (["--set", "helios.self_pass_distance=far"], "got 'helios.self_pass_distance=far'"),
         (["--set", "helios.hold_power=40"], "--set: unknown field helios.hold_power; valid: "),
@@ -555,3 +555,25 @@ def test_the_search_may_start_from_the_shipped_fit(tmp_path, monkeypatch):
     assert not np.array_equal(fit.start_values("shipped"), fit.designed_values())
     with pytest.raises(ValueError, match="unknown start 'fit14'; valid: designed, shipped"):
         fit.start_values("fit14")
+
+
+def test_the_search_may_start_from_a_fit_file(tmp_path):
+    """`otlpp fit --start PATH`: a fit file's candidate, accepted or not, is where the next
+    search begins (its values and, unmeasured, its formations); a file with no candidate is
+    refused by name."""
+    candidate = fit.physical(fit.designed_values())
+    candidate["agent2d"]["self_pass_distance"] = 15.0
+    candidate["helios"]["support_depth"] = 1.5
+    path = tmp_path / "rejected.json"
+    path.write_text(json.dumps({"accepted": False, "candidate": candidate}))
+    values = fit.start_values(str(path))
+    index = fit.field_names().index("agent2d.self_pass_distance")
+    assert values[index] == pytest.approx(0.6)  # 15 in its box [0, 25]
+    np.testing.assert_allclose(values, fit.unit_values(candidate))
+    formations, history = fit.start_formations(str(path), None, values, 64, 0, None)
+    assert formations["helios"]["support_depth"] == 1.5 and history == []
+    assert "self_pass_distance" not in formations["agent2d"]
+    not_a_fit = tmp_path / "reference.json"
+    not_a_fit.write_text(json.dumps({"meta": {}, "cells": {}}))
+    with pytest.raises(ValueError, match="reference.json is not a fit file"):
+        fit.start_values(str(not_a_fit))
