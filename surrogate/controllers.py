@@ -95,9 +95,7 @@ def dribble_runs_end(pos, vel, body, ball_pos, ball_vel):
         jnp.abs(ball_next[1]) > task.PITCH_HALF_WIDTH - DRIBBLE_PITCH_MARGIN
     )
     opponent = jnp.any(kickable[2:])
-    dashed = (
-        pos[:2] + vel[:2] + physics.DASH_POWER_RATE * physics.MAX_POWER * physics.unit(body[:2])
-    )
+    dashed = pos[:2] + vel[:2] + physics.full_dash_accel(body[:2])
     collides = physics.norm(ball_next - dashed) < task.PLAYER_SIZE + task.BALL_SIZE
     return out | opponent | jnp.stack([kickable[1], kickable[0]]) | collides
 
@@ -1050,7 +1048,7 @@ def short_dribble_courses(pos, vel, body, ball_pos, ball_vel):
     # The dash goes where the turns leave the body, short of the direction by what is left.
     dash_angle = body + relative + jnp.where(relative < jnp.pi, -remaining, remaining)
     forward_only = (pos[0] < 16.0) & (_angle_off(body + relative, 0.0) > jnp.deg2rad(100.0))
-    accel = physics.DASH_POWER_RATE * physics.MAX_POWER * physics.unit(dash_angle)
+    accel = physics.full_dash_accel(dash_angle)
     position, velocity, cache = pos + vel, vel * physics.PLAYER_DECAY, []
     for step in range(1, SHORT_DRIBBLE_MAX_TURNS + SHORT_DRIBBLE_DASHES.max() + 1):
         velocity = velocity + jnp.where((step > turns)[:, None], accel, 0.0)
@@ -1187,7 +1185,7 @@ def self_pass_courses(dribbler, ball_pos, ball_vel, opponents):
         (ball_pos[0] < SELF_PASS_FORWARD_X)
         & (_angle_off(dash_angle, 0.0) > SELF_PASS_FORWARD_ANGLE)
     )
-    accel = physics.DASH_POWER_RATE * physics.MAX_POWER * physics.unit(dash_angle)
+    accel = physics.full_dash_accel(dash_angle)
     outward = jnp.sign(physics.unit(dash_angle)[:, 1])
     position, velocity, cache, inside = pos + vel, vel * physics.PLAYER_DECAY, [], []
     for step in range(1, 2 + SELF_PASS_LONGEST):
@@ -1218,7 +1216,7 @@ def self_pass_courses(dribbler, ball_pos, ball_vel, opponents):
     # canKick: one kick, no collision with the holder, no opponent's reach next cycle.
     ball_next = ball_pos + first_vel
     opp_next = opp_pos + opp_vel
-    opp_dashed = opp_next + physics.DASH_POWER_RATE * physics.MAX_POWER * physics.unit(opp_body)
+    opp_dashed = opp_next + physics.full_dash_accel(opp_body)
     control_next = control_areas_at(ball_next)
     effectiveness = physics.kick_effectiveness(pos, body, ball_pos)[0]
     kickable = (

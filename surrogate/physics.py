@@ -125,14 +125,24 @@ def _accel_keeping_direction(wanted_vel, ball_vel, max_accel):
     return jnp.where(on_line[..., None], limit(accel, max_accel), fallback)
 
 
+def full_dash_accel(angle):
+    """The acceleration of one dash at MAX_POWER along `angle` (effort 1)."""
+    return DASH_POWER_RATE * MAX_POWER * unit(angle)
+
+
+def kicking(kicks, player_pos, ball_pos):
+    """Which of the players asking to kick (`kicks`) have the ball within kickable distance:
+    the kicks rcssserver carries out."""
+    return kicks & (norm(ball_pos - player_pos) <= task.KICKABLE_AREA)
+
+
 def apply_kicks(key, command, player_pos, player_body, ball_pos, ball_vel, push=None):
     """Ball velocity after this cycle's kicks and `push` (the defenders' tackles). As in
     rcssserver (`Stadium::kickTaken` and `tackleTaken` push each acceleration, noise included,
     onto the ball; `MPObject::_inc` limits the sum), the kicks of every kickable kicker add
     up: each aims as if it kicked alone, so two players kicking the same ball send it
     somewhere neither wanted."""
-    distance = norm(ball_pos - player_pos)
-    kicking = command.kicks & (distance <= task.KICKABLE_AREA)
+    kicks = kicking(command.kicks, player_pos, ball_pos)
     effectiveness, dir_diff, dist_diff = kick_effectiveness(player_pos, player_body, ball_pos)
     max_accel = max_kick_accel(effectiveness)
     accel = _accel_keeping_direction(command.kick, ball_vel, max_accel)
@@ -141,14 +151,13 @@ def apply_kicks(key, command, player_pos, player_body, ball_pos, ball_vel, push=
     speed_rate = 0.5 + 0.5 * norm(ball_vel) / (BALL_SPEED_MAX * BALL_DECAY)
     noise_radius = KICK_RAND * power / MAX_POWER * (position_rate + speed_rate)
     angle_key, radius_key = jax.random.split(key)
-    noise_angle = jax.random.uniform(angle_key, kicking.shape, minval=-jnp.pi, maxval=jnp.pi)
+    noise_angle = jax.random.uniform(angle_key, kicks.shape, minval=-jnp.pi, maxval=jnp.pi)
     noise = (
-        unit(noise_angle)
-        * (noise_radius * jax.random.uniform(radius_key, kicking.shape))[..., None]
+        unit(noise_angle) * (noise_radius * jax.random.uniform(radius_key, kicks.shape))[..., None]
     )
     push = jnp.zeros(2) if push is None else push
-    pushed = jnp.any(kicking) | jnp.any(push != 0.0)
-    total = jnp.sum(jnp.where(kicking[:, None], accel + noise, 0.0), axis=0) + push
+    pushed = jnp.any(kicks) | jnp.any(push != 0.0)
+    total = jnp.sum(jnp.where(kicks[:, None], accel + noise, 0.0), axis=0) + push
     return jnp.where(
         pushed, limit(ball_vel + limit(total, BALL_ACCEL_MAX), BALL_SPEED_MAX), ball_vel
     )

@@ -97,7 +97,7 @@ def in_play_area(ball):
 def catch_undone(key, pos, ball_pos, kicks):
     """Whether an attacker's kick this cycle (`kicks`, per player, with the ball within its
     kickable distance at `pos`) came after the goalie's catch: KICK_AFTER_CATCH of them do."""
-    kicked = jnp.any(kicks[:2] & (physics.norm(ball_pos - pos[:2]) <= task.KICKABLE_AREA))
+    kicked = jnp.any(physics.kicking(kicks[:2], pos[:2], ball_pos))
     return kicked & (jax.random.uniform(key) < KICK_AFTER_CATCH)
 
 
