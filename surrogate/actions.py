@@ -63,11 +63,27 @@ def shoot_target(action, state, courses):
     return jnp.where(any_safe, best, memory), memory
 
 
-def _kick_command(action, state, intercept_cycles, shot_course, running, params):
+def in_stopped_play(action, heard_catch, safe_shot, running):
+    """(the action the agent carries out, whether its shot is one full kick) in a cycle it
+    heard the goalie's catch first (`rules.CATCH_HEARD`), its world model in
+    goalie_catch_ball mode. DRIBBLE's action chain cancels its dribble and its hold there
+    (Bhv_ChainAction), so doPreprocess's Bhv_StrictCheckShoot kick stands: with a safe course
+    a shot, which out of play on ShootGenerator keeps within one kick's speed (a single kick
+    at full power); else its dribble run's dash (`running`, the queued intention) or nothing.
+    In real helios x dribbler 19 of the agent's 21 goals came so, 17 of them kicks at power
+    100 (200 episodes, agent2d's debug log, 2026-12-24). The other actions do not look at
+    the play mode."""
+    dribbles = heard_catch & (action == A.SHORT_DRIBBLE)
+    one_kick = dribbles & safe_shot
+    return jnp.where(one_kick, A.SHOOT, jnp.where(dribbles & ~running, A.NOOP, action)), one_kick
+
+
+def _kick_command(action, state, intercept_cycles, shot_course, running, one_kick, params):
     """(kick velocity, kicks, dribble kick, walks with the ball, walking turn, walking dash)
     of a kick action (SHOOT to PASS, the ball in reach; `task.resolve_action` replaced the
     others): the searches behind HFO's SHOOT, DRIBBLE, DRIBBLE_TO and PASS. `running`: the
-    agent runs after its dribble kick instead of kicking."""
+    agent runs after its dribble kick instead of kicking; `one_kick`: its shot is one full
+    kick (`in_stopped_play`)."""
     pos, ball = state.pos, state.ball_pos
     me, mate = pos[AGENT], pos[TEAMMATE]
     opponents = pos[jnp.array(OPPONENTS)]
@@ -147,9 +163,10 @@ def _kick_command(action, state, intercept_cycles, shot_course, running, params)
     )
     is_kick = (action <= A.PASS) & ~running & ~walks
     kind = jnp.minimum(action, A.PASS)
+    # A smart kick asked for none of its speed kicks once, straight away.
     speed_fraction = jnp.select(
-        [kind == A.SHOOT, kind == A.PASS],
-        [controllers.SHOT_SPEED_FRACTION, controllers.PASS_SPEED_FRACTION],
+        [one_kick, kind == A.SHOOT, kind == A.PASS],
+        [0.0, controllers.SHOT_SPEED_FRACTION, controllers.PASS_SPEED_FRACTION],
         0.0,
     )
     kick = controllers.smart_kick(
@@ -159,12 +176,14 @@ def _kick_command(action, state, intercept_cycles, shot_course, running, params)
     return kick, is_kick, dribbles, walks, dribble_turn, dribble_dash
 
 
-def agent_command(action, state, intercept_points, intercept_cycles, shot_course, params):
+def agent_command(
+    action, state, intercept_points, intercept_cycles, shot_course, params, one_kick=False
+):
     """(turn, dash, kick velocity, kicks, dribble kick, dash direction) of the agent for a
     resolved `action` (traced int); `intercept_points` and `intercept_cycles` every player's
     (`controllers.intercepts`), `shot_course` the course SHOOT kicks for (`shoot_target`), `params`
-    ActionParams. The kick actions' searches run only for the envs of a batch that chose
-    one (`gating.where_needed`)."""
+    ActionParams, `one_kick` whether a shot is one full kick (`in_stopped_play`). The kick
+    actions' searches run only for the envs of a batch that chose one (`gating.where_needed`)."""
     pos = state.pos
     me, mate = pos[AGENT], pos[TEAMMATE]
     opponents = pos[jnp.array(OPPONENTS)]
@@ -179,6 +198,7 @@ def agent_command(action, state, intercept_points, intercept_cycles, shot_course
         intercept_cycles,
         shot_course,
         running,
+        jnp.asarray(one_kick),
         params,
     )
 

@@ -126,14 +126,27 @@ def _simulate_cycle(key, state, agent_action, params):
         defense.REACH_RADII,
     )
     shot = controllers.best_course(*courses)
+    # The goalie's catch is carried out as it arrives; an agent that hears it first takes
+    # play for stopped (`actions.in_stopped_play`).
+    catches = rules.goalie_catches(state.pos[GOALIE], state.ball_pos) & (state.frozen[0] == 0)
+    heard = catches & (jax.random.uniform(catch_key) < rules.CATCH_HEARD)
+    agent_action, one_kick = actions.in_stopped_play(
+        agent_action, heard, shot[2] > 0.0, state.dribbling[0] > 0
+    )
     shot_course, shot_memory = actions.shoot_target(agent_action, state, courses)
-    agent = actions.agent_command(agent_action, state, points, cycles, shot_course, params.agent)
+    agent = actions.agent_command(
+        agent_action, state, points, cycles, shot_course, params.agent, one_kick
+    )
     mate = teammate.teammate_command(state, params.style, points, cycles, shot)
     goalie = defense.goalie_command(state, params.defense, points, cycles)
     defender = defense.defender_command(state, params.defense, points, cycles)
     tackling, tackled, foul, push = defense.tackles(tackle_key, state, cycles)
-    # A tackler (and a frozen player) neither turns nor dashes this cycle.
-    still = jnp.zeros(NUM_PLAYERS, bool).at[defenders].set((state.frozen > 0) | tackling)
+    # A tackler, a catching goalie (and a frozen player) neither turns nor dashes this cycle.
+    still = (
+        jnp.zeros(NUM_PLAYERS, bool)
+        .at[defenders]
+        .set((state.frozen > 0) | tackling | jnp.stack([catches, False]))
+    )
     zero_kick = jnp.zeros(2)
     command = physics.Command(
         turn=jnp.where(still, 0.0, jnp.stack([agent[0], mate[0], goalie[0], defender[0]])),
@@ -156,11 +169,14 @@ def _simulate_cycle(key, state, agent_action, params):
     frozen = jnp.where(
         tackling & ~(foul & tackled), defense.TACKLE_CYCLES, jnp.maximum(state.frozen - 1, 0)
     )
+    catch_pos, catch_body = rules.catch_position(state.pos[GOALIE], state.ball_pos)
+    pos = state.pos.at[GOALIE].set(jnp.where(catches, catch_pos, state.pos[GOALIE]))
+    vel = state.vel.at[GOALIE].set(jnp.where(catches, 0.0, state.vel[GOALIE]))
+    body = state.body.at[GOALIE].set(jnp.where(catches, catch_body, state.body[GOALIE]))
     pos, vel, body, stamina, ball_pos, ball_vel = physics.move(
-        move_key, command, state.pos, state.vel, state.body, state.stamina, state.ball_pos, ball_vel
+        move_key, command, pos, vel, body, state.stamina, state.ball_pos, ball_vel
     )
     cycle = state.cycle + 1
-    catch_undone = rules.catch_undone(catch_key, state.pos, state.ball_pos, command.kicks)
     status, take_time, untouched = rules.referee(
         state.ball_pos,
         ball_pos,
@@ -170,7 +186,6 @@ def _simulate_cycle(key, state, agent_action, params):
         cycle,
         params.max_untouched,
         params.max_cycles,
-        catch_undone,
     )
     state = state.replace(
         pos=pos,

@@ -8,6 +8,8 @@ crosses the goal line inside the mouth this cycle), OUT_OF_BOUNDS (the ball outs
 attacking half last cycle), CAPTURED_BY_DEFENSE (a defender within kickable distance of the ball
 for 2 cycles while no attacker is, or the goalie at once), OUT_OF_TIME (no player within
 kickable distance for more than `max_untouched` cycles, or the trial longer than `max_cycles`).
+The goalie's catch (`goalie_catches`) brings it to the ball, where HFORef then finds it within
+kickable distance, unless a kick of that cycle takes the ball away.
 """
 
 import jax
@@ -25,14 +27,12 @@ START_OFFSETS = jnp.array(
 )
 OFFSET_SCALE = 0.1 * 2 * task.PITCH_HALF_LENGTH
 TURNOVER_CYCLES = 2
-GOALIE_CATCH_AREA = 1.25  # agent2d catches inside catchable_area - 0.05; the catch then ends it
-# rcssserver handles commands as they arrive and lets a player kick in goalie_catch_ball
-# mode: an attacker's kick handled after the catch in the same cycle takes the ball back out
-# of the goalie's hands, and HFORef (which judges only in play on, by who is within kickable
-# distance) sees no capture. Real game logs (base and helios x noop, scripted and dribbler,
-# 300 episodes a cell, 2026-12-24): of 77 catches beyond kickable distance in a cycle an
-# attacker kicked, 51 ended no trial; of 81 with no attacker's kick that cycle, 70 did.
-KICK_AFTER_CATCH = 51 / 77
+GOALIE_CATCH_AREA = 1.25  # agent2d catches inside catchable_area - 0.05
+# rcssserver carries out a catch as the command arrives, and the players hear the referee's
+# goalie_catch_ball before they decide if it arrives first: in the real dribbler cells (base
+# and helios, 300 episodes each, 2026-12-24), the agent's command came after the goalie's
+# catch in 188 of 259 catch cycles.
+CATCH_HEARD = 188 / 259
 GOAL_POST_RADIUS = 0.06
 PENALTY_AREA_LENGTH = 16.5
 PENALTY_AREA_HALF_WIDTH = 20.16
@@ -94,20 +94,27 @@ def in_play_area(ball):
     )
 
 
-def catch_undone(key, pos, ball_pos, kicks):
-    """Whether an attacker's kick this cycle (`kicks`, per player, with the ball within its
-    kickable distance at `pos`) came after the goalie's catch: KICK_AFTER_CATCH of them do."""
-    kicked = jnp.any(physics.kicking(kicks[:2], pos[:2], ball_pos))
-    return kicked & (jax.random.uniform(key) < KICK_AFTER_CATCH)
+def goalie_catches(goalie, ball_pos):
+    """Whether the goalie catches this cycle: agent2d's goalie catches a ball within
+    GOALIE_CATCH_AREA in its penalty area (in real HFO, 127 of 146 cycles in play with the
+    ball 1.085-1.25 m from it in the box had a catch, none beyond 1.25 m; 2026-12-24)."""
+    return (physics.norm(ball_pos - goalie) <= GOALIE_CATCH_AREA) & in_penalty_area(ball_pos)
 
 
-def referee(
-    old_ball, new_ball, pos, take_time, untouched, cycle, max_untouched, max_cycles, catch_undone
-):
+def catch_position(goalie, ball_pos):
+    """(position, body) of a goalie that caught the ball: rcssserver's Player::goalieCatch
+    moves it to the ball, the two touching, facing it, and stops it. In HFO mode the server
+    stays in play on and the ball keeps its velocity: a kick of the same cycle, or a fast
+    ball, leaves the goalie beyond kickable distance and the trial goes on."""
+    offset = ball_pos - goalie
+    distance = jnp.maximum(physics.norm(offset), 1e-6)
+    reach = task.PLAYER_SIZE + task.BALL_SIZE
+    return goalie + offset * (1.0 - reach / distance), physics.heading(offset)
+
+
+def referee(old_ball, new_ball, pos, take_time, untouched, cycle, max_untouched, max_cycles):
     """This cycle's status and the referee's counters (take_time, untouched): `old_ball` is
-    where the ball was last cycle, `take_time` and `untouched` the counters after it;
-    `catch_undone`: an attacker's kick this cycle came after the goalie's catch
-    (KICK_AFTER_CATCH)."""
+    where the ball was last cycle, `take_time` and `untouched` the counters after it."""
     goal = crossed_goal_line(old_ball, new_ball)
     # HFORef::analyse judges the ball out where it was last cycle: a ball just over the goal
     # line between the posts (within the ball's size of it) scores the next cycle instead.
@@ -123,12 +130,8 @@ def referee(
     defense_near = near[GOALIE] | near[DEFENDER]
     take_time = jnp.where(attack_near, 0, jnp.where(defense_near, take_time + 1, take_time))
     untouched = jnp.where(jnp.any(near), 0, untouched + 1)
-    # HFORef ends the trial as soon as the goalie is within kickable distance; inside its box
-    # it also catches a little farther out, unless an attacker's kick takes the ball back.
-    goalie_catches = near[GOALIE] | (
-        (distances[GOALIE] <= GOALIE_CATCH_AREA) & in_penalty_area(new_ball) & ~catch_undone
-    )
-    captured = (take_time >= TURNOVER_CYCLES) | goalie_catches
+    # HFORef ends the trial as soon as the goalie is within kickable distance.
+    captured = (take_time >= TURNOVER_CYCLES) | near[GOALIE]
     timed_out = (untouched > max_untouched) | (cycle >= max_cycles)
     status = jnp.select(
         [goal, out, captured, timed_out],

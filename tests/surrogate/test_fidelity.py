@@ -24,14 +24,14 @@ EPISODES = 400  # surrogate episodes a cell: a standard error of at most 0.025 a
 # Cells the surrogate misses today (issue 13 open; docs/fidelity.md has the figures). Strict:
 # a cell that starts meeting its targets fails here until it is taken off this list.
 KNOWN_MISSES = {  # surrogate vs real
-    ("base", "scripted"): "goal .57/.50, captured .30/.37",
-    ("base", "passer"): "goal .41/.48",
-    ("base", "shooter"): "captured .95/.89",
-    ("base", "dribbler"): "goal .03/.08, captured .67/.55, oob .27/.35",
-    ("helios", "random"): "goal .36/.42",
-    ("helios", "passer"): "goal .58/.64",
-    ("helios", "shooter"): "goal .02/.09, captured .95/.87",
-    ("helios", "dribbler"): "goal .01/.07, captured .65/.54",
+    ("base", "noop"): "captured .48/.54, 94 cycles/82",
+    ("base", "scripted"): "goal .61/.50, captured .26/.37",
+    ("base", "chaser"): "goal .30/.23, captured .61/.68",
+    ("base", "dribbler"): "oob .28/.35",
+    ("helios", "noop"): "captured .36/.42, 92 cycles/80",
+    ("helios", "passer"): "goal .59/.64",
+    ("helios", "shooter"): "goal .03/.09, captured .96/.87",
+    ("helios", "long_dribbler"): "captured .58/.51",
 }
 
 

@@ -423,3 +423,67 @@ def test_the_goalie_waits_short_of_its_post_for_a_ball_held_at_the_byline(sim):
     gap = float(physics.norm(state.pos[GOALIE] - post))
     assert 0.3 < gap < 1.0, state.pos[GOALIE]
     assert abs(float(state.pos[GOALIE, 1])) < task.GOAL_HALF_WIDTH
+
+
+def test_the_goalie_catches_a_ball_in_its_area_inside_its_box_and_comes_to_it():
+    """`rules.goalie_catches` against a plain loop (within GOALIE_CATCH_AREA, the ball in the
+    penalty box); `rules.catch_position`: rcssserver's goalieCatch leaves the goalie touching
+    the ball on the line it caught along, facing it."""
+    rng = np.random.default_rng(0)
+    goalies = rng.uniform([30.0, -25.0], [52.5, 25.0], (500, 2)).astype(np.float32)
+    balls = (goalies + rng.uniform(-1.6, 1.6, (500, 2))).astype(np.float32)
+    got = np.asarray(jax.vmap(rules.goalie_catches)(goalies, balls))
+    for goalie, ball, catches in zip(goalies, balls, got, strict=True):
+        in_box = ball[0] >= 52.5 - 16.5 and abs(ball[1]) <= 20.16
+        assert catches == (in_box and math.dist(goalie, ball) <= 1.25), (goalie, ball)
+    assert 50 < got.sum() < 450
+    pos, body = jax.vmap(rules.catch_position)(goalies, balls)
+    pos, body = np.asarray(pos), np.asarray(body)
+    reach = task.PLAYER_SIZE + task.BALL_SIZE
+    np.testing.assert_allclose(np.linalg.norm(balls - pos, axis=1), reach, atol=1e-4)
+    offset, moved = balls - goalies, pos - goalies
+    np.testing.assert_allclose(
+        offset[:, 0] * moved[:, 1] - offset[:, 1] * moved[:, 0], 0.0, atol=1e-3
+    )
+    np.testing.assert_allclose(
+        np.cos(body), offset[:, 0] / np.linalg.norm(offset, axis=1), atol=1e-4
+    )
+
+
+def _goalie_beside(sim, ball, angle, distance=1.15, agent=None, ball_vel=(0.0, 0.0)):
+    goalie = (ball[0] + distance * math.cos(angle), ball[1] + distance * math.sin(angle))
+    agent = agent or (5.0, -30.0)
+    return sim.make_state(ball, ball_vel, pos=(agent, (5.0, 30.0), goalie, (20.0, 30.0)))
+
+
+def test_a_catch_ends_the_trial_unless_the_ball_leaves_the_goalie(sim):
+    """The goalie within its catch area of a ball in its box catches: it comes to the ball and
+    HFORef finds it within kickable distance. A ball outside the box, or one moving away fast
+    (HFO leaves it its velocity), goes on."""
+    S = task.Status
+    cases = [
+        (_goalie_beside(sim, (48.0, 2.0), 1.0), S.CAPTURED_BY_DEFENSE),
+        (_goalie_beside(sim, (48.0, 2.0), -2.5, distance=1.24), S.CAPTURED_BY_DEFENSE),
+        (_goalie_beside(sim, (34.0, 2.0), 1.0), S.IN_GAME),
+        (_goalie_beside(sim, (48.0, 2.0), 0.0, ball_vel=(-1.6, 0.0)), S.IN_GAME),
+    ]
+    states, want = zip(*cases, strict=True)
+    for seed in range(3):
+        out = sim.run_step(list(states), [int(task.Action.NOOP)] * len(states), seed=seed)
+        np.testing.assert_array_equal(out[5]["status"], want)
+
+
+def test_an_agent_that_hears_the_catch_first_shoots_out_of_its_dribble(sim):
+    """In the cycle the goalie catches, the agent heard it first in CATCH_HEARD of cycles:
+    its DRIBBLE is then doPreprocess's one full kick at goal, which takes the ball from the
+    goalie (the trial goes on); otherwise its action chain holds the ball and the catch
+    ends the trial (`actions.in_stopped_play`)."""
+    state = _goalie_beside(sim, (48.0, 2.0), 1.0, agent=(47.4, 2.0))
+    out = sim.run_step([state] * sim.BATCH, [int(task.Action.SHORT_DRIBBLE)] * sim.BATCH, seed=1)
+    speed = np.linalg.norm(out[1].ball_vel, axis=1) / physics.BALL_DECAY
+    shot = speed > 1.5
+    share = rules.CATCH_HEARD
+    assert abs(shot.mean() - share) < 4 * math.sqrt(share * (1 - share) / sim.BATCH), shot.mean()
+    assert np.all(out[1].ball_vel[shot, 0] > 0.0)  # towards the goal
+    np.testing.assert_array_equal(out[5]["status"][shot], task.Status.IN_GAME)
+    np.testing.assert_array_equal(out[5]["status"][~shot], task.Status.CAPTURED_BY_DEFENSE)

@@ -113,22 +113,16 @@ class GeometryTest(chex.TestCase):
             ((30.0, 0.0), (30.0, 0.0), far, 0, 0, 1000, S.OUT_OF_TIME, 0),
             # A goal wins over the ball being out of the area and over a near goalie.
             ((52.0, 0.0), (53.0, 0.0), near_goalie, 0, 100, 10, S.GOAL, 0),
-            ((50.0, 0.0), (50.0, 0.0), catching_goalie, 0, 0, 10, S.CAPTURED_BY_DEFENSE, 0),
-        ]
-        # An attacker's kick after the catch (`catch_undone`) takes the ball back from a goalie
-        # beyond kickable distance; one within it still ends the trial.
-        undone = [
+            # The referee judges only kickable distance: a goalie beyond it has to catch
+            # (`rules.goalie_catches`, the env's) to end the trial.
             ((50.0, 0.0), (50.0, 0.0), catching_goalie, 0, 0, 10, S.IN_GAME, 0),
-            ((50.0, 0.0), (50.0, 0.0), near_goalie, 0, 0, 10, S.CAPTURED_BY_DEFENSE, 1),
         ]
-        catch_undone = np.array([False] * len(cases) + [True] * len(undone))
-        cases = cases + undone
         old, new, pos, take, untouched, cycle, want_status, want_take = (
             np.asarray(c) for c in zip(*cases, strict=True)
         )
 
-        def referee(old, new, pos, take, untouched, cycle, catch_undone):
-            return rules.referee(old, new, pos, take, untouched, cycle, 100, 1000, catch_undone)
+        def referee(old, new, pos, take, untouched, cycle):
+            return rules.referee(old, new, pos, take, untouched, cycle, 100, 1000)
 
         status, take_time, new_untouched = self.variant(jax.vmap(referee))(
             old.astype(np.float32),
@@ -137,7 +131,6 @@ class GeometryTest(chex.TestCase):
             take.astype(np.int32),
             untouched.astype(np.int32),
             cycle.astype(np.int32),
-            catch_undone,
         )
         np.testing.assert_array_equal(np.asarray(status), want_status)
         np.testing.assert_array_equal(np.asarray(take_time), want_take)
@@ -362,21 +355,3 @@ def test_scripted_policies_reach_every_terminal_status(sim):
             seen[s] = seen.get(s, 0) + int((status == s).sum())
     assert all(seen[s] > 0 for s in task.TERMINAL_STATUSES), seen
     assert env_module.MAX_UNTOUCHED == 100 and env_module.MAX_CYCLES == 1000
-
-
-def test_an_attackers_kick_undoes_the_goalies_catch_as_often_as_in_real_hfo():
-    """`rules.catch_undone`: 51 of 77 real catches beyond kickable distance failed when an
-    attacker kicked in the same cycle; a kick needs the ball within the kicker's reach."""
-    keys = jax.random.split(jax.random.key(0), 4000)
-    pos = jnp.asarray([(49.4, 0.0), (5.0, 30.0), (50.0, 1.2), (20.0, 30.0)], jnp.float32)
-    ball = jnp.asarray([50.0, 0.0], jnp.float32)
-    undone = jax.jit(jax.vmap(rules.catch_undone, in_axes=(0, None, None, None)))
-
-    def rate(kicks, at=pos):
-        return float(np.mean(np.asarray(undone(keys, at, ball, jnp.asarray(kicks)))))
-
-    share = 51 / 77
-    assert abs(rate([True, False, False, False]) - share) < 4 * np.sqrt(share * (1 - share) / 4000)
-    assert rate([False, False, False, False]) == 0.0
-    assert rate([False, False, True, True]) == 0.0  # the defenders' own kicks do not count
-    assert rate([True, True, False, False], pos.at[0].set((45.0, 0.0))) == 0.0  # out of reach
