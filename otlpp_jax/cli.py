@@ -4,6 +4,7 @@ any compilation starts."""
 import argparse
 import shlex
 import sys
+from pathlib import Path
 
 
 def _fidelity(args):
@@ -48,6 +49,11 @@ def _fit(args):
 
     args.reference = args.reference or fidelity.REFERENCE_PATH
     args.out = args.out or fitted.FIT_PATH
+    if Path(args.out).is_dir():
+        raise SystemExit(
+            f"--out {args.out} is a directory; give the fit file's path, e.g. "
+            f"{Path(args.out) / 'fit.json'}"
+        )
     for name in ("generations", "formation_iterations"):
         if getattr(args, name) < 0:
             raise SystemExit(f"--{name.replace('_', '-')} must be >= 0, got {getattr(args, name)}")
@@ -109,6 +115,8 @@ def _fit(args):
         fidelity.load_reference(args.reference)
     except ValueError as error:
         raise SystemExit(f"otlpp fit: {error}") from error
+    # The file is written after the whole search: its folder must be there before it.
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     fit.run(
         args.reference,
         args.out,

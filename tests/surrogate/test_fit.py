@@ -577,3 +577,21 @@ def test_the_search_may_start_from_a_fit_file(tmp_path):
     not_a_fit.write_text(json.dumps({"meta": {}, "cells": {}}))
     with pytest.raises(ValueError, match="reference.json is not a fit file"):
         fit.start_values(str(not_a_fit))
+
+
+def test_the_fit_files_folder_is_made_before_the_search_and_a_folder_is_refused(
+    tmp_path, monkeypatch
+):
+    """The fit file is written after the whole search: `otlpp fit --out` makes its folder
+    first (a search of an hour once ended in FileNotFoundError), and an --out that is a
+    folder is refused by name before any play."""
+    from otlpp_jax import cli
+
+    seen = []
+    monkeypatch.setattr(fit, "run", lambda *args: seen.append(args))
+    out = tmp_path / "new" / "fits" / "fit.json"
+    cli.main(["fit", "--out", str(out)])
+    assert out.parent.is_dir() and seen[0][1] == str(out)
+    with pytest.raises(SystemExit, match=f"--out {tmp_path} is a directory"):
+        cli.main(["fit", "--out", str(tmp_path)])
+    assert len(seen) == 1
