@@ -163,7 +163,7 @@ def _kick_command(action, state, intercept_cycles, shot_course, running, one_kic
     )
     is_kick = (action <= A.PASS) & ~running & ~walks
     kind = jnp.minimum(action, A.PASS)
-    # A smart kick asked for none of its speed kicks once, straight away.
+    # A smart kick that must reach none of its speed (fraction 0) kicks once, straight away.
     speed_fraction = jnp.select(
         [one_kick, kind == A.SHOOT, kind == A.PASS],
         [0.0, controllers.SHOT_SPEED_FRACTION, controllers.PASS_SPEED_FRACTION],
