@@ -285,3 +285,24 @@ def test_action_outside_range_eagerly(action):
     with pytest.raises(ValueError) as error:
         env.step(jax.random.key(1), state, action, params)
     assert repr(action) in str(error.value)
+
+
+def _equations(jaxpr):
+    """Every equation of `jaxpr`, those of its sub-programs (loops, conds, jits) included."""
+    return sum(
+        1 + sum(_equations(sub) for sub in jax.extend.core.jaxprs_in_params(eqn.params))
+        for eqn in jaxpr.eqns
+    )
+
+
+def test_the_step_holds_one_copy_of_the_cycle():
+    """A step is its decision's cycle and NOOP's held cycles in one loop body, so XLA compiles
+    the cycle once (a second copy made every program that plays the surrogate compile 1.45x
+    longer): the step's program is one cycle and a little bookkeeping."""
+    env, params = surrogate.make("agent2d")
+    key = jax.random.key(0)
+    _, state = env.reset(key, params)
+    action = jnp.int32(A.NOOP)
+    step = _equations(jax.make_jaxpr(env._step)(key, state, action, params).jaxpr)
+    cycle = _equations(jax.make_jaxpr(env_module._simulate_cycle)(key, state, action, params).jaxpr)
+    assert cycle < step < 1.25 * cycle, (step, cycle)
