@@ -275,21 +275,19 @@ class HalfField2v2:
         # The decision's cycle, then (for NOOP) the cycles it is held for, where the agent
         # idles and its kick searches are skipped (`gating.where_needed` in
         # `actions.agent_command`). One loop body for both: the cycle is compiled once.
-        cycle_key, sub = jax.random.split(step_key)
-
         def holding(carry):
-            i, _, _, _, status = carry
+            i, _, _, status = carry
             return (i < num_cycles) & (status == task.Status.IN_GAME)
 
         def run_cycle(carry):
-            i, cycle_key, sub, world, _ = carry
+            i, cycle_key, world, _ = carry
+            cycle_key, sub = jax.random.split(cycle_key)
             agent_action = jnp.where(i == 0, resolved, task.Action.NOOP)
             world, status = _simulate_cycle(sub, world, agent_action, params)
-            cycle_key, sub = jax.random.split(cycle_key)
-            return i + 1, cycle_key, sub, world, status
+            return i + 1, cycle_key, world, status
 
-        start = (jnp.zeros((), jnp.int32), cycle_key, sub, state, jnp.int32(task.Status.IN_GAME))
-        cycles_run, _, _, state, status = jax.lax.while_loop(holding, run_cycle, start)
+        start = (jnp.zeros((), jnp.int32), step_key, state, jnp.int32(task.Status.IN_GAME))
+        cycles_run, _, state, status = jax.lax.while_loop(holding, run_cycle, start)
         obs, hfo = observe(state)
 
         done = status != task.Status.IN_GAME
