@@ -249,7 +249,9 @@ def outcomes(
     env, params, policy_name, num_episodes=400, seed=0, episodes_per_env=1, max_steps=None
 ):
     """The fidelity row (`summarize`) of a named policy over `num_episodes` episodes, played
-    `episodes_per_env` after another in each of `num_episodes / episodes_per_env` envs."""
+    `episodes_per_env` after another in each of `num_episodes / episodes_per_env` envs; the
+    policy is picked by a traced index (`policy_by_index`), so every policy shares one
+    compiled program."""
     check_policy(policy_name)
     if num_episodes % episodes_per_env:
         raise ValueError(
@@ -260,10 +262,11 @@ def outcomes(
         jax.random.key(seed),
         env,
         broadcast(params, num_envs),
-        POLICIES[policy_name],
+        policy_by_index,
         jnp.arange(num_envs),
         episodes_per_env,
         max_steps,
+        policy_params=jnp.int32(list(POLICIES).index(policy_name)),
     )
     return summarize({name: np.asarray(x).sum(axis=0) for name, x in totals.items()})
 
