@@ -63,22 +63,46 @@ NO_DEFENDER_MARGIN = 100.0  # the margin of a course no defender is watched on
 # two speeds find a safe course wherever its whole search does on real base x noop's kicks
 # near the goal (2026-12-24).
 SHOT_SPEEDS = (physics.BALL_SPEED_MAX - 0.3, physics.BALL_SPEED_MAX)
-# agent2d's strict pass check (StrictCheckPassGenerator), reduced: leading passes to 8
-# directions at 2.2 and 4.4 m from the receiver (it tries 24 x 4 at 1.1 m steps); the ball
-# speeds the receiver controls (kickable area + 1.8 or 1.5 of a dash, at most a full-speed
-# kick after 3 or 4 cycles); opponents watched for this many cycles.
+# agent2d's strict pass check (StrictCheckPassGenerator), reduced: the direct pass; leading
+# passes to 8 directions at 2.2 and 4.4 m from the receiver (it tries 24 x 4 at 1.1 m steps);
+# through passes into the space 6-30 m from the receiver within 40 degrees of the x axis (it
+# tries 15 directions x 13 distances 2 m apart; here every 10 degrees and 4 m). The ball speeds
+# the receiver controls: kickable area + 1.8 (direct) or 1.5 (leading, through) of a dash, at
+# most a full-speed kick after 3, 4 or 6 cycles. Opponents are watched for PASS_HORIZON cycles,
+# a through pass's longest receive step.
 PASS_LEAD_ANGLES = jnp.linspace(0.0, 2 * jnp.pi, 8, endpoint=False)
 PASS_LEAD_DISTANCES = jnp.array([2.2, 4.4])
+THROUGH_PASS_ANGLES = np.deg2rad(np.linspace(-40.0, 40.0, 9))
+THROUGH_PASS_DISTANCES = np.arange(6.0, 30.5, 4.0)
+DIRECT, LEADING, THROUGH = 0, 1, 2
+PASS_KINDS = np.repeat(
+    [DIRECT, LEADING, THROUGH],
+    [
+        1,
+        PASS_LEAD_ANGLES.size * PASS_LEAD_DISTANCES.size,
+        THROUGH_PASS_ANGLES.size * THROUGH_PASS_DISTANCES.size,
+    ],
+)
 DIRECT_PASS_MAX_RECEIVE = min(
     physics.BALL_SPEED_MAX * physics.BALL_DECAY**3, task.KICKABLE_AREA + 0.6 * 1.8
 )
 LEADING_PASS_MAX_RECEIVE = min(
     physics.BALL_SPEED_MAX * physics.BALL_DECAY**4, task.KICKABLE_AREA + 0.6 * 1.5
 )
+THROUGH_PASS_MAX_RECEIVE = min(
+    physics.BALL_SPEED_MAX * physics.BALL_DECAY**6, task.KICKABLE_AREA + 0.6 * 1.5
+)
 PASS_MAX_DISTANCE = 0.8 * physics.BALL_SPEED_MAX / (1.0 - physics.BALL_DECAY)
+THROUGH_PASS_BALL_DISTANCE = (5.0, 0.9 * physics.BALL_SPEED_MAX / (1.0 - physics.BALL_DECAY))
+THROUGH_PASS_MIN_SPEED = 1.4  # createThroughPass's slowest first ball speed
+THROUGH_PASS_MIN_STEP = 6
+THROUGH_PASS_RUNNING = (
+    0.2,
+    jnp.deg2rad(15.0),
+)  # a receiver this fast this near the way saves a step
 PASS_RECEIVER_TURN_ANGLE = jnp.deg2rad(30.0)
-PASS_HORIZON = 20
-PASS_EXTRA_STEPS = 3  # slower passes tried after the fastest: 2 more for a direct pass, 3 leading
+PASS_HORIZON = 36
+PASS_EXTRA_STEPS = 3  # slower passes tried after the fastest: 2 more for a direct pass, 3 others
 
 
 def dribble_runs_end(pos, vel, body, ball_pos, ball_vel):
@@ -830,17 +854,18 @@ def best_shot(ball_pos, pos, vel, body, control_areas, num_targets=9):
     return best_course(*shot_courses(ball_pos, pos, vel, body, control_areas, num_targets))
 
 
-def _pass_step(distance, min_step, extra_steps, min_receive, max_receive):
+def _pass_step(distance, min_step, extra_steps, min_first, min_receive, max_receive):
     """(ball steps, first speed, valid) of agent2d's pass over `distance` metres
     (createPassCommon): the fewest steps from `min_step` on, at most `extra_steps` more, whose
-    first speed a kick gives and whose arrival speed the receiver controls."""
+    first speed (at least `min_first`) a kick gives and whose arrival speed the receiver
+    controls."""
     extra = jnp.arange(PASS_EXTRA_STEPS + 1)
     steps = jnp.ceil(min_step)[..., None] + extra
     decay = physics.BALL_DECAY
     first = distance[..., None] * (1.0 - decay) / (1.0 - decay**steps)
     received = first * decay**steps
     # Slower passes only arrive slower: agent2d stops at the first too slow to kick or receive.
-    fast_enough = (first >= REAL_SPEED_MAX) & (received >= min_receive[..., None])
+    fast_enough = (first >= min_first[..., None]) & (received >= min_receive[..., None])
     valid = fast_enough & (first <= physics.BALL_SPEED_MAX) & (received <= max_receive[..., None])
     valid = valid & (extra <= extra_steps[..., None])
     chosen = jnp.argmax(valid, axis=-1)
@@ -848,22 +873,35 @@ def _pass_step(distance, min_step, extra_steps, min_receive, max_receive):
     return pick(steps)[..., 0], pick(first)[..., 0], jnp.any(valid, axis=-1)
 
 
-def _leading_receiver_steps(pos, vel, body, points, ball_pos):
-    """Steps the receiver needs to a leading pass's spot (predictReceiverReachStep, 'L'): its
-    turns, 5% longer dashes, a turn more for a spot behind it or 30 degrees off its body, and
-    a step per 3.3 m it stands off the ball's line (createLeadingPass)."""
+def _receiver_steps(pos, vel, body, points, ball_pos, kind):
+    """Steps the receiver needs to each pass's spot (predictReceiverReachStep): its turns, its
+    dashes, a step more when it turns; for a leading pass ('L') 5% longer dashes, a turn
+    more for a spot behind it or 30 degrees off its body, and a step per 3.3 m it stands off
+    the ball's line (createLeadingPass); for a through pass a step more unless it already
+    runs that way (createThroughPass). `kind` is each spot's of PASS_KINDS."""
+    leading, through = kind == LEADING, kind == THROUGH
     inertia = physics.inertia_final_point(pos, vel)
     offset = points - inertia
     distance = physics.norm(offset)
     turns = turn_steps(offset, body, task.KICKABLE_AREA, physics.norm(vel), False)
     dash_angle = physics.heading(points - pos)
-    turns = turns + (
+    turns = turns + leading * (
         (jnp.abs(dash_angle) > jnp.pi / 2)
         | (jnp.abs(physics.wrap_angle(dash_angle - body)) > PASS_RECEIVER_TURN_ANGLE)
     )
     line = physics.unit(physics.heading(points - ball_pos))
     off_line = jnp.abs(line[..., 0] * (pos - ball_pos)[1] - line[..., 1] * (pos - ball_pos)[0])
-    return dash_steps(1.05 * distance) + turns + (turns > 0) + jnp.floor(0.3 * off_line)
+    speed, angle = THROUGH_PASS_RUNNING
+    running = (physics.norm(vel) > speed) & (
+        jnp.abs(physics.wrap_angle(physics.heading(vel) - physics.heading(offset))) < angle
+    )
+    return (
+        dash_steps(jnp.where(leading, 1.05, 1.0) * distance)
+        + turns
+        + (turns > 0)
+        + leading * jnp.floor(0.3 * off_line)
+        + (through & ~running)
+    )
 
 
 def control_areas_at(points):
@@ -880,41 +918,59 @@ def control_areas_at(points):
 
 def pass_courses(ball_pos, ball_vel, kicker_accel, receiver, opponents):
     """agent2d's passes to the agent (StrictCheckPassGenerator, reduced): the direct pass to
-    its feet and leading passes to 16 spots around it, each at the fastest speed it can
-    receive; a pass is safe when no opponent reaches the ball's path before the receiver
-    does (`reach_steps`, a pass's margins: the opponent's control area plus 0.5 m, 0.2 m
-    past x 25). `receiver` and `opponents` are (pos, vel, body), the opponents (goalie,
-    defender) in that order; `kicker_accel` is the most a kick adds to the ball now. No pass
-    goes to an agent beyond the offside line. Returns (spots, first speeds, safe), one row per
-    pass."""
+    its feet, leading passes to 16 spots around it and through passes to 63 spots ahead of it
+    (PASS_KINDS), each at the fastest speed it can receive; a pass is safe when no opponent
+    reaches the ball's path before the receiver does (`reach_steps`, a pass's margins: the
+    opponent's control area plus 0.5 m, 0.2 m past x 25, none for a fast through pass beyond
+    the offside line or x 30). `receiver` and `opponents` are (pos, vel, body), the
+    opponents (goalie, defender) in that order; `kicker_accel` is the most a kick adds to the
+    ball now. No pass goes to an agent beyond the offside line, no through pass to one behind
+    x 1 or to a spot short of x 10 (10 m ahead of the ball, at most 10 m short of the
+    offside line and x 31). Returns (spots, first speeds, safe), one row per pass."""
     pos, vel, body = receiver
+    kind = jnp.asarray(PASS_KINDS)
+    direct, through = kind == DIRECT, kind == THROUGH
     inertia = physics.inertia_final_point(pos, vel)
     angles = physics.heading(pos - ball_pos) + PASS_LEAD_ANGLES
     ring = (inertia + PASS_LEAD_DISTANCES[:, None, None] * physics.unit(angles)[None]).reshape(
         -1, 2
     )
-    points = jnp.concatenate([inertia[None], ring])
+    ahead = (
+        inertia
+        + THROUGH_PASS_DISTANCES[None, :, None]
+        * physics.unit(jnp.asarray(THROUGH_PASS_ANGLES))[:, None, :]
+    ).reshape(-1, 2)
+    points = jnp.concatenate([inertia[None], ring, ahead])
     distance = physics.norm(points - ball_pos)
-    direct = jnp.arange(points.shape[0]) == 0
     min_ball_step = jnp.log1p(
         -jnp.minimum(distance * (1.0 - physics.BALL_DECAY) / physics.BALL_SPEED_MAX, 0.999)
     ) / jnp.log(physics.BALL_DECAY)
-    receiver_steps = jnp.where(
-        direct, 0.0, _leading_receiver_steps(pos, vel, body, points, ball_pos)
-    )
+    receiver_steps = jnp.where(direct, 0.0, _receiver_steps(pos, vel, body, points, ball_pos, kind))
     step, first, valid = _pass_step(
         distance,
-        jnp.maximum(jnp.where(direct, 3.0, 4.0), jnp.maximum(min_ball_step, receiver_steps)),
+        jnp.maximum(
+            jnp.asarray([3.0, 4.0, THROUGH_PASS_MIN_STEP])[kind],
+            jnp.maximum(min_ball_step, receiver_steps),
+        ),
         jnp.where(direct, 2, 3),
+        jnp.where(through, THROUGH_PASS_MIN_SPEED, REAL_SPEED_MAX),
         jnp.where(direct, REAL_SPEED_MAX, 0.001),
-        jnp.where(direct, DIRECT_PASS_MAX_RECEIVE, LEADING_PASS_MAX_RECEIVE),
+        jnp.asarray([DIRECT_PASS_MAX_RECEIVE, LEADING_PASS_MAX_RECEIVE, THROUGH_PASS_MAX_RECEIVE])[
+            kind
+        ],
     )
-    edge = jnp.where(direct, 1.5, 3.0)
+    edge = jnp.asarray([1.5, 3.0, 1.5])[kind]
     on_field = (points[:, 0] <= task.PITCH_HALF_LENGTH - edge) & (
         jnp.abs(points[:, 1]) <= task.PITCH_HALF_WIDTH - edge
     )
-    valid = valid & on_field & (distance >= jnp.where(direct, 2.2 * task.KICKABLE_AREA, 3.0))
-    valid = valid & (distance <= PASS_MAX_DISTANCE)
+    low, high = THROUGH_PASS_BALL_DISTANCE
+    far_enough = jnp.where(
+        through,
+        (low <= distance) & (distance <= high),
+        (distance >= jnp.where(direct, 2.2 * task.KICKABLE_AREA, 3.0))
+        & (distance <= PASS_MAX_DISTANCE),
+    )
+    valid = valid & on_field & far_enough
     # agent2d passes to no one beyond the offside line (updateReceiver): the second-deepest
     # opponent's x, or the ball's next x, never below the halfway line (WorldModel's).
     opponent_pos = opponents[0]
@@ -922,6 +978,15 @@ def pass_courses(ball_pos, ball_vel, kicker_accel, receiver, opponents):
         jnp.maximum(jnp.sort(opponent_pos[:, 0])[-2], 0.0), ball_pos[0] + ball_vel[0]
     )
     valid = valid & (pos[0] <= offside_x)
+    # Through passes only to a receiver in play ahead, to a spot well up the field.
+    min_receive_x = jnp.minimum(
+        jnp.minimum(jnp.maximum(10.0, ball_pos[0] + 10.0), offside_x - 10.0),
+        task.PITCH_HALF_LENGTH - rules.PENALTY_AREA_LENGTH - 5.0,
+    )
+    valid = valid & ~(
+        through
+        & ((points[:, 0] < min_receive_x) | (pos[0] < 1.0) | (pos[0] < min_receive_x - 30.0))
+    )
     # Kicks before the ball leaves (FieldAnalyzer::predict_kick_count): one when a kick gets
     # the speed now, else by the speed.
     directions = (points - ball_pos) / jnp.maximum(distance, 1e-6)[:, None]
@@ -932,18 +997,25 @@ def pass_courses(ball_pos, ball_vel, kicker_accel, receiver, opponents):
     path = ball_pos + directions[:, None] * (first[:, None] * physics.travel(cycles))[..., None]
     _, opponent_vel, opponent_body = opponents
     control = control_areas_at(path)
-    buffer = jnp.where(points[:, 0] < 25.0, 0.5, 0.2)[:, None, None]
+    fast_through = (
+        through
+        & (directions[:, 0] * first > 2.0)
+        & ((points[:, 0] > offside_x) | (points[:, 0] > 30.0))
+    )
+    buffer = jnp.where(fast_through, 0.0, jnp.where(points[:, 0] < 25.0, 0.5, 0.2))
     steps, gap = reach_steps(
         opponent_pos[None, None],
         opponent_vel[None, None],
         opponent_body[None, None],
         path[:, :, None],
         cycles[None, :, None],
-        control + buffer,
+        control + buffer[:, None, None],
         control,
     )
     reaches = (gap - control - CATCH_BUFFER < 0.001) | (steps <= cycles[None, :, None])
-    watched = cycles[None, :] <= (step + kicks - 1)[:, None]
+    # A through pass fails on an opponent there by the receive step, the others a step
+    # earlier per extra kick.
+    watched = cycles[None, :] <= (step + jnp.where(through, 0, kicks - 1))[:, None]
     intercepted = jnp.any(reaches & watched[..., None], axis=(1, 2))
     return points, first, valid & ~intercepted
 

@@ -311,6 +311,22 @@ def policy_report(data):
     return "\n".join(lines) + "\n"
 
 
+def fit_steps(fit_meta):
+    """The fit's coordinate scan (if any) and search, in words, for the page."""
+    search = fit_meta["search"]
+    steps = (
+        f"a search by {search['method']}, {search['generations']} generations of "
+        f"{search['population']} candidates"
+        if search["generations"]
+        else "no search"
+    )
+    scan = fit_meta.get("scan", {}).get("history", [])
+    if not scan:
+        return steps
+    fields = ", ".join(f"{h['field']} (to {h['value']:.2f})" for h in scan)
+    return f"a coordinate scan of {fields}, {fit_meta['scan']['points']} values each, then {steps}"
+
+
 def page(reference, fit, policies=None, current=None, identified=()):
     """The docs page on the surrogate's fidelity from the data files: the reference cells
     beside `current` (`measure`'s rows of the surrogate as it is) and the fit's own check rows
@@ -406,10 +422,8 @@ def page(reference, fit, policies=None, current=None, identified=()):
         "",
         f"`{fit_meta['command']}` ({fit_meta['date']}): the formations by "
         f"{fit_meta['formation']['method']} ({fit_meta['formation']['iterations']} iterations "
-        "before and after the search), then a search by "
-        f"{fit_meta['search']['method']}, "
-        f"{fit_meta['search']['generations']} generations of {fit_meta['search']['population']} "
-        f"candidates, {fit_meta['search']['episodes_per_cell']} episodes a cell; mean loss over "
+        f"before and after the search), then {fit_steps(fit_meta)}, "
+        f"{fit_meta['search']['episodes_per_cell']} episodes a cell; mean loss over "
         f"the fitted cells {fit_meta['loss']['designed']:.2f} as designed, "
         f"{fit_meta['loss']['fitted']:.2f} fitted.",
         "",

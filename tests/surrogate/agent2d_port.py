@@ -52,8 +52,11 @@ def inertia_point(pos, vel, cycles):
     return pos + vel * (1.0 - PLAYER_DECAY**cycles) / (1.0 - PLAYER_DECAY)
 
 
-def opponent_reach_step(ball, velocity, point, max_cycle, pos, vel, body, goalie):
-    """StrictCheckPassGenerator::predictOpponentReachStep for a direct or leading pass."""
+def opponent_reach_step(ball, velocity, point, max_cycle, pos, vel, body, goalie, buffer=None):
+    """StrictCheckPassGenerator::predictOpponentReachStep: its margin beyond the control area
+    0.5 m short of x 25, else 0.2 m (`buffer` overrides)."""
+    if buffer is None:
+        buffer = 0.5 if point[0] < 25.0 else 0.2
     for cycle in range(1, max_cycle + 1):
         ball_at = ball + velocity * (1.0 - BALL_DECAY**cycle) / (1.0 - BALL_DECAY)
         control = CATCHABLE_AREA if goalie and in_penalty_area(ball_at) else KICKABLE_AREA
@@ -61,7 +64,7 @@ def opponent_reach_step(ball, velocity, point, max_cycle, pos, vel, body, goalie
         target_dist = float(np.linalg.norm(inertia - ball_at))
         if target_dist - control - 0.15 < 0.001:
             return cycle
-        dash_dist = target_dist - control - (0.5 if point[0] < 25.0 else 0.2)
+        dash_dist = target_dist - control - buffer
         if dash_dist > REAL_SPEED_MAX * cycle:
             continue
         n_dash = cycles_to_reach(dash_dist)
@@ -96,6 +99,19 @@ def leading_receiver_step(point, ball, pos, vel, body):
     return n_turn + n_dash + (1 if n_turn else 0) + math.floor(off_line * 0.3)
 
 
+def through_receiver_step(point, pos, vel, body):
+    """predictReceiverReachStep ('T') plus createThroughPass's step for a receiver not yet
+    running that way (faster than 0.2 m/cycle within 15 degrees)."""
+    inertia = pos + vel / (1.0 - PLAYER_DECAY)
+    target_dist = float(np.linalg.norm(point - inertia))
+    speed = float(np.linalg.norm(vel))
+    n_turn = turns(body, speed, heading(point - inertia), target_dist, KICKABLE_AREA, False)
+    n_dash = cycles_to_reach(target_dist)
+    move = math.degrees(heading(point - inertia) - heading(vel))
+    running = speed > 0.2 and abs((move + 180.0) % 360.0 - 180.0) < 15.0
+    return n_turn + n_dash + (1 if n_turn else 0) + (0 if running else 1)
+
+
 def offside_line(ball, ball_vel, opponent_pos):
     """WorldModel's offside line: the second-deepest opponent's x (not below 0), or the
     ball's next x when that is farther."""
@@ -103,34 +119,48 @@ def offside_line(ball, ball_vel, opponent_pos):
     return max(max(second, 0.0), float(ball[0] + ball_vel[0]))
 
 
-def pass_is_safe(ball, point, direct, receiver, opponents, one_kick_speed, ball_vel=(0.0, 0.0)):
-    """createDirectPass / createLeadingPass and createPassCommon for one receive point:
-    no receiver beyond the offside line (updateReceiver), the fastest receivable ball speed,
-    then no opponent (goalie first) reaches it in time."""
+def pass_is_safe(ball, point, kind, receiver, opponents, one_kick_speed, ball_vel=(0.0, 0.0)):
+    """createDirectPass / createLeadingPass / createThroughPass (`kind` "direct", "leading"
+    or "through") and createPassCommon for one receive point: no receiver beyond the offside
+    line (updateReceiver), the fastest receivable ball speed, then no opponent (goalie
+    first) reaches it in time."""
     pos, vel, body = receiver
-    if pos[0] > offside_line(ball, np.asarray(ball_vel), opponents[0]):
+    offside = offside_line(ball, np.asarray(ball_vel), opponents[0])
+    if pos[0] > offside:
         return False
     distance = float(np.linalg.norm(point - ball))
-    if direct:
+    min_first = REAL_SPEED_MAX
+    if kind == "direct":
         if not 2.2 * KICKABLE_AREA <= distance <= 40.0:
             return False
         min_step, extra, receiver_step = 3, 2, 0
         min_receive = REAL_SPEED_MAX
         max_receive = min(BALL_SPEED * BALL_DECAY**3, KICKABLE_AREA + 0.6 * 1.8)
-    else:
+    elif kind == "leading":
         if not 3.0 <= distance <= 40.0 or point[0] > 49.5 or abs(point[1]) > 31.0:
             return False
         min_step, extra = 4, 3
         receiver_step = leading_receiver_step(point, ball, pos, vel, body)
         min_receive = 0.001
         max_receive = min(BALL_SPEED * BALL_DECAY**4, KICKABLE_AREA + 0.6 * 1.5)
+    else:
+        min_x = min(min(max(10.0, ball[0] + 10.0), offside - 10.0), PENALTY_AREA_X - 5.0)
+        if pos[0] < 1.0 or pos[0] < min_x - 30.0 or point[0] < min_x:
+            return False
+        if point[0] > 51.0 or abs(point[1]) > 32.5 or not 5.0 <= distance <= 45.0:
+            return False
+        min_step, extra, min_first = 6, 3, 1.4
+        receiver_step = through_receiver_step(point, pos, vel, body)
+        min_receive = 0.001
+        max_receive = min(BALL_SPEED * BALL_DECAY**6, KICKABLE_AREA + 0.6 * 1.5)
     min_ball_step = math.ceil(
-        math.log(1.0 - distance * (1.0 - BALL_DECAY) / BALL_SPEED) / math.log(BALL_DECAY)
+        math.log(1.0 - min(distance * (1.0 - BALL_DECAY) / BALL_SPEED, 0.999))
+        / math.log(BALL_DECAY)
     )
     start = max(min_step, min_ball_step, receiver_step)
     for step in range(start, start + extra + 1):
         first = distance * (1.0 - BALL_DECAY) / (1.0 - BALL_DECAY**step)
-        if first < REAL_SPEED_MAX:
+        if first < min_first:
             return False
         if first > BALL_SPEED:
             continue
@@ -141,11 +171,14 @@ def pass_is_safe(ball, point, direct, receiver, opponents, one_kick_speed, ball_
             continue
         kicks = 1 if one_kick_speed >= first else 3 if first > 2.5 else 2 if first > 1.5 else 1
         velocity = (point - ball) / distance * first
+        buffer = None
+        if kind == "through" and velocity[0] > 2.0 and (point[0] > offside or point[0] > 30.0):
+            buffer = 0.0
         reach = min(
-            opponent_reach_step(ball, velocity, point, step + kicks + 4, p, v, b, i == 0)
+            opponent_reach_step(ball, velocity, point, step + kicks + 4, p, v, b, i == 0, buffer)
             for i, (p, v, b) in enumerate(zip(*opponents, strict=True))
         )
-        return reach > step + kicks - 1
+        return reach > (step if kind == "through" else step + kicks - 1)
     return False
 
 

@@ -68,17 +68,19 @@ def test_a_pass_is_safe_where_agent2d_finds_no_opponent_reaching_it_first():
         (jnp.asarray(defenders), jnp.asarray(vel[:, 1:]), jnp.asarray(body[:, 1:])),
     )
     points, safe = np.asarray(points), np.asarray(safe)
-    agree = []
+    kinds = np.array(["direct", "leading", "through"])[controllers.PASS_KINDS]
+    agree = {kind: [] for kind in kinds}
     for i in range(len(ball)):
         receiver = (agent[i], vel[i, 0], body[i, 0])
         opponents = (defenders[i], vel[i, 1:], body[i, 1:])
         for j, point in enumerate(points[i]):
-            port = pass_is_safe(ball[i], point, j == 0, receiver, opponents, accel)
-            agree.append(port == bool(safe[i, j]))
-    # Both kinds occur, and the surrogate (dashes as a continuous time, 20 cycles watched)
-    # agrees with the port on nearly every course.
-    assert 0.2 < safe.mean() < 0.9
-    assert np.mean(agree) >= 0.9
+            port = pass_is_safe(ball[i], point, kinds[j], receiver, opponents, accel)
+            agree[kinds[j]].append(port == bool(safe[i, j]))
+    # Safe and unsafe passes of every kind occur, and the surrogate (dashes as a continuous
+    # time) agrees with the port on nearly every course of each kind.
+    for kind in agree:
+        assert 0.05 < safe[:, kinds == kind].mean() < 0.9, kind
+        assert np.mean(agree[kind]) >= 0.9, (kind, np.mean(agree[kind]))
 
 
 def test_a_pass_the_defender_stands_on_is_not_safe_and_one_it_cannot_reach_is():
@@ -106,6 +108,26 @@ def test_no_pass_goes_to_an_agent_beyond_the_offside_line():
         return bool(controllers.pass_courses(ball, jnp.zeros(2), 2.0, agent, opponents)[2].any())
 
     assert any_safe(29.0) and not any_safe(31.0)
+
+
+def test_through_passes_go_well_up_the_field_to_a_receiver_in_play():
+    """createThroughPass: spots 6-30 m ahead of the receiver, none short of 10 m beyond the
+    ball (or x 10), none at all for a receiver behind x 1; with the defence far off, the
+    open ones are safe."""
+    opponents = (jnp.array([[51.0, 0.0], [45.0, 30.0]]), jnp.zeros((2, 2)), jnp.array([np.pi, 0.0]))
+
+    def through(ball_x, agent_x):
+        agent = (jnp.array([agent_x, -5.0]), jnp.zeros(2), jnp.asarray(0.0))
+        ball = jnp.array([ball_x, 0.0])
+        points, _, safe = controllers.pass_courses(ball, jnp.zeros(2), 2.0, agent, opponents)
+        kind = controllers.PASS_KINDS == controllers.THROUGH
+        return np.asarray(points)[kind], np.asarray(safe)[kind]
+
+    points, safe = through(5.0, 8.0)
+    assert safe.sum() >= 10
+    assert np.all(points[safe, 0] >= 15.0) and np.any(points[~safe, 0] < 15.0)
+    assert not through(-10.0, 0.5)[1].any()
+    assert through(-10.0, 2.0)[1].any()
 
 
 def test_a_dribble_is_safe_where_agent2d_finds_no_opponent_reaching_its_trap_point():

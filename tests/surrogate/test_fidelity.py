@@ -24,14 +24,15 @@ EPISODES = 400  # surrogate episodes a cell: a standard error of at most 0.025 a
 # Cells the surrogate misses today (issue 13 open; docs/fidelity.md has the figures). Strict:
 # a cell that starts meeting its targets fails here until it is taken off this list.
 KNOWN_MISSES = {  # surrogate vs real
-    ("base", "noop"): "captured .48/.54, 94 cycles/82",
-    ("base", "scripted"): "goal .61/.50, captured .26/.37",
-    ("base", "chaser"): "goal .30/.23, captured .61/.68",
-    ("base", "dribbler"): "oob .28/.35",
-    ("helios", "noop"): "captured .36/.42, 92 cycles/80",
-    ("helios", "passer"): "goal .59/.64",
-    ("helios", "shooter"): "goal .03/.09, captured .96/.87",
-    ("helios", "long_dribbler"): "captured .58/.51",
+    ("base", "noop"): "goal .17/.25, captured .59/.54",
+    ("base", "scripted"): "83 cycles/97",
+    ("base", "passer"): "oob .21/.12",
+    ("base", "chaser"): "goal .28/.23, captured .62/.68",
+    ("base", "dribbler"): "oob .29/.35, 145 cycles/124",
+    ("helios", "noop"): "94 cycles/80",
+    ("helios", "passer"): "goal .58/.64",
+    ("helios", "shooter"): "goal .03/.09, captured .95/.87",
+    ("helios", "long_dribbler"): "goal .01/.06, captured .57/.51",
 }
 
 

@@ -1,6 +1,6 @@
 """The scripted teammate's pass rule: agent2d's strict pass to the best spot near the agent,
 chosen over the dribble only when that spot is worth `pass_lead` more field value than the
-dribble's."""
+dribble's; and its self pass."""
 
 import jax.numpy as jnp
 import numpy as np
@@ -9,9 +9,14 @@ from otlpp_jax import task
 from surrogate import controllers, defense, physics, teammate
 
 # The teammate has the ball at (30, 0), the agent waits at (40, 10), the defence is far from
-# both, and the teammate is too far out to shoot (shoot_range 8).
+# both, and the teammate is too far out to shoot (shoot_range 8). The pass scene is on the
+# halfway line, the agent just short of it and 10 m aside: an agent short of x 1 gets no
+# through pass (agent2d's createThroughPass), and that far from the goal a spot's value is
+# its x, so the best pass is worth a little less than the dribble.
 BALL = (30.0, 0.0)
 POSITIONS = ((40.0, 10.0), (29.6, 0.0), (52.5, 0.0), (45.0, -25.0))
+PASS_BALL = (3.0, 0.0)
+PASS_POSITIONS = ((0.5, 10.0), (2.6, 0.0), (52.5, 0.0), (45.0, -25.0))
 DRIBBLE_DISTANCE = 3.0
 
 
@@ -27,23 +32,23 @@ def _spots(centre, distances, angles):
 # The pass's spot: the best of the agent's feet and 8 directions at 2.2 and 4.4 m around it,
 # counted from the line ball -> agent (all safe: the defence is far); the dribble's: the best
 # of seven directions 3 m ahead of the ball.
-FROM_BALL = np.arctan2(POSITIONS[0][1] - BALL[1], POSITIONS[0][0] - BALL[0])
+FROM_BALL = np.arctan2(PASS_POSITIONS[0][1] - PASS_BALL[1], PASS_POSITIONS[0][0] - PASS_BALL[0])
 LEAD_SPOT = max(
-    [np.array(POSITIONS[0])]
-    + _spots(POSITIONS[0], (2.2, 4.4), FROM_BALL + np.deg2rad(np.arange(0.0, 360.0, 45.0))),
+    [np.array(PASS_POSITIONS[0])]
+    + _spots(PASS_POSITIONS[0], (2.2, 4.4), FROM_BALL + np.deg2rad(np.arange(0.0, 360.0, 45.0))),
     key=field_value,
 )
-DRIBBLE_SPOTS = _spots(BALL, (DRIBBLE_DISTANCE,), np.deg2rad([0, 30, -30, 60, -60, 90, -90]))
+DRIBBLE_SPOTS = _spots(PASS_BALL, (DRIBBLE_DISTANCE,), np.deg2rad([0, 30, -30, 60, -60, 90, -90]))
 LEAD_VALUE = field_value(LEAD_SPOT) - max(map(field_value, DRIBBLE_SPOTS))
 
 
-def _after_one_step(sim, *overrides):
-    """The state after one step from the scene above, for each dict of style `overrides` on
+def _after_one_step(sim, *overrides, ball=BALL, positions=POSITIONS):
+    """The state after one step from a scene above, for each dict of style `overrides` on
     agent2d's, too far out to shoot and dribbling DRIBBLE_DISTANCE straight ahead."""
     params = sim.style_params("agent2d")
     scene = {"shoot_range": 8.0, "dribble_distance": DRIBBLE_DISTANCE, "dribble_angle": 0.0}
     runs = [params.replace(style=params.style.replace(**scene, **o)) for o in overrides]
-    states = [sim.make_state(BALL, pos=POSITIONS)] * len(runs)
+    states = [sim.make_state(ball, pos=positions)] * len(runs)
     return sim.run_step(states, [task.Action.NOOP] * len(runs), params=runs)[1]
 
 
@@ -51,14 +56,16 @@ def _kick_angle_to_lead_spot(sim, pass_lead):
     """Angle (radians) between the ball's velocity after one step and the line from the ball
     to the leading pass's spot, for an always-passing teammate needing `pass_lead` more value."""
     always_passes = {"pass_tendency": 1.0, "pass_opening": 0.0, "pass_lead": pass_lead}
-    velocity = _after_one_step(sim, always_passes).ball_vel[0]
-    to_spot = np.subtract(LEAD_SPOT, BALL)
+    velocity = _after_one_step(
+        sim, always_passes, ball=PASS_BALL, positions=PASS_POSITIONS
+    ).ball_vel[0]
+    to_spot = np.subtract(LEAD_SPOT, PASS_BALL)
     cosine = velocity @ to_spot / (np.linalg.norm(velocity) * np.linalg.norm(to_spot))
     return float(np.arccos(np.clip(cosine, -1.0, 1.0)))
 
 
 def test_passes_ahead_of_the_agent_only_when_worth_pass_lead_more_than_the_dribble(sim):
-    assert 15.0 < LEAD_VALUE < 22.0
+    assert -3.0 < LEAD_VALUE < 0.0
     # Needs less than the pass is worth: the ball goes to the spot ahead of the agent.
     assert _kick_angle_to_lead_spot(sim, LEAD_VALUE - 1.0) < 0.1
     # Needs more: it dribbles toward the goal instead, well off the line to that spot.
