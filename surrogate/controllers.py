@@ -83,26 +83,28 @@ PASS_KINDS = np.repeat(
         THROUGH_PASS_ANGLES.size * THROUGH_PASS_DISTANCES.size,
     ],
 )
-DIRECT_PASS_MAX_RECEIVE = min(
-    physics.BALL_SPEED_MAX * physics.BALL_DECAY**3, task.KICKABLE_AREA + 0.6 * 1.8
-)
-LEADING_PASS_MAX_RECEIVE = min(
-    physics.BALL_SPEED_MAX * physics.BALL_DECAY**4, task.KICKABLE_AREA + 0.6 * 1.5
-)
-THROUGH_PASS_MAX_RECEIVE = min(
-    physics.BALL_SPEED_MAX * physics.BALL_DECAY**6, task.KICKABLE_AREA + 0.6 * 1.5
-)
 PASS_MAX_DISTANCE = 0.8 * physics.BALL_SPEED_MAX / (1.0 - physics.BALL_DECAY)
 THROUGH_PASS_BALL_DISTANCE = (5.0, 0.9 * physics.BALL_SPEED_MAX / (1.0 - physics.BALL_DECAY))
-THROUGH_PASS_MIN_SPEED = 1.4  # createThroughPass's slowest first ball speed
-THROUGH_PASS_MIN_STEP = 6
-THROUGH_PASS_RUNNING = (
-    0.2,
-    jnp.deg2rad(15.0),
-)  # a receiver this fast this near the way saves a step
+# createPassCommon's limits by kind (direct, leading, through): the fewest ball steps, the
+# slower passes tried after the fastest, the slowest first and arrival speeds, the fastest
+# arrival speed, and how far inside the touch and goal lines the spot must lie.
+PASS_MIN_STEPS = np.array([3.0, 4.0, 6.0])
+PASS_EXTRA = np.array([2, 3, 3])
+PASS_MIN_FIRST_SPEED = np.array([REAL_SPEED_MAX, REAL_SPEED_MAX, 1.4])
+PASS_MIN_RECEIVE = np.array([REAL_SPEED_MAX, 0.001, 0.001])
+PASS_MAX_RECEIVE = np.array(
+    [
+        min(physics.BALL_SPEED_MAX * physics.BALL_DECAY**cycles, task.KICKABLE_AREA + 0.6 * dash)
+        for cycles, dash in ((3, 1.8), (4, 1.5), (6, 1.5))
+    ]
+)
+PASS_EDGE = np.array([1.5, 3.0, 1.5])
+# A receiver this fast (m/cycle) running within this angle of a through pass's way saves a step.
+THROUGH_PASS_RUNNING_SPEED = 0.2
+THROUGH_PASS_RUNNING_ANGLE = np.deg2rad(15.0)
 PASS_RECEIVER_TURN_ANGLE = jnp.deg2rad(30.0)
 PASS_HORIZON = 36
-PASS_EXTRA_STEPS = 3  # slower passes tried after the fastest: 2 more for a direct pass, 3 others
+PASS_EXTRA_STEPS = int(PASS_EXTRA.max())
 
 
 def dribble_runs_end(pos, vel, body, ball_pos, ball_vel):
@@ -891,9 +893,9 @@ def _receiver_steps(pos, vel, body, points, ball_pos, kind):
     )
     line = physics.unit(physics.heading(points - ball_pos))
     off_line = jnp.abs(line[..., 0] * (pos - ball_pos)[1] - line[..., 1] * (pos - ball_pos)[0])
-    speed, angle = THROUGH_PASS_RUNNING
-    running = (physics.norm(vel) > speed) & (
-        jnp.abs(physics.wrap_angle(physics.heading(vel) - physics.heading(offset))) < angle
+    running = (physics.norm(vel) > THROUGH_PASS_RUNNING_SPEED) & (
+        jnp.abs(physics.wrap_angle(physics.heading(vel) - physics.heading(offset)))
+        < THROUGH_PASS_RUNNING_ANGLE
     )
     return (
         dash_steps(jnp.where(leading, 1.05, 1.0) * distance)
@@ -948,18 +950,13 @@ def pass_courses(ball_pos, ball_vel, kicker_accel, receiver, opponents):
     receiver_steps = jnp.where(direct, 0.0, _receiver_steps(pos, vel, body, points, ball_pos, kind))
     step, first, valid = _pass_step(
         distance,
-        jnp.maximum(
-            jnp.asarray([3.0, 4.0, THROUGH_PASS_MIN_STEP])[kind],
-            jnp.maximum(min_ball_step, receiver_steps),
-        ),
-        jnp.where(direct, 2, 3),
-        jnp.where(through, THROUGH_PASS_MIN_SPEED, REAL_SPEED_MAX),
-        jnp.where(direct, REAL_SPEED_MAX, 0.001),
-        jnp.asarray([DIRECT_PASS_MAX_RECEIVE, LEADING_PASS_MAX_RECEIVE, THROUGH_PASS_MAX_RECEIVE])[
-            kind
-        ],
+        jnp.maximum(PASS_MIN_STEPS[PASS_KINDS], jnp.maximum(min_ball_step, receiver_steps)),
+        PASS_EXTRA[PASS_KINDS],
+        PASS_MIN_FIRST_SPEED[PASS_KINDS],
+        PASS_MIN_RECEIVE[PASS_KINDS],
+        PASS_MAX_RECEIVE[PASS_KINDS],
     )
-    edge = jnp.asarray([1.5, 3.0, 1.5])[kind]
+    edge = PASS_EDGE[PASS_KINDS]
     on_field = (points[:, 0] <= task.PITCH_HALF_LENGTH - edge) & (
         jnp.abs(points[:, 1]) <= task.PITCH_HALF_WIDTH - edge
     )
