@@ -78,6 +78,17 @@ def cell_spec(root, teammate, policy, episodes, seed, out, transitions=False, ga
     }
 
 
+def end_zone_counts(records):
+    """Per outcome, how many episode records ended with the ball (`end_ball`, its last
+    in-trial position) in each of `calibration.END_ZONE_EDGES`' zones: where play was lost,
+    which outcome fractions alone do not show (`calibration.play`'s `end_zones`)."""
+    zones = {name: [0] * (len(calibration.END_ZONE_EDGES) + 1) for name in OUTCOME_NAMES.values()}
+    for record in records:
+        zone = int(np.searchsorted(calibration.END_ZONE_EDGES, record["end_ball"][0]))
+        zones[OUTCOME_NAMES[record["status"]]][zone] += 1
+    return zones
+
+
 def reference_cell(records, policy):
     """One cell of the reference file from its episode records."""
     summary = summarize(records)
@@ -92,6 +103,7 @@ def reference_cell(records, policy):
         if all("defense_view" in r for r in records)
         else {}
     )
+    zones = {o: [c / n for c in row] for o, row in end_zone_counts(records).items()}
     return {
         "episodes": n,
         **{name: count / n for name, count in counts.items()},
@@ -102,6 +114,7 @@ def reference_cell(records, policy):
         "actions": np.sum([r["actions"] for r in records], axis=0).tolist(),
         "team_view": np.sum([r["team_view"] for r in records], axis=0).round(3).tolist(),
         "held_out": policy in calibration.HELD_OUT_POLICIES,
+        "end_zones": zones,
         **defence,
     }
 

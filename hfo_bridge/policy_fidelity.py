@@ -23,7 +23,7 @@ import numpy as np
 
 import surrogate
 from hfo_bridge import launcher
-from hfo_bridge.calibrate import OUTCOME_NAMES, hfo_commit
+from hfo_bridge.calibrate import OUTCOME_NAMES, end_zone_counts, hfo_commit
 from hfo_bridge.validate import (
     RunError,
     load_library,
@@ -109,16 +109,11 @@ def surrogate_cells(library, entries, teammates, episodes, seed):
 def real_cell(records):
     """A policy cell from real episode records (`agents.RecordingAgent`'s)."""
     counts = Counter(OUTCOME_NAMES[r["status"]] for r in records)
-    zones = {o: [0] * (len(calibration.END_ZONE_EDGES) + 1) for o in fidelity.OUTCOMES}
-    for r in records:
-        zones[OUTCOME_NAMES[r["status"]]][
-            int(np.searchsorted(calibration.END_ZONE_EDGES, r["end_ball"][0]))
-        ] += 1
     return summary(
         {o: counts.get(o, 0) for o in fidelity.OUTCOMES},
         np.mean([r["cycles"] for r in records]),
         np.sum([r["actions"] for r in records], axis=0),
-        zones,
+        end_zone_counts(records),
     )
 
 

@@ -231,6 +231,48 @@ def defense_report(reference, sources):
     return "\n".join(lines) + "\n"
 
 
+ZONE_OUTCOMES = ("captured", "out_of_bounds")  # where goals and time-outs end says little
+
+
+def zone_labels():
+    """Column names of `calibration.END_ZONE_EDGES`' zones: x < 30, 30-40, 40-47, x >= 47."""
+    edges = calibration.END_ZONE_EDGES
+    inner = [f"{lo:.0f}-{hi:.0f}" for lo, hi in zip(edges, edges[1:], strict=False)]
+    return [f"x < {edges[0]:.0f}", *inner, f"x >= {edges[-1]:.0f}"]
+
+
+def end_zone_report(reference, sources):
+    """Markdown: the share of episodes captured or out of bounds with the ball in each end
+    zone, in real HFO and in each of `sources` ({label: {(teammate, policy): row}}), marked
+    where within the outcome tolerance; a line saying so where the reference has no end
+    zones."""
+    if not all("end_zones" in cell for *_, cell in cells(reference)):
+        return (
+            "The reference file has no end zones: `otlpp calibrate` records them since "
+            "2026-12-25.\n"
+        )
+    header = [f"{o}: {z}" for o in ZONE_OUTCOMES for z in zone_labels()]
+    lines = [
+        "| teammate | policy | source | " + " | ".join(header) + " |",
+        "|---" * (len(header) + 3) + "|",
+    ]
+    for teammate, policy, cell in cells(reference):
+        real = [share for o in ZONE_OUTCOMES for share in cell["end_zones"][o]]
+        lines.append(
+            f"| {teammate} | {policy} | real HFO | " + " | ".join(f"{v:.2f}" for v in real) + " |"
+        )
+        for label, rows in sources.items():
+            row = rows[(teammate, policy)]
+            episodes = max(row["episodes"], 1)
+            shares = [c / episodes for o in ZONE_OUTCOMES for c in row["end_zones"][o]]
+            marks = [
+                f"{v:.2f}" + (" ✓" if abs(v - r) <= OUTCOME_TOLERANCE else " ✗")
+                for v, r in zip(shares, real, strict=True)
+            ]
+            lines.append(f"| | | {label} | " + " | ".join(marks) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def _fraction(cell, outcome="goal"):
     low, high = cell["ci95"][outcome]
     return f"{cell[outcome]:.2f} ({low:.2f}-{high:.2f})"
@@ -391,6 +433,16 @@ def page(reference, fit, policies=None, current=None, identified=()):
         f"{episodes} episodes a cell (the fit's) or as `otlpp fidelity --page` measured them.",
         "",
         report(reference, sources),
+        "",
+        "## Where play is lost",
+        "",
+        "Share of episodes that end captured or out of bounds with the ball (its last in-trial "
+        "position) in each zone of x, in metres from the halfway line (goal line 52.5): "
+        "outcome fractions can match while the surrogate loses the ball in the wrong place. "
+        f"Marked where within {OUTCOME_TOLERANCE} of real HFO; the fit's loss counts every "
+        "outcome's zones (`fit.end_zone_residuals`).",
+        "",
+        end_zone_report(reference, {} if current is None else {"surrogate now": current}),
         "",
         "## Where the teammate waits",
         "",

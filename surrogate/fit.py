@@ -104,6 +104,11 @@ GROUPS = {  # the designed values and the search box of every group of parameter
 }
 OUTCOMES = fidelity.OUTCOMES
 VIEW_WEIGHT = 0.5  # the team view counts half as much as outcomes and lengths
+# Where episodes end (`end_zone_residuals`), each outcome's share in each end zone, half
+# weighted: real noop captures lie at x < 30 in .13-.19 of episodes, the surrogate's in
+# .02-.08, and at x > 47 in .03-.10 against .14-.16 (2026-12-25), with every outcome
+# fraction within 0.05.
+ZONE_WEIGHT = 0.5
 SHARE_TOLERANCE = 0.05  # a context's share of transitions
 SPEED_TOLERANCE = 0.15  # relative error of the teammate's mean speed in a context...
 SPEED_FLOOR = 0.2  # ...plus this many metres a step
@@ -443,11 +448,28 @@ def outcome_loss(real, row):
     return float(np.sum(outcomes**2) + length**2)
 
 
+def end_zone_residuals(real, row):
+    """Each outcome's share of episodes ending in each end zone (`calibration.END_ZONE_EDGES`),
+    the surrogate's minus real HFO's, in units of the outcome tolerance: where play is lost,
+    which the outcome fractions alone leave free."""
+    episodes = max(row["episodes"], 1)
+    return np.ravel(
+        [
+            (np.asarray(row["end_zones"][o]) / episodes - np.asarray(real["end_zones"][o]))
+            / fidelity.OUTCOME_TOLERANCE
+            for o in OUTCOMES
+        ]
+    )
+
+
 def cell_loss(real, row):
-    """One cell's loss: `outcome_loss` and the team view's residuals, half weighted, and the
-    defence view's, half weighted, where the reference recorded it."""
+    """One cell's loss: `outcome_loss`, the sum of squared `end_zone_residuals`, half weighted,
+    the team view's residuals, half weighted, and the defence view's, half weighted, where
+    the reference recorded them."""
     view = view_residuals(real["team_view"], row["team_view"])
     loss = outcome_loss(real, row) + VIEW_WEIGHT * float(np.mean(view**2))
+    if "end_zones" in real:
+        loss += ZONE_WEIGHT * float(np.sum(end_zone_residuals(real, row) ** 2))
     if "defense_view" in real:
         defence = defense_residuals(real["defense_view"], row["defense_view"])
         loss += VIEW_WEIGHT * float(np.mean(defence**2))

@@ -119,12 +119,15 @@ def test_transitions_arrays_stack_each_cells_pairs_in_play_order():
 
 def test_records_without_a_defence_view_give_a_cell_without_one():
     """Episodes recorded before the defence view (2026-12-18) still make a cell."""
-    record = {"status": "GOAL", "steps": 5, "cycles": 9, "seconds": 1.0}
+    record = {"status": "GOAL", "steps": 5, "cycles": 9, "seconds": 1.0, "end_ball": [50.0, 0]}
     record |= {"actions": [1] * task.NUM_ACTIONS, "team_view": [1.0] * team_view.NUM_TERMS}
     with_view = {**record, "defense_view": [2.0] * defense_view.NUM_TERMS}
     assert "defense_view" not in calibrate.reference_cell([record, with_view], "noop")
     pooled = calibrate.reference_cell([with_view, with_view], "noop")
     assert pooled["defense_view"] == [4.0] * defense_view.NUM_TERMS
+
+
+END_X = [50, 51, 52, 10, 35, 35, 44, 48, 5, 31]  # the ball's x as each record's trial ended
 
 
 def test_reference_cell_pools_records():
@@ -137,8 +140,9 @@ def test_reference_cell_pools_records():
             "seconds": 1.0,
             "actions": [1] * task.NUM_ACTIONS,
             "team_view": [float(i)] * team_view.NUM_TERMS,
+            "end_ball": [x, 0.0],
         }
-        for i, s in enumerate(statuses)
+        for i, (s, x) in enumerate(zip(statuses, END_X, strict=True))
     ]
     cell = calibrate.reference_cell(records, "chaser")
     assert cell["episodes"] == 10 and cell["held_out"]
@@ -155,6 +159,13 @@ def test_reference_cell_pools_records():
     )
     assert cell["actions"] == [10] * task.NUM_ACTIONS
     assert cell["team_view"] == [45.0] * team_view.NUM_TERMS
+    # zones x < 30, 30-40, 40-47, >= 47: the goals all by the goal, captures spread out
+    assert cell["end_zones"] == {
+        "goal": [0, 0, 0, 0.3],
+        "captured": [0.1, 0.2, 0.1, 0.1],
+        "out_of_bounds": [0, 0, 0, 0],
+        "out_of_time": [0.1, 0.1, 0, 0],
+    }
     assert not calibrate.reference_cell(records, "scripted")["held_out"]
 
 

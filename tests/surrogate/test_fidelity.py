@@ -133,6 +133,19 @@ def test_compare_applies_the_tolerances():
     assert not checks["goal"][2] and not checks["cycles"][2] and checks["captured"][2]
 
 
+def test_the_end_zone_table_marks_each_share_against_real_hfo():
+    zones = {o: [0.0] * 4 for o in fidelity.OUTCOMES}
+    real = {"end_zones": {**zones, "captured": [0.2, 0.1, 0.0, 0.05]}, "held_out": False}
+    reference = {"cells": {"base": {"noop": real}}}
+    row = {"episodes": 100, "end_zones": {**zones, "captured": [3, 14, 0, 20]}}
+    text = fidelity.end_zone_report(reference, {"surrogate": {("base", "noop"): row}})
+    assert "| captured: x < 30 | captured: 30-40 | captured: 40-47 | captured: x >= 47 |" in text
+    assert "| base | noop | real HFO | 0.20 | 0.10 | 0.00 | 0.05 | 0.00 |" in text
+    assert "| | | surrogate | 0.03 ✗ | 0.14 ✓ | 0.00 ✓ | 0.20 ✗ | 0.00 ✓ |" in text
+    without = {"cells": {"base": {"noop": {"held_out": False}}}}
+    assert "no end zones" in fidelity.end_zone_report(without, {})
+
+
 def test_page_is_generated_from_the_data_files(measured, identified):
     current = {cell: row for cell, row in measured.items()}
     fit = json.loads(fitted.FIT_PATH.read_text())

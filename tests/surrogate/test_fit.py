@@ -58,6 +58,7 @@ def test_env_params_put_each_candidate_value_in_its_field():
 
 def _reference_from(row):
     cell = {k: row[k] for k in (*fidelity.OUTCOMES, "cycles", "team_view", "defense_view")}
+    cell["end_zones"] = {o: [c / row["episodes"] for c in z] for o, z in row["end_zones"].items()}
     return {"meta": {}, "cells": {TEAMMATE: {POLICY: {**cell, "held_out": False}}}}
 
 
@@ -505,6 +506,25 @@ def test_the_cell_loss_counts_the_defence_only_where_the_reference_has_it():
     residuals = fit.defense_residuals(real_view, moved)
     assert fit.cell_loss({**real, "defense_view": real_view}, measured) == pytest.approx(
         without + fit.VIEW_WEIGHT * np.mean(residuals**2)
+    )
+
+
+def test_the_cell_loss_counts_where_episodes_end_where_the_reference_has_it():
+    """Captures moved from midfield to the goal, every outcome fraction the same: only the
+    end zones see it (each share off by 0.1, two tolerances, in two zones)."""
+    empty_view = [0.0] * team_view.NUM_TERMS
+    real = {**_check_row(0.5), "team_view": empty_view}
+    zones = {"goal": [0, 0, 0, 200], "out_of_bounds": [40, 0, 0, 0], "out_of_time": [40, 0, 0, 0]}
+    measured = {**real, "end_zones": {**zones, "captured": [0, 60, 0, 60]}}
+    real_counts = {**zones, "captured": [40, 60, 0, 20]}
+    real_zones = {o: [c / 400 for c in z] for o, z in real_counts.items()}
+    assert fit.cell_loss(real, measured) == pytest.approx(0.0)
+    residuals = fit.end_zone_residuals({**real, "end_zones": real_zones}, measured)
+    want = np.zeros(len(fidelity.OUTCOMES) * 4)
+    want[[4, 7]] = [-2.0, 2.0]  # captured (the second outcome) at x < 30 and at x >= 47
+    np.testing.assert_allclose(residuals, want, atol=1e-9)
+    assert fit.cell_loss({**real, "end_zones": real_zones}, measured) == pytest.approx(
+        fit.ZONE_WEIGHT * 8.0
     )
 
 
