@@ -24,15 +24,16 @@ EPISODES = 400  # surrogate episodes a cell: a standard error of at most 0.025 a
 # Cells the surrogate misses today (issue 13 open; docs/fidelity.md has the figures). Strict:
 # a cell that starts meeting its targets fails here until it is taken off this list.
 KNOWN_MISSES = {  # surrogate vs real
-    ("base", "noop"): "goal .17/.25, captured .59/.54",
-    ("base", "scripted"): "83 cycles/97",
-    ("base", "passer"): "oob .21/.12",
-    ("base", "chaser"): "goal .28/.23, captured .62/.68",
-    ("base", "dribbler"): "oob .29/.35, 145 cycles/124",
-    ("helios", "noop"): "94 cycles/80",
-    ("helios", "passer"): "goal .58/.64",
-    ("helios", "shooter"): "goal .03/.09, captured .95/.87",
-    ("helios", "long_dribbler"): "goal .01/.06, captured .57/.51",
+    ("base", "noop"): "goal .17/.26",
+    ("base", "scripted"): "captured .35/.43",
+    ("base", "passer"): "goal .43/.49, oob .21/.11",
+    ("base", "chaser"): "goal .28/.21, captured .62/.67",
+    ("base", "dribbler"): "goal .12/.06, oob .29/.35",
+    ("helios", "noop"): "captured .39/.44, 94 cycles/78",
+    ("helios", "scripted"): "captured .31/.25",
+    ("helios", "passer"): "goal .58/.67",
+    ("helios", "shooter"): "goal .03/.10, captured .95/.85",
+    ("helios", "long_dribbler"): "goal .01/.09, captured .57/.48",
 }
 
 
@@ -75,6 +76,9 @@ def test_reference_names_its_provenance_and_covers_the_cells():
             for outcome in fidelity.OUTCOMES:
                 low, high = cell["ci95"][outcome]
                 assert low - 1e-12 <= cell[outcome] <= high + 1e-12
+                zones = cell["end_zones"][outcome]
+                assert len(zones) == len(calibration.END_ZONE_EDGES) + 1
+                assert sum(zones) == pytest.approx(cell[outcome])
 
 
 @pytest.mark.parametrize("teammate, policy", CELLS)
@@ -179,9 +183,12 @@ def test_page_is_generated_from_the_data_files(measured, identified):
     assert meta["command"] in text
     for (teammate, policy), row in identified.items():
         assert f"| {teammate} | {policy} | {len(row['identified'])} | " in text
+    lost = text.split("## Where play is lost")[1].split("## ")[0]
     for teammate, policy, cell in fidelity.cells(REFERENCE):
         name = f"{policy} (held out)" if cell["held_out"] else policy
         assert f"| {teammate} | {name} | real HFO, {cell['episodes']} episodes | " in text
+        captured = " | ".join(f"{v:.2f}" for v in cell["end_zones"]["captured"])
+        assert f"| {teammate} | {policy} | real HFO | {captured} | " in lost
     if policies is not None:
         for row in policies["policies"]:
             assert f"| {row['entry']} | {row['teammate']} | " in text
