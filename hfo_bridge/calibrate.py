@@ -103,7 +103,6 @@ def reference_cell(records, policy):
         if all("defense_view" in r for r in records)
         else {}
     )
-    zones = {o: [c / n for c in row] for o, row in end_zone_counts(records).items()}
     return {
         "episodes": n,
         **{name: count / n for name, count in counts.items()},
@@ -114,7 +113,7 @@ def reference_cell(records, policy):
         "actions": np.sum([r["actions"] for r in records], axis=0).tolist(),
         "team_view": np.sum([r["team_view"] for r in records], axis=0).round(3).tolist(),
         "held_out": policy in calibration.HELD_OUT_POLICIES,
-        "end_zones": zones,
+        "end_zones": calibration.end_zone_shares(end_zone_counts(records), n),
         **defence,
     }
 

@@ -70,7 +70,7 @@ def summary(outcome_counts, cycles, actions, end_zones):
             a.name: float(s)
             for a, s in zip(task.Action, actions / max(actions.sum(), 1), strict=True)
         },
-        "end_zones": {o: [c / max(n, 1) for c in end_zones[o]] for o in fidelity.OUTCOMES},
+        "end_zones": calibration.end_zone_shares(end_zones, n),
     }
 
 

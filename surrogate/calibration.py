@@ -154,6 +154,12 @@ def policy_by_index(index, key, hfo):
     return jax.lax.switch(index, branches, key, hfo)
 
 
+def end_zone_shares(end_zones, episodes):
+    """Per outcome, each end zone's share of `episodes` episodes, from `end_zones`' counts
+    ({outcome: [count per zone]}, `play`'s or `hfo_bridge.calibrate.end_zone_counts`')."""
+    return {o: [c / max(episodes, 1) for c in counts] for o, counts in end_zones.items()}
+
+
 def end_zone(ball_x):
     """Index of END_ZONE_EDGES' zone the ball's x (metres) lies in."""
     return jnp.searchsorted(jnp.asarray(END_ZONE_EDGES), ball_x)

@@ -263,8 +263,8 @@ def end_zone_report(reference, sources):
         )
         for label, rows in sources.items():
             row = rows[(teammate, policy)]
-            episodes = max(row["episodes"], 1)
-            shares = [c / episodes for o in ZONE_OUTCOMES for c in row["end_zones"][o]]
+            zones = calibration.end_zone_shares(row["end_zones"], row["episodes"])
+            shares = [share for o in ZONE_OUTCOMES for share in zones[o]]
             marks = [
                 f"{v:.2f}" + (" ✓" if abs(v - r) <= OUTCOME_TOLERANCE else " ✗")
                 for v, r in zip(shares, real, strict=True)
@@ -378,8 +378,8 @@ def page(reference, fit, policies=None, current=None, identified=()):
     meta, fit_meta = reference["meta"], fit["meta"]
     check = {tuple(name.split("/")): rows for name, rows in fit["check"].items()}
     episodes = fit_meta["loss"]["check_episodes_per_cell"]
-    sources = {} if current is None else {"surrogate now": current}
-    sources |= {
+    now = {} if current is None else {"surrogate now": current}
+    sources = now | {
         f"at the fit ({fit_meta['date']}): designed": {
             cell: rows["designed"] for cell, rows in check.items()
         },
@@ -442,7 +442,7 @@ def page(reference, fit, policies=None, current=None, identified=()):
         f"Marked where within {OUTCOME_TOLERANCE} of real HFO; the fit's loss counts every "
         "outcome's zones (`fit.end_zone_residuals`).",
         "",
-        end_zone_report(reference, {} if current is None else {"surrogate now": current}),
+        end_zone_report(reference, now),
         "",
         "## Where the teammate waits",
         "",
@@ -450,7 +450,7 @@ def page(reference, fit, policies=None, current=None, identified=()):
         "at least 2 m from the ball (`team_view.formation`), pooled over every cell: what the "
         "team models see most of the time (the fit matches it over the fitted cells).",
         "",
-        formation_report(reference, {} if current is None else {"surrogate now": current}),
+        formation_report(reference, now),
         "",
         "## What the team model sees",
         "",
@@ -460,7 +460,7 @@ def page(reference, fit, policies=None, current=None, identified=()):
         "teammate's mean speed there in metres a step: where the team models' recorded states "
         "lie.",
         "",
-        context_report(reference, {} if current is None else {"surrogate now": current}),
+        context_report(reference, now),
         "",
         "## Where the defence stands",
         "",
@@ -468,7 +468,7 @@ def page(reference, fit, policies=None, current=None, identified=()):
         "ball's over every in-trial step (`defense_view.formation`), pooled over every cell, "
         "read with the ball at three places.",
         "",
-        defense_report(reference, {} if current is None else {"surrogate now": current}),
+        defense_report(reference, now),
         "",
         "## The fit",
         "",

@@ -452,11 +452,10 @@ def end_zone_residuals(real, row):
     """Each outcome's share of episodes ending in each end zone (`calibration.END_ZONE_EDGES`),
     the surrogate's minus real HFO's, in units of the outcome tolerance: where play is lost,
     which the outcome fractions alone leave free."""
-    episodes = max(row["episodes"], 1)
+    shares = calibration.end_zone_shares(row["end_zones"], row["episodes"])
     return np.ravel(
         [
-            (np.asarray(row["end_zones"][o]) / episodes - np.asarray(real["end_zones"][o]))
-            / fidelity.OUTCOME_TOLERANCE
+            (np.asarray(shares[o]) - np.asarray(real["end_zones"][o])) / fidelity.OUTCOME_TOLERANCE
             for o in OUTCOMES
         ]
     )
