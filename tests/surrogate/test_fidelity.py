@@ -24,16 +24,15 @@ EPISODES = 400  # surrogate episodes a cell: a standard error of at most 0.025 a
 # Cells the surrogate misses today (issue 13 open; docs/fidelity.md has the figures). Strict:
 # a cell that starts meeting its targets fails here until it is taken off this list.
 KNOWN_MISSES = {  # surrogate vs real
-    ("base", "noop"): "goal .17/.26",
-    ("base", "scripted"): "captured .35/.43",
-    ("base", "passer"): "goal .43/.49, oob .21/.11",
-    ("base", "chaser"): "goal .28/.21, captured .62/.67",
-    ("base", "dribbler"): "goal .12/.06, oob .29/.35",
-    ("helios", "noop"): "captured .39/.44, 94 cycles/78",
-    ("helios", "scripted"): "captured .31/.25",
-    ("helios", "passer"): "goal .58/.67",
-    ("helios", "shooter"): "goal .03/.10, captured .95/.85",
-    ("helios", "long_dribbler"): "goal .01/.09, captured .57/.48",
+    ("base", "noop"): "goal .17/.26, captured .59/.53",
+    ("base", "scripted"): "captured .35/.41, oob .15/.09",
+    ("base", "passer"): "captured .35/.41, oob .21/.11",
+    ("base", "chaser"): "goal .28/.21, captured .62/.69",
+    ("base", "dribbler"): "goal .12/.06, oob .29/.36",
+    ("helios", "noop"): "94 cycles/78",
+    ("helios", "passer"): "goal .58/.66",
+    ("helios", "shooter"): "goal .03/.10, captured .95/.86",
+    ("helios", "long_dribbler"): "goal .01/.08, captured .57/.48",
 }
 
 
