@@ -38,6 +38,7 @@ KICK_STATES = jnp.concatenate(
 SHOT_SPEED_FRACTION = 0.99
 PASS_SPEED_FRACTION = 0.96
 PARK_GAIN = 0.15  # m/cycle a parking kick must add to the shot's speed
+SPEED_TOLERANCE = 1e-4  # a kick sequence reaches its speed within this (float32)
 # agent2d's reach estimates (FieldAnalyzer, ShootGenerator): a player's top speed from full
 # dashes (rcsc realSpeedMax: dash power rate x max power / (1 - decay)), the cycles it loses
 # accelerating from rest to it, and how it turns.
@@ -58,11 +59,14 @@ CATCH_BUFFER = 0.15
 SEEN_DISTANCE_NOISE = 0.02  # maybeGoalieCatch: 2% of the goalie's distance from the shooter
 SHOT_WATCH_MIN_X = task.PITCH_HALF_LENGTH - rules.PENALTY_AREA_LENGTH - 30.0
 NO_DEFENDER_MARGIN = 100.0  # the margin of a course no defender is watched on
-# ShootGenerator raises a course's first speed 0.3 m/cycle at a time up to full speed (from
-# about its one-kick speed), keeping every safe one until one no defender may reach; the last
-# two speeds find a safe course wherever its whole search does on real base x noop's kicks
-# near the goal (2026-12-24).
-SHOT_SPEEDS = (physics.BALL_SPEED_MAX - 0.3, physics.BALL_SPEED_MAX)
+# ShootGenerator raises a course's first speed 0.3 m/cycle at a time up to full speed, from
+# (distance + 5) x (1 - ball decay), the kicker's one-kick speed or 1.5, whichever is fastest
+# (shoot_generator.cpp createShoot's loop), keeping every safe one until one no defender may
+# reach; the last two speeds find a safe course wherever its whole search does on real base x
+# noop's kicks near the goal (2026-12-24).
+SHOT_SPEED_START = 1.5
+SHOT_SPEED_STEP = 0.3
+SHOT_ONE_KICK_BONUS = 50.0  # evaluateCourses: a course one kick reaches
 # agent2d's strict pass check (StrictCheckPassGenerator), reduced: the direct pass; leading
 # passes to 8 directions at 2.2 and 4.4 m from the receiver (it tries 24 x 4 at 1.1 m steps);
 # through passes into the space 6-30 m from the receiver within 40 degrees of the x axis (it
@@ -470,13 +474,12 @@ def keep_dribble_kick(pos, vel, body, ball_pos, ball_vel, opp_pos, goalie):
     first_y = start[1] + along * sin + across * cos
     kick_x, kick_y = first_x - ball_pos[0], first_y - ball_pos[1]
     accel = jnp.sqrt((kick_x - ball_vel[0]) ** 2 + (kick_y - ball_vel[1]) ** 2 + 1e-12)
-    effectiveness = physics.kick_effectiveness(pos, body, ball_pos)[0]
     kickable, first_gap = _opponent_reach(first_x, first_y, opp_pos, goalie)
     feasible = (
         jnp.asarray(KEEP_SEARCHED).reshape(-1)
         & _on_keep_pitch(first_x, first_y)
         & (jnp.sqrt(kick_x**2 + kick_y**2 + 1e-12) <= physics.BALL_SPEED_MAX)
-        & (accel <= physics.max_kick_accel(effectiveness))
+        & (accel <= physics.kick_accel(pos, body, ball_pos))
         & ~kickable
     )
     collide = task.PLAYER_SIZE + task.BALL_SIZE
@@ -548,16 +551,14 @@ def _fastest_along(direction, ball_vel, max_accel):
 def smart_kick(pos, vel, body, ball_pos, ball_vel, wanted_vel, speed_fraction):
     """This cycle's kick of agent2d's Body_SmartKick (rcsc KickTable, at most three kicks):
     kick straight away when one kick reaches `speed_fraction` of the wanted speed; otherwise
-    park the ball on the kick table's ring so that a second (or third) kick gets it there.
+    park the ball on the kick table's ring so that a second (or third) kick reaches the whole
+    wanted speed (rcsc kick_table.cpp, KickTable::evaluate).
     Returns the ball velocity wanted from this kick; the kicker replans every cycle."""
     direction = wanted_vel / physics.norm(wanted_vel)[..., None]
     needed = speed_fraction * physics.norm(wanted_vel)
-
-    def max_accel(player, ball):
-        return physics.max_kick_accel(physics.kick_effectiveness(player, body, ball)[0])
-
+    needed_in_sequence = physics.norm(wanted_vel) - SPEED_TOLERANCE
     decay = physics.BALL_DECAY
-    accel_now = max_accel(pos, ball_pos)
+    accel_now = physics.kick_accel(pos, body, ball_pos)
     one = _fastest_along(direction, ball_vel, accel_now)
     # Two kicks: park at a ring state s1 next cycle, then kick from there.
     next_pos = pos + vel
@@ -566,7 +567,7 @@ def smart_kick(pos, vel, body, ball_pos, ball_vel, wanted_vel, speed_fraction):
     ok1 = (physics.norm(park1 - ball_vel) <= accel_now) & (
         physics.norm(park1) <= physics.BALL_SPEED_MAX
     )
-    accel1 = max_accel(next_pos, states1)
+    accel1 = physics.kick_accel(next_pos, body, states1)
     two = jnp.where(ok1, _fastest_along(direction, decay * park1, accel1), 0.0)
     # Three kicks: s1, then s2 the cycle after, then the kick.
     after_pos = next_pos + vel * physics.PLAYER_DECAY
@@ -577,16 +578,19 @@ def smart_kick(pos, vel, body, ball_pos, ball_vel, wanted_vel, speed_fraction):
         & (physics.norm(park2 - decay * park1[:, None]) <= accel1[:, None])
         & (physics.norm(park2) <= physics.BALL_SPEED_MAX)
     )
-    accel2 = max_accel(after_pos, states2)
+    accel2 = physics.kick_accel(after_pos, body, states2)
     three = jnp.max(
         jnp.where(ok2, _fastest_along(direction, decay * park2, accel2[None]), 0.0), axis=1
     )
-    # The fewest kicks that reach the threshold; failing that, the fastest sequence. Parking
-    # must gain at least PARK_GAIN, so a kicker the noise leaves just short kicks anyway.
+    # One kick that reaches the threshold; else the fewest kicks that reach the whole speed
+    # (KickTable::evaluate scores a sequence short of it at -10000); failing that, the fastest
+    # sequence. Parking must gain at least PARK_GAIN, so a kicker the noise leaves just short
+    # kicks anyway.
     best_two, best_three = jnp.argmax(two), jnp.argmax(three)
-    reaches_in_two = two[best_two] >= needed
-    fastest_two = two[best_two] >= three[best_three]
-    use_two = reaches_in_two | fastest_two
+    three_reaches = three[best_three] >= needed_in_sequence
+    use_two = (two[best_two] >= needed_in_sequence) | (
+        ~three_reaches & (two[best_two] >= three[best_three])
+    )
     park = jnp.where(use_two, park1[best_two], park1[best_three])
     parked_speed = jnp.where(use_two, two[best_two], three[best_three])
     kick_now = (one >= needed) | (parked_speed < one + PARK_GAIN)
@@ -724,11 +728,29 @@ def reach_steps(pos, vel, body, point, cycle, control, dist_thr, seen_noise=0.0)
     return dashes + turns + (turns > 0), distance
 
 
-def shot_courses(ball_pos, pos, vel, body, control_areas, num_targets=9, horizon=16):
+def shot_speeds(distance, one_kick_speed):
+    """The last two first speeds of ShootGenerator's ladder for a course `distance` metres
+    long (`SHOT_SPEED_START`, `SHOT_SPEED_STEP`): the last below full speed, and full speed
+    (full speed twice where the ladder starts there). Shape (..., 2)."""
+    full = physics.BALL_SPEED_MAX
+    start = jnp.maximum(
+        jnp.maximum((distance + 5.0) * (1.0 - physics.BALL_DECAY), one_kick_speed),
+        SHOT_SPEED_START,
+    )
+    below = start + SHOT_SPEED_STEP * jnp.floor((full - 0.001 - start) / SHOT_SPEED_STEP)
+    return jnp.stack(
+        [jnp.where(start <= full - 0.001, below, full), jnp.full_like(start, full)], -1
+    )
+
+
+def shot_courses(
+    ball_pos, ball_vel, kicker_accel, pos, vel, body, control_areas, num_targets=9, horizon=16
+):
     """agent2d's ShootGenerator courses: `num_targets` targets on the goal line from its
     lowest y up, between the posts each inset by 0.6 m + 4.2% of its distance (at most
-    1.5 m), each kicked at every one of SHOT_SPEEDS (courses by target, then speed); each
-    course's margin and score. The margin: the fewest steps (`reach_steps`) any defender
+    1.5 m), each kicked at its two `shot_speeds` (courses by target, then speed; the one-kick
+    speed from the ball's velocity and the kicker's `kicker_accel`, `physics.kick_accel`);
+    each course's margin and score. The margin: the fewest steps (`reach_steps`) any defender
     has to spare reaching the ball's path, tick by tick, before it crosses the line; positive
     when neither reaches it, as agent2d requires of a shot. `pos`, `vel`, `body` and
     `control_areas` (catch area, kickable area) are the goalie's and the defender's, in that
@@ -751,12 +773,13 @@ def shot_courses(ball_pos, pos, vel, body, control_areas, num_targets=9, horizon
     offsets = targets - ball_pos
     line_distance = physics.norm(offsets)[:, None]  # (targets, speeds)
     cycles = jnp.arange(1, horizon + 1)
-    speeds = jnp.asarray(SHOT_SPEEDS)
-    travelled = speeds[:, None] * physics.travel(cycles)  # (speeds, cycles)
     directions = offsets / line_distance
+    one_kick = _fastest_along(directions, ball_vel, kicker_accel)
+    speeds = shot_speeds(line_distance[:, 0], one_kick)  # (targets, speeds)
+    travelled = speeds[..., None] * physics.travel(cycles)  # (targets, speeds, cycles)
     # (targets, speeds, cycles, 2)
-    path = ball_pos + directions[:, None, None] * travelled[None, :, :, None]
-    before_line = travelled[None] < line_distance[..., None]
+    path = ball_pos + directions[:, None, None] * travelled[..., None]
+    before_line = travelled < line_distance[..., None]
     is_goalie = jnp.array([True, False])
     share = jnp.where(is_goalie, GOALIE_CONTROL_SHARE, FIELD_CONTROL_SHARE)
     # maybeGoalieCatch: the goalie's catchable area where the path is in the penalty area (its
@@ -801,23 +824,30 @@ def shot_courses(ball_pos, pos, vel, body, control_areas, num_targets=9, horizon
     listed = jnp.concatenate(
         [jnp.ones_like(clear[:, :1]), ~jnp.cumsum(clear, axis=1)[:, :-1].astype(bool)], axis=1
     )
-    course_targets = jnp.repeat(targets, len(SHOT_SPEEDS), axis=0)
-    scores = course_scores(ball_pos, course_targets, pos[0], never_reach.reshape(-1, 2))
+    course_targets = jnp.repeat(targets, speeds.shape[1], axis=0)
+    one_kick_reaches = speeds <= one_kick[:, None] + 0.001
+    scores = course_scores(
+        ball_pos,
+        course_targets,
+        pos[0],
+        never_reach.reshape(-1, 2),
+        one_kick_reaches.reshape(-1),
+    )
     return (
         course_targets,
-        jnp.tile(speeds, num_targets),
+        speeds.reshape(-1),
         margins.reshape(-1),
         jnp.where(listed.reshape(-1), scores, -jnp.inf),
     )
 
 
-def course_scores(ball_pos, targets, goalie_pos, never_reach):
-    """ShootGenerator::evaluateCourses: 1, plus 100 when the goalie never reaches the course
-    and 100 when no field player does (`never_reach`: (courses, 2)), times how far the course
-    passes from the goalie's direction (a normal bell of 1 degree when it never reaches, else
-    10) and, from beyond 8 m, how near the target lies to 4 m of the goal's centre. Its 50
-    for a course one kick fast enough is left out (the kicker is not searched here)."""
-    score = 1.0 + 100.0 * jnp.sum(never_reach, axis=-1)
+def course_scores(ball_pos, targets, goalie_pos, never_reach, one_kick):
+    """ShootGenerator::evaluateCourses: 1, plus 50 for a course one kick reaches
+    (`one_kick`), 100 when the goalie never reaches the course and 100 when no field player
+    does (`never_reach`: (courses, 2)), times how far the course passes from the goalie's
+    direction (a normal bell of 1 degree when it never reaches, else 10) and, from beyond
+    8 m, how near the target lies to 4 m of the goal's centre."""
+    score = 1.0 + SHOT_ONE_KICK_BONUS * one_kick + 100.0 * jnp.sum(never_reach, axis=-1)
     course_angle = physics.heading(targets - ball_pos)
     goalie_angle = physics.heading(goalie_pos - ball_pos)
     off_goalie = jnp.rad2deg(jnp.abs(physics.wrap_angle(course_angle - goalie_angle)))
@@ -850,10 +880,12 @@ def first_safe_course(targets, speeds, margins):
     return targets[first], speeds[first], jnp.any(safe)
 
 
-def best_shot(ball_pos, pos, vel, body, control_areas, num_targets=9):
+def best_shot(ball_pos, ball_vel, kicker_accel, pos, vel, body, control_areas, num_targets=9):
     """The course agent2d shoots for (`best_course`) of the ball's `shot_courses`: (target,
     speed, margin)."""
-    return best_course(*shot_courses(ball_pos, pos, vel, body, control_areas, num_targets))
+    return best_course(
+        *shot_courses(ball_pos, ball_vel, kicker_accel, pos, vel, body, control_areas, num_targets)
+    )
 
 
 def _pass_step(distance, min_step, extra_steps, min_first, min_receive, max_receive):
@@ -1131,13 +1163,12 @@ def short_dribble_courses(pos, vel, body, ball_pos, ball_vel):
     traps = mine + DRIBBLE_TRAP_AHEAD * physics.unit(dash_angle)[:, None]
     steps = 1 + arrival
     first_vel = (traps - ball_pos) / physics.travel(steps)[..., None]
-    effectiveness = physics.kick_effectiveness(pos, body, ball_pos)[0]
     feasible = (
         (turns <= SHORT_DRIBBLE_MAX_TURNS)[:, None]
         & ~forward_only[:, None]
         & (jnp.abs(traps[..., 0]) <= SHORT_DRIBBLE_TRAP_LIMIT[0])
         & (jnp.abs(traps[..., 1]) <= SHORT_DRIBBLE_TRAP_LIMIT[1])
-        & (physics.norm(first_vel - ball_vel) <= physics.max_kick_accel(effectiveness))
+        & (physics.norm(first_vel - ball_vel) <= physics.kick_accel(pos, body, ball_pos))
         & (physics.norm(first_vel) <= physics.BALL_SPEED_MAX)
         & (
             physics.norm(ball_pos + first_vel - (pos + vel))
@@ -1287,9 +1318,8 @@ def self_pass_courses(dribbler, ball_pos, ball_vel, opponents):
     opp_next = opp_pos + opp_vel
     opp_dashed = opp_next + physics.full_dash_accel(opp_body)
     control_next = control_areas_at(ball_next)
-    effectiveness = physics.kick_effectiveness(pos, body, ball_pos)[0]
     kickable = (
-        (physics.norm(first_vel - ball_vel) <= physics.max_kick_accel(effectiveness))
+        (physics.norm(first_vel - ball_vel) <= physics.kick_accel(pos, body, ball_pos))
         & (physics.norm(first_vel) <= physics.BALL_SPEED_MAX)
         & (physics.norm(ball_next - (pos + vel)) >= task.PLAYER_SIZE + task.BALL_SIZE + 0.1)
         & jnp.all(physics.norm(ball_next[..., None, :] - opp_next) >= control_next + 0.1, -1)
@@ -1358,7 +1388,7 @@ def hold_kick(pos, vel, body, ball_pos, ball_vel, opponents):
         jnp.where(near[None], physics.norm(spots[:, None] - opponents[None]), jnp.inf), axis=1
     )
     move = spots - ball_pos
-    accel = physics.max_kick_accel(physics.kick_effectiveness(pos, body, ball_pos)[0])
+    accel = physics.kick_accel(pos, body, ball_pos)
     on_pitch = (
         jnp.abs(spots[:, 0] - task.PITCH_HALF_LENGTH / 2) < task.PITCH_HALF_LENGTH / 2 - 0.2
     ) & (jnp.abs(spots[:, 1]) < task.PITCH_HALF_WIDTH - 0.2)

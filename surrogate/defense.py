@@ -380,6 +380,24 @@ def defender_command(state, params, intercept_points, reach_cycles):
     )
 
 
+def defender_hold(state):
+    """(kick velocity, whether it kicks) of the defender at the ball: agent2d's defender runs
+    Bhv_ChainAction with it (role_center_back.cpp doKick), whose hold, dribble or pass to its
+    goalie all keep the ball from the attackers; here `controllers.hold_kick`. A defender
+    frozen by its tackle does not kick."""
+    me = state.pos[DEFENDER]
+    kicks = (physics.norm(state.ball_pos - me) <= task.KICKABLE_AREA) & (state.frozen[1] == 0)
+    kick = controllers.hold_kick(
+        me,
+        state.vel[DEFENDER],
+        state.body[DEFENDER],
+        state.ball_pos,
+        state.ball_vel,
+        state.pos[jnp.array([AGENT, TEAMMATE])],
+    )
+    return kick, kicks
+
+
 def _clip_to_pitch(start, end):
     """The point where the segment start -> end leaves the whole pitch, or `end` inside it."""
     bounds = jnp.array([task.PITCH_HALF_LENGTH, task.PITCH_HALF_WIDTH])

@@ -114,12 +114,17 @@ def _simulate_cycle(key, state, agent_action, params):
     state = state.replace(dribbling=jnp.where(ends, 0, state.dribbling))
     defenders = jnp.array([GOALIE, DEFENDER])
     points, cycles = controllers.intercepts(state.pos, state.ball_pos, state.ball_vel)
-    # The best shot depends only on the ball and the defenders: one search serves both shooters,
-    # run only where one of them has the ball (`gating.where_needed`).
+    # The best shot depends on the ball, the defenders and the kicker (the attacker nearer the
+    # ball): one search serves both shooters, run only where one of them has the ball
+    # (`gating.where_needed`).
+    attacker_distances = physics.norm(state.ball_pos - state.pos[:2])
+    kicker = jnp.argmin(attacker_distances)
     courses = gating.where_needed(
-        jnp.any(physics.norm(state.ball_pos - state.pos[:2]) <= task.KICKABLE_AREA),
+        jnp.any(attacker_distances <= task.KICKABLE_AREA),
         controllers.shot_courses,
         state.ball_pos,
+        state.ball_vel,
+        physics.kick_accel(state.pos[kicker], state.body[kicker], state.ball_pos),
         state.pos[defenders],
         state.vel[defenders],
         state.body[defenders],
@@ -140,19 +145,20 @@ def _simulate_cycle(key, state, agent_action, params):
     mate = teammate.teammate_command(state, params.style, points, cycles, shot)
     goalie = defense.goalie_command(state, params.defense, points, cycles)
     defender = defense.defender_command(state, params.defense, points, cycles)
+    hold_kick, holds = defense.defender_hold(state)
     tackling, tackled, foul, push = defense.tackles(tackle_key, state, cycles)
-    # A tackler, a catching goalie (and a frozen player) neither turns nor dashes this cycle.
+    # A tackler, a catching goalie, a defender kicking (and a frozen player) neither turns
+    # nor dashes this cycle.
     still = (
         jnp.zeros(NUM_PLAYERS, bool)
         .at[defenders]
-        .set((state.frozen > 0) | tackling | jnp.stack([catches, False]))
+        .set((state.frozen > 0) | tackling | jnp.stack([catches, holds]))
     )
-    zero_kick = jnp.zeros(2)
     command = physics.Command(
         turn=jnp.where(still, 0.0, jnp.stack([agent[0], mate[0], goalie[0], defender[0]])),
         dash=jnp.where(still, 0.0, jnp.stack([agent[1], mate[1], goalie[1], defender[1]])),
-        kick=jnp.stack([agent[2], mate[2], zero_kick, zero_kick]),
-        kicks=jnp.stack([agent[3], mate[3], False, False]),
+        kick=jnp.stack([agent[2], mate[2], jnp.zeros(2), hold_kick]),
+        kicks=jnp.stack([agent[3], mate[3], False, holds]),
         dash_dir=jnp.stack([agent[5], mate[6], jnp.zeros(()), defender[2]]),
     )
     ball_vel = physics.apply_kicks(

@@ -106,6 +106,11 @@ def max_kick_accel(effectiveness):
     return jnp.minimum(KICK_POWER_RATE * MAX_POWER * effectiveness, BALL_ACCEL_MAX)
 
 
+def kick_accel(player_pos, player_body, ball_pos):
+    """The most this player's kick can accelerate the ball where it lies (m/cycle)."""
+    return max_kick_accel(kick_effectiveness(player_pos, player_body, ball_pos)[0])
+
+
 def reachable_speed(direction, ball_vel, max_accel):
     """(fastest speed along the unit `direction` one kick of `max_accel` gives a ball moving
     at `ball_vel`, whether the kick can put the ball on that line at all)."""

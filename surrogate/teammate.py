@@ -92,7 +92,7 @@ def _with_ball_command(state, style, shot, self_pass, dribbler, defence):
     keep_value = controllers.field_value(jnp.where(dribbles, dribble_target, ball))
     # agent2d's strict pass: of the passes no defender intercepts, the one to the spot its
     # field evaluator values most, chosen when worth `pass_lead` more than keeping the ball.
-    kick_accel = physics.max_kick_accel(physics.kick_effectiveness(me, dribbler[2], ball)[0])
+    kick_accel = physics.kick_accel(me, dribbler[2], ball)
     pass_target, pass_speed, pass_safe = controllers.best_pass(
         ball,
         state.ball_vel,

@@ -1,9 +1,8 @@
 """The shot check (`controllers.best_shot`) against a plain-loop port of agent2d's: whether a
 defender reaches a shot before it crosses the goal line (ShootGenerator::createShoot,
 maybeGoalieCatch and opponentCanReach, FieldAnalyzer::predict_player_turn_cycle, rcsc's
-dash distance table), on the same nine courses at the surrogate's two speeds; and on
-shots near the goal, against agent2d's whole search (25 courses, its speeds from 1.5 m/cycle
-up)."""
+dash distance table), on the same nine courses at the last two speeds of agent2d's ladder;
+and on shots near the goal, against agent2d's whole search (25 courses, its whole ladder)."""
 
 import math
 
@@ -23,6 +22,11 @@ from agent2d_port import (
 
 from otlpp_jax import task
 from surrogate import actions, controllers, defense, physics
+
+# A still ball, a kicker whose kick adds up to 2 m/cycle, and two of the ladder's speeds.
+STILL_BALL = np.zeros(2)
+KICK_ACCEL = 2.0
+SPEEDS = (2.7, 3.0)
 
 
 def _reaches(ball, velocity, reach_step, pos, vel, body, goalie):
@@ -77,46 +81,66 @@ def _course(ball, target, speed, pos, vel, body):
     return (not blocked, *never)
 
 
-def agent2d_courses(ball, targets, pos, vel, body, speeds=controllers.SHOT_SPEEDS):
-    """Each target at each of `speeds`, by target then speed (SEARCH_UNTIL_MAX_SPEED_AT_SAME
-    _POINT): rows of (target y, speed, safe: neither the goalie (opponent 0) nor the defender
-    reaches it (createShoot), the goalie never reaches it, the defender never does, listed:
-    no slower safe course of the target was one neither may reach)."""
+def one_kick_speed(direction, ball_vel, kick_accel):
+    """KickTable::calc_max_velocity by brute force: the fastest speed along `direction`, up
+    to full, that one kick of `kick_accel` gives a ball moving at `ball_vel` (0 if none)."""
+    speeds = np.linspace(0.0, BALL_SPEED, 30001)
+    reached = np.linalg.norm(speeds[:, None] * direction - ball_vel, axis=1) <= kick_accel
+    return float(speeds[reached].max()) if reached.any() else 0.0
+
+
+def agent2d_speeds(distance, one_kick):
+    """ShootGenerator::createShoot's ladder of first speeds, as its loop runs: from (distance
+    + 5) x (1 - ball decay), the one-kick speed or 1.5, up by 0.3, the last at full speed."""
+    speeds = []
+    speed = max((distance + 5.0) * (1.0 - BALL_DECAY), one_kick, 1.5)
+    while True:
+        if speed > BALL_SPEED - 0.001:
+            return [*speeds, BALL_SPEED]
+        speeds.append(speed)
+        speed += 0.3
+
+
+def agent2d_courses(ball, ball_vel, kick_accel, targets, pos, vel, body, whole_ladder=False):
+    """Each target at the last two speeds of its ladder (all of it with `whole_ladder`), by
+    target then speed (SEARCH_UNTIL_MAX_SPEED_AT_SAME_POINT): rows of (target y, speed, safe:
+    neither the goalie (opponent 0) nor the defender reaches it (createShoot), the goalie
+    never reaches it, the defender never does, listed: no slower safe course of the target
+    was one neither may reach, one kick reaches its speed)."""
     rows = []
     for target in targets:
+        offset = target - ball
+        distance = float(np.linalg.norm(offset))
+        one_kick = one_kick_speed(offset / distance, ball_vel, kick_accel)
+        ladder = agent2d_speeds(distance, one_kick)
+        speeds = ladder if whole_ladder else ([BALL_SPEED] + ladder)[-2:]
         listed = True
         for speed in speeds:
             safe, goalie_never, defender_never = _course(ball, target, speed, pos, vel, body)
-            rows.append((target[1], speed, safe, goalie_never, defender_never, listed))
+            one = speed <= one_kick + 0.001
+            rows.append((target[1], speed, safe, goalie_never, defender_never, listed, one))
             listed &= not (safe and goalie_never and defender_never)
     return np.array(rows)
 
 
-def agent2d_search_finds_a_shot(ball, pos, vel, body):
-    """ShootGenerator::generate's whole search: 25 courses between the inset posts, each from
-    (distance + 5) x (1 - ball decay), at least 1.5 m/cycle, up by 0.3 to full speed."""
-    for target in _targets(ball, 25):
-        distance = float(np.linalg.norm(target - ball))
-        speed = max((distance + 5.0) * (1.0 - BALL_DECAY), 1.5)
-        while True:
-            speed = min(speed, BALL_SPEED)
-            if _course(ball, target, speed, pos, vel, body)[0]:
-                return True
-            if speed >= BALL_SPEED - 1e-6:
-                break
-            speed += 0.3
-    return False
+def agent2d_search_finds_a_shot(ball, ball_vel, kick_accel, pos, vel, body):
+    """ShootGenerator::generate's whole search: 25 courses between the inset posts, each at
+    every speed of its ladder."""
+    rows = agent2d_courses(
+        ball, ball_vel, kick_accel, _targets(ball, 25), pos, vel, body, whole_ladder=True
+    )
+    return bool(rows[:, 2].any())
 
 
-def agent2d_safe_courses(ball, targets, pos, vel, body):
+def agent2d_safe_courses(ball, ball_vel, kick_accel, targets, pos, vel, body):
     """Which courses (by target, then speed) neither the goalie (opponent 0) nor the
     defender reaches (createShoot)."""
-    return agent2d_courses(ball, targets, pos, vel, body)[:, 2].astype(bool)
+    return agent2d_courses(ball, ball_vel, kick_accel, targets, pos, vel, body)[:, 2].astype(bool)
 
 
-def agent2d_score(ball, target, goalie, goalie_never, defender_never):
-    """ShootGenerator::evaluateCourses for one course (its one-kick bonus left out)."""
-    score = 1.0 + 100.0 * goalie_never + 100.0 * defender_never
+def agent2d_score(ball, target, goalie, goalie_never, defender_never, one_kick):
+    """ShootGenerator::evaluateCourses for one course."""
+    score = 1.0 + 50.0 * one_kick + 100.0 * goalie_never + 100.0 * defender_never
     angle = math.degrees(
         abs(
             math.remainder(
@@ -133,14 +157,25 @@ def agent2d_score(ball, target, goalie, goalie_never, defender_never):
 
 
 def _situations(count, seed=0):
+    """(ball, ball velocity, kicker's acceleration, the defenders' pos, vel, body): the ball
+    still in half the situations, rolling up to 1 m/cycle in the others."""
     rng = np.random.default_rng(seed)
     ball = np.stack([rng.uniform(25.0, 48.0, count), rng.uniform(-15.0, 15.0, count)], -1)
+    ball_vel = rng.uniform(-1.0, 1.0, (count, 2)) * (rng.random((count, 1)) < 0.5)
+    kick_accel = rng.uniform(1.0, physics.BALL_ACCEL_MAX, count)
     goalie = np.stack([rng.uniform(46.0, 52.0, count), rng.uniform(-7.0, 7.0, count)], -1)
     defender = ball + rng.uniform(-6.0, 6.0, (count, 2))
     pos = np.stack([goalie, defender], 1)
     vel = rng.uniform(-0.4, 0.4, (count, 2, 2))
     body = rng.uniform(-np.pi, np.pi, (count, 2))
-    return ball, pos, vel, body
+    return ball, ball_vel, kick_accel, pos, vel, body
+
+
+def _best_shots(situations):
+    """`controllers.best_shot` over a batch of `_situations`."""
+    return jax.jit(jax.vmap(controllers.best_shot, in_axes=(0, 0, 0, 0, 0, 0, None)))(
+        *map(jnp.asarray, situations), defense.REACH_RADII
+    )
 
 
 def _targets(ball, count=9):
@@ -158,17 +193,13 @@ def _targets(ball, count=9):
 
 
 def test_a_shot_is_safe_where_agent2d_finds_a_course_no_defender_reaches():
-    ball, pos, vel, body = _situations(300)
-    targets, speeds, margins = jax.jit(jax.vmap(controllers.best_shot, in_axes=(0, 0, 0, 0, None)))(
-        jnp.asarray(ball),
-        jnp.asarray(pos),
-        jnp.asarray(vel),
-        jnp.asarray(body),
-        defense.REACH_RADII,
-    )
+    situations = _situations(300)
+    ball = situations[0]
+    targets, speeds, margins = _best_shots(situations)
     agree, chosen_safe, safe_count = 0, 0, 0
     for i in range(len(ball)):
-        rows = agent2d_courses(ball[i], _targets(ball[i]), pos[i], vel[i], body[i])
+        ball_i, ball_vel, accel, pos, vel, body = (x[i] for x in situations)
+        rows = agent2d_courses(ball_i, ball_vel, accel, _targets(ball_i), pos, vel, body)
         safe = rows[:, 2].astype(bool)
         agree += bool(margins[i] > 0) == bool(safe.any())
         if margins[i] > 0:
@@ -190,17 +221,22 @@ def test_a_shot_is_safe_where_agent2d_finds_a_course_no_defender_reaches():
 
 def test_course_scores_are_agent2d_evaluate_courses():
     """`course_scores` against the plain formula, course by course, for every kind of course
-    (the goalie, the defender, both or neither never reaching it)."""
+    (the goalie, the defender, both or neither never reaching it; one kick reaching it or
+    not)."""
     rng = np.random.default_rng(5)
     for _ in range(40):
         ball = np.array([rng.uniform(30.0, 50.0), rng.uniform(-15.0, 15.0)])
         goalie = np.array([rng.uniform(47.0, 52.5), rng.uniform(-6.0, 6.0)])
         targets = _targets(ball)
         never = rng.random((9, 2)) < 0.5
+        one_kick = rng.random(9) < 0.5
         scores = controllers.course_scores(
-            jnp.asarray(ball), jnp.asarray(targets), jnp.asarray(goalie), jnp.asarray(never)
+            *map(jnp.asarray, (ball, targets, goalie, never, one_kick))
         )
-        expected = [agent2d_score(ball, t, goalie, *n) for t, n in zip(targets, never, strict=True)]
+        expected = [
+            agent2d_score(ball, t, goalie, *n, o)
+            for t, n, o in zip(targets, never, one_kick, strict=True)
+        ]
         np.testing.assert_allclose(scores, expected, rtol=1e-4, atol=1e-4)
 
 
@@ -209,32 +245,27 @@ def test_the_shot_goes_for_the_safe_course_agent2d_scores_highest():
     evaluateCourses scores highest of those it lists (agent2d's own checks decide which never
     reach it; every safe speed up to one neither defender may reach), not only for the one
     with the most steps to spare."""
-    ball, pos, vel, body = _situations(300, seed=1)
-    targets, speeds, _ = jax.jit(jax.vmap(controllers.best_shot, in_axes=(0, 0, 0, 0, None)))(
-        jnp.asarray(ball),
-        jnp.asarray(pos),
-        jnp.asarray(vel),
-        jnp.asarray(body),
-        defense.REACH_RADII,
-    )
-    agree, situations = 0, 0
-    for i in range(len(ball)):
-        rows = agent2d_courses(ball[i], _targets(ball[i]), pos[i], vel[i], body[i])
+    situations = _situations(300, seed=1)
+    targets, speeds, _ = _best_shots(situations)
+    agree, counted = 0, 0
+    for i in range(len(situations[0])):
+        ball, ball_vel, accel, pos, vel, body = (x[i] for x in situations)
+        rows = agent2d_courses(ball, ball_vel, accel, _targets(ball), pos, vel, body)
         if not rows[:, 2].any():
             continue
         scores = [
-            agent2d_score(ball[i], np.array([task.PITCH_HALF_LENGTH, y]), pos[i][0], g, d)
+            agent2d_score(ball, np.array([task.PITCH_HALF_LENGTH, y]), pos[0], g, d, one)
             if safe and listed
             else -np.inf
-            for y, _, safe, g, d, listed in rows
+            for y, _, safe, g, d, listed, one in rows
         ]
-        situations += 1
+        counted += 1
         best = int(np.argmax(scores))
         agree += (abs(float(targets[i, 1]) - rows[best, 0]) < 1e-3) & (
             abs(float(speeds[i]) - rows[best, 1]) < 1e-3
         )
-    assert situations >= 60
-    assert agree / situations >= 0.9
+    assert counted >= 60
+    assert agree / counted >= 0.9
 
 
 @pytest.mark.parametrize(
@@ -263,13 +294,9 @@ def test_each_course_is_safe_where_agent2d_finds_it_safe_near_the_goalie(
     pos = np.array([goalie, defender])
     vel, body = np.zeros((2, 2)), np.radians([goalie_body, 180.0])
     _, _, margins, _ = controllers.shot_courses(
-        jnp.asarray(ball),
-        jnp.asarray(pos),
-        jnp.asarray(vel),
-        jnp.asarray(body),
-        defense.REACH_RADII,
+        *map(jnp.asarray, (ball, STILL_BALL, KICK_ACCEL, pos, vel, body)), defense.REACH_RADII
     )
-    safe = agent2d_safe_courses(ball, _targets(ball), pos, vel, body)
+    safe = agent2d_safe_courses(ball, STILL_BALL, KICK_ACCEL, _targets(ball), pos, vel, body)
     np.testing.assert_array_equal(np.asarray(margins) > 0, safe)
 
 
@@ -280,10 +307,16 @@ def test_the_margin_counts_a_turn_for_a_goalie_facing_away_from_the_course():
     facing_far_post = -jnp.pi / 2  # along the goal line, where the best course crosses it
     still = jnp.zeros((2, 2))
     *_, turning = controllers.best_shot(
-        ball, pos, still, jnp.array([facing_ball, 0.0]), defense.REACH_RADII
+        ball, still[0], KICK_ACCEL, pos, still, jnp.array([facing_ball, 0.0]), defense.REACH_RADII
     )
     *_, ready = controllers.best_shot(
-        ball, pos, still, jnp.array([facing_far_post, 0.0]), defense.REACH_RADII
+        ball,
+        still[0],
+        KICK_ACCEL,
+        pos,
+        still,
+        jnp.array([facing_far_post, 0.0]),
+        defense.REACH_RADII,
     )
     # Its turn leaves a safe course; facing along the line, none.
     assert float(turning) > 0.0 > float(ready)
@@ -293,7 +326,7 @@ def test_the_first_safe_course_is_the_lowest_one_with_a_positive_margin():
     """`first_safe_course` against a plain loop over the courses (lowest y first)."""
     rng = np.random.default_rng(3)
     targets = jnp.asarray(_targets(np.array([40.0, 0.0])))
-    speeds = jnp.asarray(rng.choice(controllers.SHOT_SPEEDS, 9))
+    speeds = jnp.asarray(rng.choice(SPEEDS, 9))
     for margins in rng.choice(
         [-2.0, -1.0, 0.0, 1.0, 2.0], size=(200, 9), p=[0.3, 0.2, 0.2, 0.2, 0.1]
     ):
@@ -322,6 +355,8 @@ FACING_BALL = (0.0, 0.0, math.pi, math.pi)
 def _courses(positions):
     return controllers.shot_courses(
         jnp.asarray(BALL_AT),
+        jnp.asarray(STILL_BALL),
+        KICK_ACCEL,
         jnp.asarray(positions[2:]),
         jnp.zeros((2, 2)),
         jnp.asarray(FACING_BALL[2:]),
@@ -373,15 +408,15 @@ def test_the_env_shoots_for_the_remembered_course(sim):
 
 def test_shoot_kicks_at_its_courses_speed(sim):
     """SHOOT asks its kick for the course's first speed: a ball already rolling toward the
-    goal takes one kick, to 2.7 or 3.0 m/cycle as the course says."""
+    goal takes one kick, to each speed as the course says."""
     state = _state(sim, BLOCKED, (52.5, -5.0, 3.0)).replace(ball_vel=jnp.array([1.5, 0.0]))
     points, cycles = controllers.intercepts(state.pos, state.ball_pos, state.ball_vel)
     speeds = []
-    for speed in controllers.SHOT_SPEEDS:
+    for speed in SPEEDS:
         course = jnp.array([52.5, -5.0, speed])
         kick = actions.agent_command(A.SHOOT, state, points, cycles, course, actions.ActionParams())
         speeds.append(float(physics.norm(kick[2])))
-    np.testing.assert_allclose(speeds, controllers.SHOT_SPEEDS, rtol=1e-4)
+    np.testing.assert_allclose(speeds, SPEEDS, rtol=1e-4)
 
 
 def test_the_shot_memory_lasts_across_trials(sim):
@@ -405,23 +440,22 @@ def _near_goal_situations(count, seed):
     pos = np.stack([goalie, defender], 1)
     vel = rng.uniform(-0.1, 0.1, (count, 2, 2))
     body = rng.uniform(-np.pi, np.pi, (count, 2))
-    return ball, pos, vel, body
+    kick_accel = rng.uniform(1.0, physics.BALL_ACCEL_MAX, count)
+    return ball, np.zeros((count, 2)), kick_accel, pos, vel, body
 
 
 def test_near_the_goal_a_shot_is_safe_where_agent2d_whole_search_finds_one():
     """Past a goalie at its near post a course is safe only between the ball's ticks: at
     the posts' own insets, and often only a little below full speed. The surrogate's nine
-    courses at two speeds find a shot where agent2d's 25 courses at all its speeds do."""
-    ball, pos, vel, body = _near_goal_situations(200, seed=4)
-    *_, margins = jax.jit(jax.vmap(controllers.best_shot, in_axes=(0, 0, 0, 0, None)))(
-        jnp.asarray(ball),
-        jnp.asarray(pos),
-        jnp.asarray(vel),
-        jnp.asarray(body),
-        defense.REACH_RADII,
-    )
+    courses at the ladder's last two speeds find a shot where agent2d's 25 courses at all its
+    speeds do."""
+    situations = _near_goal_situations(200, seed=4)
+    *_, margins = _best_shots(situations)
     found = np.array(
-        [agent2d_search_finds_a_shot(ball[i], pos[i], vel[i], body[i]) for i in range(len(ball))]
+        [
+            agent2d_search_finds_a_shot(*(x[i] for x in situations))
+            for i in range(len(situations[0]))
+        ]
     )
     assert 0.2 < found.mean() < 0.9
     assert np.mean((np.asarray(margins) > 0) == found) >= 0.93

@@ -75,10 +75,6 @@ def test_kicks_as_agent2d_does(cases, solutions):
 def test_kick_keeps_the_ball_in_reach(cases):
     """The kick is one the kicker can make: within the ball's top speed and the kick's power."""
     (pos, _, body, ball, ball_vel, _), found, kick = cases
-    power = np.asarray(
-        controllers.physics.max_kick_accel(
-            controllers.physics.kick_effectiveness(pos, body, ball)[0]
-        )
-    )
+    power = np.asarray(controllers.physics.kick_accel(pos, body, ball))
     assert np.all(np.linalg.norm(kick[found], axis=-1) <= 3.0 + 1e-5)
     assert np.all(np.linalg.norm(kick - ball_vel, axis=-1)[found] <= power[found] + 1e-5)

@@ -82,15 +82,14 @@ def _reference_courses(dribbler, ball, opponents):
             first_speed = np.hypot(*(receive - ball_pos)) * 0.06 / (1.0 - 0.94**steps)
             first_vel = (receive - ball_pos) / np.hypot(*(receive - ball_pos)) * first_speed
             ball_next = ball_pos + first_vel
-            effectiveness = physics.kick_effectiveness(
+            kick_accel = physics.kick_accel(
                 jnp.asarray(pos), jnp.float32(body), jnp.asarray(ball_pos)
-            )[0]
+            )
             safe = (
                 allowed
                 and not broken
                 and dashes <= max_dash
-                and np.hypot(*(first_vel - ball_vel))
-                <= float(physics.max_kick_accel(effectiveness))
+                and np.hypot(*(first_vel - ball_vel)) <= float(kick_accel)
                 and first_speed <= physics.BALL_SPEED_MAX
                 and np.hypot(*(ball_next - pos - vel)) >= task.PLAYER_SIZE + task.BALL_SIZE + 0.1
             )

@@ -98,3 +98,31 @@ def test_a_dribble_goes_around_a_defender_in_its_way():
     target = np.array(target)
     assert bool(safe)
     assert abs(target[1] + 15.0) > 2.0 and target[0] >= 20.0 - 1e-4
+
+
+def _noise_free_kicks(ball, wanted, fraction, max_kicks=4):
+    """smart_kick's kicks without noise until it stops parking: (kicks, the released speed)."""
+    ball_vel = STILL
+    for kicks in range(1, max_kicks + 1):
+        aim = controllers.smart_kick(KICKER, STILL, BODY, ball, ball_vel, wanted, fraction)
+        if bool(jnp.allclose(aim, wanted)):
+            reachable, _ = physics.reachable_speed(
+                wanted / jnp.linalg.norm(wanted), ball_vel, physics.kick_accel(KICKER, BODY, ball)
+            )
+            return kicks, min(float(reachable), float(jnp.linalg.norm(wanted)))
+        ball, ball_vel = ball + aim, aim * physics.BALL_DECAY
+    return max_kicks, float("nan")
+
+
+@pytest.mark.parametrize(
+    "distance, ball_angle, kick_angle", [(0.607, -25.1, 167.8), (0.78, -1.2, -121.1)]
+)
+def test_a_shot_two_kicks_bring_only_near_full_speed_takes_three(distance, ball_angle, kick_angle):
+    """KickTable::evaluate lets only a single kick stop short of the wanted speed (at 0.99 of
+    it): from these spots two kicks bring a full-speed shot to 2.97-2.98 m/cycle and three to
+    3.0, so the shot takes three."""
+    ball = KICKER + distance * physics.unit(jnp.deg2rad(ball_angle))
+    wanted = physics.BALL_SPEED_MAX * physics.unit(jnp.deg2rad(kick_angle))
+    kicks, speed = _noise_free_kicks(ball, wanted, controllers.SHOT_SPEED_FRACTION)
+    assert kicks == 3
+    assert speed >= physics.BALL_SPEED_MAX - 1e-3

@@ -88,8 +88,15 @@ def test_self_pass_kicks_the_ball_far_ahead_to_run_onto_in_open_field(sim):
 def _teammate_turn_dash(state, style):
     """The teammate's (turn, dash) this cycle, and its (turn, dash) if it chased the ball."""
     points, cycles = controllers.intercepts(state.pos, state.ball_pos, state.ball_vel)
+    kick_accel = physics.kick_accel(state.pos[1], state.body[1], state.ball_pos)
     shot = controllers.best_shot(
-        state.ball_pos, state.pos[2:], state.vel[2:], state.body[2:], defense.REACH_RADII
+        state.ball_pos,
+        state.ball_vel,
+        kick_accel,
+        state.pos[2:],
+        state.vel[2:],
+        state.body[2:],
+        defense.REACH_RADII,
     )
     command = teammate.teammate_command(state, style, points, cycles, shot)[:2]
     chase = controllers.go_to(
