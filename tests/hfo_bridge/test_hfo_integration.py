@@ -211,8 +211,10 @@ def test_real_hfo_still_agrees_with_the_committed_reference(hfo_root, tmp_path):
 def test_shots_keep_the_ball_as_many_cycles_as_in_the_surrogate(hfo_root, tmp_path):
     """agent2d's smart kick: a full-speed shot from a ball at the feet takes 2-3 kicks, so
     the shooter keeps the ball that many cycles. An agent that goes for the ball and shoots:
-    the median runs of kickable steps in real HFO and in the surrogate are at least 2 and
-    within half a cycle (one-kick shots give 1)."""
+    the share of its runs of kickable steps that last 3 cycles or more, in real HFO (50
+    episodes, a standard error of about .07) and in the surrogate (200), within 0.2 (one-kick
+    shots give 1; the old smart kick's two-kick shots .3 fewer). A median of some 30 runs
+    flips between 2 and 3 on sampling alone."""
     import jax
     import numpy as np
 
@@ -220,14 +222,14 @@ def test_shots_keep_the_ball_as_many_cycles_as_in_the_surrogate(hfo_root, tmp_pa
     from surrogate import calibration
     from surrogate.env import observe
 
-    def median_run(kickable_by_episode):
+    def long_share(kickable_by_episode):
         runs = [r for episode in kickable_by_episode for r in calibration.kickable_runs(episode)]
-        return float(np.median(runs)), len(runs)
+        return float(np.mean(np.asarray(runs) >= 3)), len(runs)
 
     real = []
     with launcher.Server(hfo_root, "base", log_dir=tmp_path / "logs") as server:
         env = HFOEnv.connect(server)
-        for _ in range(30):
+        for _ in range(50):
             episode, done = [], False
             while not done:
                 episode.append(env.features[task.FEATURE_INDEX["able_to_kick"]] > 0)
@@ -240,7 +242,7 @@ def test_shots_keep_the_ball_as_many_cycles_as_in_the_surrogate(hfo_root, tmp_pa
     step = jax.jit(sur_env.step)
     simulated, key = [], jax.random.key(0)
     _, state = sur_env.reset(jax.random.key(1), params)
-    for _ in range(30):
+    for _ in range(200):
         episode, done = [], False
         while not done:
             key, sub = jax.random.split(key)
@@ -249,9 +251,9 @@ def test_shots_keep_the_ball_as_many_cycles_as_in_the_surrogate(hfo_root, tmp_pa
             done = bool(terminated | truncated)
         simulated.append(episode)
 
-    (real_median, real_runs), (sim_median, sim_runs) = median_run(real), median_run(simulated)
-    assert real_runs >= 20 and sim_runs >= 20
-    assert real_median >= 2 and abs(real_median - sim_median) <= 0.5, (real_median, sim_median)
+    (real_share, real_runs), (sim_share, sim_runs) = long_share(real), long_share(simulated)
+    assert real_runs >= 30 and sim_runs >= 100
+    assert real_share >= 0.3 and abs(real_share - sim_share) <= 0.2, (real_share, sim_share)
 
 
 def test_calibrate_keeps_the_real_pairs_for_identification(hfo_root, tmp_path):

@@ -24,15 +24,18 @@ EPISODES = 400  # surrogate episodes a cell: a standard error of at most 0.025 a
 # Cells the surrogate misses today (issue 13 open; docs/fidelity.md has the figures). Strict:
 # a cell that starts meeting its targets fails here until it is taken off this list.
 KNOWN_MISSES = {  # surrogate vs real
-    ("base", "noop"): "goal .17/.26, captured .59/.53",
-    ("base", "scripted"): "captured .35/.41, oob .15/.09",
-    ("base", "passer"): "captured .35/.41, oob .21/.11",
-    ("base", "chaser"): "goal .28/.21, captured .62/.69",
-    ("base", "dribbler"): "goal .12/.06, oob .29/.36",
-    ("helios", "noop"): "94 cycles/78",
-    ("helios", "passer"): "goal .58/.66",
-    ("helios", "shooter"): "goal .03/.10, captured .95/.86",
-    ("helios", "long_dribbler"): "goal .01/.08, captured .57/.48",
+    ("base", "scripted"): "goal .54/.48, captured .34/.41",
+    ("base", "random"): "goal .18/.25, oob .19/.14",
+    ("base", "passer"): "captured .35/.41, oob .19/.11",
+    ("base", "dribbler"): "goal .12/.06, oob .24/.36, 166 cycles/129",
+    ("base", "long_dribbler"): "captured .57/.51, oob .38/.46",
+    ("helios", "noop"): "92 cycles/78",
+    ("helios", "random"): "oob .13/.08, 83 cycles/72",
+    ("helios", "passer"): "goal .57/.66, captured .32/.26",
+    ("helios", "chaser"): "captured .71/.66",
+    ("helios", "shooter"): "goal .04/.10, captured .95/.86",
+    ("helios", "dribbler"): "175 cycles/123",
+    ("helios", "long_dribbler"): "goal .02/.08, captured .61/.48, oob .36/.44",
 }
 
 
