@@ -64,9 +64,11 @@ NO_DEFENDER_MARGIN = 100.0  # the margin of a course no defender is watched on
 # (shoot_generator.cpp createShoot's loop), keeping every safe one until one no defender may
 # reach; the last two speeds find a safe course wherever its whole search does on real base x
 # noop's kicks near the goal (2026-12-24).
-SHOT_SPEED_START = 1.5
+SHOT_SPEED_MIN = 1.5
 SHOT_SPEED_STEP = 0.3
+SHOT_SPEED_TOLERANCE = 0.001  # createShoot's: the ladder's top, a one-kick course
 SHOT_ONE_KICK_BONUS = 50.0  # evaluateCourses: a course one kick reaches
+SHOT_NEVER_REACH_BONUS = 100.0  # ...and one the goalie (or a field player) never reaches
 # agent2d's strict pass check (StrictCheckPassGenerator), reduced: the direct pass; leading
 # passes to 8 directions at 2.2 and 4.4 m from the receiver (it tries 24 x 4 at 1.1 m steps);
 # through passes into the space 6-30 m from the receiver within 40 degrees of the x axis (it
@@ -730,17 +732,18 @@ def reach_steps(pos, vel, body, point, cycle, control, dist_thr, seen_noise=0.0)
 
 def shot_speeds(distance, one_kick_speed):
     """The last two first speeds of ShootGenerator's ladder for a course `distance` metres
-    long (`SHOT_SPEED_START`, `SHOT_SPEED_STEP`): the last below full speed, and full speed
-    (full speed twice where the ladder starts there). Shape (..., 2)."""
+    long (shoot_generator.cpp createShoot's loop; `SHOT_SPEED_MIN`, `SHOT_SPEED_STEP`): the
+    last below full speed, and full speed (full speed twice where the ladder starts there).
+    Only the last two are searched, so a course at the one-kick speed is kept (and scores
+    its bonus) only when that speed is within a step of full. Shape (..., 2)."""
     full = physics.BALL_SPEED_MAX
     start = jnp.maximum(
         jnp.maximum((distance + 5.0) * (1.0 - physics.BALL_DECAY), one_kick_speed),
-        SHOT_SPEED_START,
+        SHOT_SPEED_MIN,
     )
-    below = start + SHOT_SPEED_STEP * jnp.floor((full - 0.001 - start) / SHOT_SPEED_STEP)
-    return jnp.stack(
-        [jnp.where(start <= full - 0.001, below, full), jnp.full_like(start, full)], -1
-    )
+    top = full - SHOT_SPEED_TOLERANCE
+    below = start + SHOT_SPEED_STEP * jnp.floor((top - start) / SHOT_SPEED_STEP)
+    return jnp.stack([jnp.where(start <= top, below, full), jnp.full_like(start, full)], -1)
 
 
 def shot_courses(
@@ -825,7 +828,7 @@ def shot_courses(
         [jnp.ones_like(clear[:, :1]), ~jnp.cumsum(clear, axis=1)[:, :-1].astype(bool)], axis=1
     )
     course_targets = jnp.repeat(targets, speeds.shape[1], axis=0)
-    one_kick_reaches = speeds <= one_kick[:, None] + 0.001
+    one_kick_reaches = speeds <= one_kick[:, None] + SHOT_SPEED_TOLERANCE
     scores = course_scores(
         ball_pos,
         course_targets,
@@ -847,7 +850,11 @@ def course_scores(ball_pos, targets, goalie_pos, never_reach, one_kick):
     does (`never_reach`: (courses, 2)), times how far the course passes from the goalie's
     direction (a normal bell of 1 degree when it never reaches, else 10) and, from beyond
     8 m, how near the target lies to 4 m of the goal's centre."""
-    score = 1.0 + SHOT_ONE_KICK_BONUS * one_kick + 100.0 * jnp.sum(never_reach, axis=-1)
+    score = (
+        1.0
+        + SHOT_ONE_KICK_BONUS * one_kick
+        + SHOT_NEVER_REACH_BONUS * jnp.sum(never_reach, axis=-1)
+    )
     course_angle = physics.heading(targets - ball_pos)
     goalie_angle = physics.heading(goalie_pos - ball_pos)
     off_goalie = jnp.rad2deg(jnp.abs(physics.wrap_angle(course_angle - goalie_angle)))

@@ -107,7 +107,9 @@ def max_kick_accel(effectiveness):
 
 
 def kick_accel(player_pos, player_body, ball_pos):
-    """The most this player's kick can accelerate the ball where it lies (m/cycle)."""
+    """The most this player's kick can accelerate the ball where it lies (m/cycle):
+    rcssserver's kick power rate x max power x `kick_effectiveness`, capped at
+    ball_accel_max (Player::kick)."""
     return max_kick_accel(kick_effectiveness(player_pos, player_body, ball_pos)[0])
 
 

@@ -156,6 +156,18 @@ def agent2d_score(ball, target, goalie, goalie_never, defender_never, one_kick):
     return score
 
 
+@pytest.mark.parametrize(
+    "distance, one_kick",
+    [(5.0, 0.0), (20.0, 1.0), (43.0, 2.0), (12.0, 2.45), (12.0, 2.65), (30.0, 2.999), (9.0, 3.0)],
+)
+def test_shot_speeds_are_the_last_two_of_agent2d_ladder(distance, one_kick):
+    """Against createShoot's loop run as it runs (`agent2d_speeds`), at the ladder's edges
+    too: a start a step, a hair and nothing below full speed."""
+    want = ([BALL_SPEED] + agent2d_speeds(distance, one_kick))[-2:]
+    got = controllers.shot_speeds(jnp.float32(distance), jnp.float32(one_kick))
+    np.testing.assert_allclose(got, want, atol=1e-5)
+
+
 def _situations(count, seed=0):
     """(ball, ball velocity, kicker's acceleration, the defenders' pos, vel, body): the ball
     still in half the situations, rolling up to 1 m/cycle in the others."""
@@ -307,11 +319,11 @@ def test_the_margin_counts_a_turn_for_a_goalie_facing_away_from_the_course():
     facing_far_post = -jnp.pi / 2  # along the goal line, where the best course crosses it
     still = jnp.zeros((2, 2))
     *_, turning = controllers.best_shot(
-        ball, still[0], KICK_ACCEL, pos, still, jnp.array([facing_ball, 0.0]), defense.REACH_RADII
+        ball, STILL_BALL, KICK_ACCEL, pos, still, jnp.array([facing_ball, 0.0]), defense.REACH_RADII
     )
     *_, ready = controllers.best_shot(
         ball,
-        still[0],
+        STILL_BALL,
         KICK_ACCEL,
         pos,
         still,

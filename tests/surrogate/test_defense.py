@@ -1,4 +1,5 @@
-"""The defender's block: a formation on the ball's position, fitted per field."""
+"""The defender's block (a formation on the ball's position, fitted per field), and its
+hold of a ball it reaches."""
 
 import math
 

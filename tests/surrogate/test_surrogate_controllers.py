@@ -14,9 +14,10 @@ STILL = jnp.zeros(2)
 BODY = jnp.asarray(0.0)
 
 
-def _kicks_until_released(ball, wanted, fraction, max_kicks=4):
-    """Kick with rcssserver's physics (noise included) until smart_kick stops parking;
-    returns (kicks taken, the ball's speed along `wanted` after the last kick)."""
+def _kicks_until_released(ball, wanted, fraction, max_kicks=4, noise=True):
+    """Kick with rcssserver's physics (its noise unless `noise` is False) until smart_kick
+    stops parking; returns (kicks taken, the ball's speed along `wanted` after the last
+    kick)."""
     ball_vel = STILL
     key = jax.random.key(0)
     direction = wanted / jnp.linalg.norm(wanted)
@@ -26,7 +27,13 @@ def _kicks_until_released(ball, wanted, fraction, max_kicks=4):
             turn=jnp.zeros(1), dash=jnp.zeros(1), kick=aim[None], kicks=jnp.ones(1, bool)
         )
         key, sub = jax.random.split(key)
-        ball_vel = physics.apply_kicks(sub, command, KICKER[None], BODY[None], ball, ball_vel)
+        if noise:
+            ball_vel = physics.apply_kicks(sub, command, KICKER[None], BODY[None], ball, ball_vel)
+        else:  # the park exactly, or the release as fast as one kick can, up to the wanted
+            accel = physics.kick_accel(KICKER, BODY, ball)
+            reachable = physics.reachable_speed(direction, ball_vel, accel)[0]
+            release = jnp.minimum(reachable, jnp.linalg.norm(wanted)) * direction
+            ball_vel = jnp.where(jnp.allclose(aim, wanted), release, aim)
         released = bool(jnp.allclose(aim, wanted))
         if released:
             return kicks, float(ball_vel @ direction)
@@ -100,20 +107,6 @@ def test_a_dribble_goes_around_a_defender_in_its_way():
     assert abs(target[1] + 15.0) > 2.0 and target[0] >= 20.0 - 1e-4
 
 
-def _noise_free_kicks(ball, wanted, fraction, max_kicks=4):
-    """smart_kick's kicks without noise until it stops parking: (kicks, the released speed)."""
-    ball_vel = STILL
-    for kicks in range(1, max_kicks + 1):
-        aim = controllers.smart_kick(KICKER, STILL, BODY, ball, ball_vel, wanted, fraction)
-        if bool(jnp.allclose(aim, wanted)):
-            reachable, _ = physics.reachable_speed(
-                wanted / jnp.linalg.norm(wanted), ball_vel, physics.kick_accel(KICKER, BODY, ball)
-            )
-            return kicks, min(float(reachable), float(jnp.linalg.norm(wanted)))
-        ball, ball_vel = ball + aim, aim * physics.BALL_DECAY
-    return max_kicks, float("nan")
-
-
 @pytest.mark.parametrize(
     "distance, ball_angle, kick_angle", [(0.607, -25.1, 167.8), (0.78, -1.2, -121.1)]
 )
@@ -123,6 +116,11 @@ def test_a_shot_two_kicks_bring_only_near_full_speed_takes_three(distance, ball_
     3.0, so the shot takes three."""
     ball = KICKER + distance * physics.unit(jnp.deg2rad(ball_angle))
     wanted = physics.BALL_SPEED_MAX * physics.unit(jnp.deg2rad(kick_angle))
-    kicks, speed = _noise_free_kicks(ball, wanted, controllers.SHOT_SPEED_FRACTION)
+    fraction = controllers.SHOT_SPEED_FRACTION
+    # Two kicks bring the whole of 0.99 of full speed, so the old rule stopped at two...
+    near_full = fraction * wanted
+    assert _kicks_until_released(ball, near_full, fraction, noise=False)[0] == 2
+    # ...where the whole speed takes three.
+    kicks, speed = _kicks_until_released(ball, wanted, fraction, noise=False)
     assert kicks == 3
     assert speed >= physics.BALL_SPEED_MAX - 1e-3
